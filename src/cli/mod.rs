@@ -1,0 +1,60 @@
+//! Command definitions (clap) and dispatch.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+mod design;
+mod plot;
+mod tensions;
+
+/// Sensorless tendon-tension monitoring for tendon-driven catheters.
+#[derive(Parser, Debug)]
+#[command(name = "tendonscope", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+    /// Log level filter (also RUST_LOG), e.g. `info`, `debug`.
+    #[arg(long, global = true, default_value = "warn")]
+    log: String,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Tendon tensions for one configuration (θ, ϕ, Lc) of a robot.
+    Tensions(tensions::Args),
+    /// Tendon-count design study (paper Fig. 4): γ and peak tension over θ for n = 2…12.
+    Design(design::Args),
+}
+
+/// Where the bundled default robot lives (relative to the working directory, then to
+/// the crate root the binary was built from).
+pub fn default_calib(file: &str) -> PathBuf {
+    let local = PathBuf::from("calib").join(file);
+    if local.exists() {
+        return local;
+    }
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("calib")
+        .join(file);
+    if built.exists() {
+        built
+    } else {
+        local
+    }
+}
+
+pub fn run() -> Result<ExitCode> {
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    match cli.command {
+        Command::Tensions(a) => tensions::run(a),
+        Command::Design(a) => design::run(a),
+    }
+}

@@ -1,0 +1,21 @@
+//! # tendonscope
+//!
+//! Sensorless tendon-tension monitoring for tendon-driven continuum robots
+//! (catheters): stereo cameras measure the constant-curvature shape (θ, ϕ, Lc), and
+//! the closed-form load model of Dalvand, Nahavandi and Howe (IEEE T-RO 2018) turns it
+//! into the tension of every tendon.
+//!
+//! ## Entry points
+//! - [`model`]: robot parameters, tensions, forward statics, slack avoidance,
+//!   Jacobian, kinematics, tendon-count design. Depends on nalgebra only.
+//!
+//! ## Conventions
+//! - Base frame: origin at the centre of the base section, `z` along the rest axis
+//!   towards the tip, `x` towards tendon 1, `y = z × x`. Cameras use OpenCV's frame
+//!   (x right, y down, z forward).
+//! - Units: millimetres, newtons, MPa, radians inside; user-facing names carry the
+//!   unit (`theta_deg`, `length_mm`, `tension_n`).
+//! - Tensions are positive when a tendon pulls; a configuration that needs a push is
+//!   reported as slack, never clamped.
+
+pub mod model;

@@ -1,0 +1,10 @@
+//! One integration-test binary (STYLE.md): modules per concern.
+
+mod cli;
+mod model;
+mod robot_file;
+
+/// Path of a file in the crate (tests run with the crate root as working directory).
+pub fn crate_path(rel: &str) -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+}

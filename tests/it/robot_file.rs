@@ -1,0 +1,84 @@
+//! Robot files: the bundled ones load, and every invalid one is refused naming its field.
+
+use tendonscope::model::Robot;
+
+const GOOD: &str = "name: t\ntendons: 4\nlength_mm: 160.0\nouter_radius_mm: 6.0\ntendon_offset_mm: 3.5\nyoungs_modulus_mpa: 5.9\n";
+
+#[test]
+fn bundled_robots_load_with_paper_values() {
+    for n in 3..=6 {
+        let r = Robot::from_file(crate::crate_path(&format!(
+            "calib/robots/paper-{n}-tendon.yaml"
+        )))
+        .unwrap();
+        assert_eq!(r.tendons, n);
+        assert_eq!(r, Robot::paper(n));
+    }
+    let d = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
+    assert_eq!(d.tendons, 4);
+    let round = Robot::from_yaml_str(&d.to_yaml_string(), "round trip").unwrap();
+    assert_eq!(round, d);
+}
+
+#[test]
+fn minimal_file_defaults() {
+    let r = Robot::from_yaml_str(GOOD, "mem").unwrap();
+    assert_eq!(r.inner_radius_mm, 0.0);
+    assert!(r.tendon.is_none());
+    let with_tendon = format!("{GOOD}tendon:\n  youngs_modulus_gpa: 48.9\n  diameter_mm: 0.3\n");
+    let r = Robot::from_yaml_str(&with_tendon, "mem").unwrap();
+    assert_eq!(r.tendon.unwrap().rest_length_mm, 160.0);
+}
+
+fn refused(text: &str, field: &str) {
+    let e = Robot::from_yaml_str(text, "robot.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains(field), "message {e:?} should name {field}");
+}
+
+#[test]
+fn invalid_files_name_the_field() {
+    refused(&GOOD.replace("length_mm: 160.0\n", ""), "length_mm");
+    refused(&GOOD.replace("tendons: 4\n", ""), "tendons");
+    refused(&format!("{GOOD}colour: red\n"), "colour");
+    refused(&GOOD.replace("tendons: 4", "tendons: 0"), "tendons");
+    refused(
+        &GOOD.replace("youngs_modulus_mpa: 5.9", "youngs_modulus_mpa: 0"),
+        "youngs_modulus_mpa",
+    );
+    refused(
+        &GOOD.replace("youngs_modulus_mpa: 5.9", "youngs_modulus_mpa: -2"),
+        "youngs_modulus_mpa",
+    );
+    refused(
+        &GOOD.replace("tendon_offset_mm: 3.5", "tendon_offset_mm: 6.0"),
+        "tendon_offset_mm",
+    );
+    refused(
+        &GOOD.replace("length_mm: 160.0", "length_mm: -1"),
+        "length_mm",
+    );
+    refused(&format!("{GOOD}inner_radius_mm: 7\n"), "inner_radius_mm");
+    refused(&GOOD.replace("tendons: 4", "tendons: four"), "tendons");
+    refused(
+        &format!("{GOOD}tendon:\n  youngs_modulus_gpa: 48.9\n"),
+        "diameter_mm",
+    );
+    refused(
+        &format!("{GOOD}tendon:\n  youngs_modulus_gpa: 0\n  diameter_mm: 0.3\n"),
+        "tendon.youngs_modulus_gpa",
+    );
+    refused(
+        &format!("{GOOD}tendon:\n  youngs_modulus_gpa: 48.9\n  diameter_mm: 0.3\n  stiffness: 2\n"),
+        "stiffness",
+    );
+}
+
+#[test]
+fn missing_file_is_an_error_naming_it() {
+    let e = Robot::from_file("/nonexistent/robot.yaml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/nonexistent/robot.yaml"), "{e}");
+}
