@@ -16,5 +16,8 @@ test: deps
 bench: deps
 	cargo bench --bench model
 
+fixtures:
+	./scripts/make-fixtures.sh
+
 fmt:
 	cargo fmt --all

@@ -19,3 +19,5 @@
 //!   reported as slack, never clamped.
 
 pub mod model;
+pub mod twin;
+pub mod vision;

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 mod design;
 mod plot;
+mod render;
 mod tensions;
 
 /// Sensorless tendon-tension monitoring for tendon-driven catheters.
@@ -26,6 +27,10 @@ enum Command {
     Tensions(tensions::Args),
     /// Tendon-count design study (paper Fig. 4): γ and peak tension over θ for n = 2…12.
     Design(design::Args),
+    /// Render a synthetic stereo recording (or chessboard pairs) with exact ground truth.
+    Render(render::Args),
+    /// Write a synthetic rig.yaml (the bundled default rig, or one given by its numbers).
+    MakeRig(render::MakeRigArgs),
 }
 
 /// Where the bundled default robot lives (relative to the working directory, then to
@@ -56,5 +61,7 @@ pub fn run() -> Result<ExitCode> {
     match cli.command {
         Command::Tensions(a) => tensions::run(a),
         Command::Design(a) => design::run(a),
+        Command::Render(a) => render::run(a),
+        Command::MakeRig(a) => render::make_rig(a),
     }
 }

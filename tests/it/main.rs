@@ -3,6 +3,7 @@
 mod cli;
 mod model;
 mod robot_file;
+mod twin;
 
 /// Path of a file in the crate (tests run with the crate root as working directory).
 pub fn crate_path(rel: &str) -> std::path::PathBuf {

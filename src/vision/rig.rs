@@ -1,0 +1,328 @@
+//! The stereo rig file `rig.yaml` (INTERFACES.md), read and written through OpenCV's
+//! FileStorage so that OpenCV in C++ and Python reads our files and we read theirs.
+
+use super::camera::Camera;
+use super::cvt::{mat3, mat_from_rows, to_dmatrix};
+use nalgebra::{Matrix3, Vector2, Vector3};
+use opencv::core::{FileNode, FileStorage, FileStorage_Mode};
+use opencv::prelude::*;
+use std::path::Path;
+
+/// A rotation read from a file must be orthonormal to this tolerance.
+const ROTATION_TOLERANCE: f64 = 1e-5;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    #[error("cannot open rig file {path}: {reason}")]
+    Open { path: String, reason: String },
+    #[error("rig file {path}: field `{field}` {reason}")]
+    Field {
+        path: String,
+        field: &'static str,
+        reason: String,
+    },
+    #[error("rig file {path}: {reason}")]
+    Write { path: String, reason: String },
+}
+
+/// A rigid transform `x_to = r · x_from + t` (t in mm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub r: Matrix3<f64>,
+    pub t_mm: Vector3<f64>,
+}
+
+impl Pose {
+    pub fn identity() -> Self {
+        Pose {
+            r: Matrix3::identity(),
+            t_mm: Vector3::zeros(),
+        }
+    }
+    pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.r * p + self.t_mm
+    }
+    pub fn inverse(&self) -> Pose {
+        let rt = self.r.transpose();
+        Pose {
+            r: rt,
+            t_mm: -(rt * self.t_mm),
+        }
+    }
+    /// `self ∘ other`: first `other`, then `self`.
+    pub fn then_after(&self, other: &Pose) -> Pose {
+        Pose {
+            r: self.r * other.r,
+            t_mm: self.r * other.t_mm + self.t_mm,
+        }
+    }
+}
+
+/// A calibrated stereo pair plus, once registered, the catheter's base frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rig {
+    pub image_width: u32,
+    pub image_height: u32,
+    pub left: Camera,
+    pub right: Camera,
+    /// `x_right = R x_left + T` (OpenCV's stereoCalibrate convention).
+    pub right_from_left: Pose,
+    /// `x_left = base_R x_base + base_t`; `None` until the base is registered.
+    pub left_from_base: Option<Pose>,
+    pub rms_left_px: Option<f64>,
+    pub rms_right_px: Option<f64>,
+    pub rms_stereo_px: Option<f64>,
+}
+
+impl Rig {
+    pub fn baseline_mm(&self) -> f64 {
+        self.right_from_left.t_mm.norm()
+    }
+
+    /// The base frame, or an error saying that the rig has none yet.
+    pub fn base(&self) -> Result<Pose, String> {
+        self.left_from_base.ok_or_else(|| {
+            "the rig has no base frame (base_R, base_t): run `tendonscope register-base`"
+                .to_string()
+        })
+    }
+
+    /// Camera frame of side `0` (left) or `1` (right) from the base frame.
+    pub fn cam_from_base(&self, side: usize) -> Result<Pose, String> {
+        let b = self.base()?;
+        Ok(if side == 0 {
+            b
+        } else {
+            self.right_from_left.then_after(&b)
+        })
+    }
+
+    pub fn camera(&self, side: usize) -> &Camera {
+        if side == 0 {
+            &self.left
+        } else {
+            &self.right
+        }
+    }
+
+    /// Projects a base-frame point into side `side`.
+    pub fn project_base(&self, side: usize, p_base: &Vector3<f64>) -> Option<Vector2<f64>> {
+        let pose = self.cam_from_base(side).ok()?;
+        self.camera(side).project(&pose.apply(p_base))
+    }
+
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, RigError> {
+        let path = path.as_ref();
+        let shown = path.display().to_string();
+        if !path.exists() {
+            return Err(RigError::Open {
+                path: shown,
+                reason: "no such file".into(),
+            });
+        }
+        let fs = FileStorage::new(&shown, FileStorage_Mode::READ as i32, "").map_err(|e| {
+            RigError::Open {
+                path: shown.clone(),
+                reason: e.to_string(),
+            }
+        })?;
+        if !fs.is_opened().unwrap_or(false) {
+            return Err(RigError::Open {
+                path: shown,
+                reason: "FileStorage could not parse it".into(),
+            });
+        }
+        let field = |field: &'static str, reason: String| RigError::Field {
+            path: shown.clone(),
+            field,
+            reason,
+        };
+        let node = |name: &'static str| -> Result<Option<FileNode>, RigError> {
+            let n = fs.get(name).map_err(|e| field(name, e.to_string()))?;
+            if n.is_none().unwrap_or(true) {
+                Ok(None)
+            } else {
+                Ok(Some(n))
+            }
+        };
+        let required =
+            |name: &'static str| node(name)?.ok_or_else(|| field(name, "is missing".into()));
+        let int = |name: &'static str| -> Result<u32, RigError> {
+            let n = required(name)?;
+            let v = n.to_i32().map_err(|e| field(name, e.to_string()))?;
+            if v <= 0 {
+                return Err(field(name, format!("must be a positive integer, got {v}")));
+            }
+            Ok(v as u32)
+        };
+        let matrix = |name: &'static str, rows: usize, cols: usize| -> Result<Vec<f64>, RigError> {
+            let m = required(name)?
+                .mat()
+                .map_err(|e| field(name, format!("is not a matrix: {e}")))?;
+            let d = to_dmatrix(&m).map_err(|e| field(name, e.to_string()))?;
+            let ok = (d.nrows() == rows && d.ncols() == cols)
+                || (cols == 1 && d.nrows() * d.ncols() == rows);
+            if !ok {
+                return Err(field(
+                    name,
+                    format!("must be {rows}x{cols}, got {}x{}", d.nrows(), d.ncols()),
+                ));
+            }
+            if d.iter().any(|v| !v.is_finite()) {
+                return Err(field(name, "has non-finite values".into()));
+            }
+            // Row-major values.
+            Ok((0..d.nrows())
+                .flat_map(|r| (0..d.ncols()).map(move |c| (r, c)))
+                .map(|(r, c)| d[(r, c)])
+                .collect())
+        };
+        let vector_any = |name: &'static str| -> Result<Vec<f64>, RigError> {
+            let m = required(name)?
+                .mat()
+                .map_err(|e| field(name, format!("is not a matrix: {e}")))?;
+            let d = to_dmatrix(&m).map_err(|e| field(name, e.to_string()))?;
+            if d.nrows() != 1 && d.ncols() != 1 {
+                return Err(field(
+                    name,
+                    format!(
+                        "must be a row or column vector, got {}x{}",
+                        d.nrows(),
+                        d.ncols()
+                    ),
+                ));
+            }
+            Ok(d.iter().cloned().collect())
+        };
+        let rotation = |name: &'static str| -> Result<Matrix3<f64>, RigError> {
+            let v = matrix(name, 3, 3)?;
+            let r = Matrix3::from_row_slice(&v);
+            let err = (r.transpose() * r - Matrix3::identity()).amax();
+            if err > ROTATION_TOLERANCE || r.determinant() < 0.0 {
+                return Err(field(
+                    name,
+                    format!(
+                        "is not a rotation (|RᵀR − I| = {err:.2e}, det = {:.4})",
+                        r.determinant()
+                    ),
+                ));
+            }
+            Ok(r)
+        };
+        let camera = |kname: &'static str, dname: &'static str| -> Result<Camera, RigError> {
+            let k = Matrix3::from_row_slice(&matrix(kname, 3, 3)?);
+            let d = vector_any(dname)?;
+            Camera::new(k, &d).map_err(|e| {
+                field(
+                    if e.contains("distortion") {
+                        dname
+                    } else {
+                        kname
+                    },
+                    e,
+                )
+            })
+        };
+        let optional_real = |name: &'static str| -> Result<Option<f64>, RigError> {
+            match node(name)? {
+                None => Ok(None),
+                Some(n) => n.real().map(Some).map_err(|e| field(name, e.to_string())),
+            }
+        };
+        let image_width = int("image_width")?;
+        let image_height = int("image_height")?;
+        let left = camera("K1", "D1")?;
+        let right = camera("K2", "D2")?;
+        let r = rotation("R")?;
+        let t = matrix("T", 3, 1)?;
+        let right_from_left = Pose {
+            r,
+            t_mm: Vector3::new(t[0], t[1], t[2]),
+        };
+        let left_from_base = match (node("base_R")?, node("base_t")?) {
+            (None, None) => None,
+            (Some(_), None) => {
+                return Err(field("base_t", "is missing while base_R is present".into()))
+            }
+            (None, Some(_)) => {
+                return Err(field("base_R", "is missing while base_t is present".into()))
+            }
+            (Some(_), Some(_)) => {
+                let r = rotation("base_R")?;
+                let t = matrix("base_t", 3, 1)?;
+                Some(Pose {
+                    r,
+                    t_mm: Vector3::new(t[0], t[1], t[2]),
+                })
+            }
+        };
+        Ok(Rig {
+            image_width,
+            image_height,
+            left,
+            right,
+            right_from_left,
+            left_from_base,
+            rms_left_px: optional_real("rms_left_px")?,
+            rms_right_px: optional_real("rms_right_px")?,
+            rms_stereo_px: optional_real("rms_stereo_px")?,
+        })
+    }
+
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), RigError> {
+        let shown = path.as_ref().display().to_string();
+        let werr = |e: opencv::Error| RigError::Write {
+            path: shown.clone(),
+            reason: e.to_string(),
+        };
+        let mut fs = FileStorage::new(&shown, FileStorage_Mode::WRITE as i32, "").map_err(werr)?;
+        if !fs.is_opened().map_err(werr)? {
+            return Err(RigError::Write {
+                path: shown,
+                reason: "cannot open for writing".into(),
+            });
+        }
+        fs.write_comment(
+            "tendonscope stereo rig: x_right = R x_left + T (mm); x_left = base_R x_base + base_t",
+            false,
+        )
+        .map_err(werr)?;
+        fs.write_i32("image_width", self.image_width as i32)
+            .map_err(werr)?;
+        fs.write_i32("image_height", self.image_height as i32)
+            .map_err(werr)?;
+        for (kn, dn, cam) in [("K1", "D1", &self.left), ("K2", "D2", &self.right)] {
+            fs.write_mat(kn, &mat3(&cam.k).map_err(werr)?)
+                .map_err(werr)?;
+            let n = cam.dist_len.max(5);
+            fs.write_mat(dn, &mat_from_rows(1, n, &cam.dist[..n]).map_err(werr)?)
+                .map_err(werr)?;
+        }
+        let t = &self.right_from_left.t_mm;
+        fs.write_mat("R", &mat3(&self.right_from_left.r).map_err(werr)?)
+            .map_err(werr)?;
+        fs.write_mat("T", &mat_from_rows(3, 1, &[t.x, t.y, t.z]).map_err(werr)?)
+            .map_err(werr)?;
+        if let Some(b) = &self.left_from_base {
+            fs.write_mat("base_R", &mat3(&b.r).map_err(werr)?)
+                .map_err(werr)?;
+            let t = &b.t_mm;
+            fs.write_mat(
+                "base_t",
+                &mat_from_rows(3, 1, &[t.x, t.y, t.z]).map_err(werr)?,
+            )
+            .map_err(werr)?;
+        }
+        for (name, v) in [
+            ("rms_left_px", self.rms_left_px),
+            ("rms_right_px", self.rms_right_px),
+            ("rms_stereo_px", self.rms_stereo_px),
+        ] {
+            if let Some(v) = v {
+                fs.write_f64(name, v).map_err(werr)?;
+            }
+        }
+        fs.release().map_err(werr)?;
+        Ok(())
+    }
+}

@@ -1,0 +1,300 @@
+//! The digital twin: geometric accuracy of rendered images against OpenCV's own
+//! projection, chessboards, determinism, and rig files through FileStorage.
+
+use nalgebra::{Vector2, Vector3};
+use opencv::core::{Mat, Point2f, Size, TermCriteria, TermCriteria_Type, Vector};
+use opencv::prelude::*;
+use tendonscope::model::{arc_frame, Configuration, Robot};
+use tendonscope::twin::{
+    board_poses, render_chessboard_pair, Appearance, ChessboardSpec, RigSpec, StereoRenderer,
+};
+use tendonscope::vision::camera::project_points_cv;
+use tendonscope::vision::Rig;
+
+fn bilinear(img: &Mat, p: Vector2<f64>) -> Option<f64> {
+    let (w, h) = (img.cols() as f64, img.rows() as f64);
+    if p.x < 0.0 || p.y < 0.0 || p.x >= w - 1.0 || p.y >= h - 1.0 {
+        return None;
+    }
+    let (x, y) = (p.x.floor() as i32, p.y.floor() as i32);
+    let (a, b) = (p.x - x as f64, p.y - y as f64);
+    let g = |xx: i32, yy: i32| *img.at_2d::<u8>(yy, xx).unwrap() as f64;
+    Some(
+        g(x, y) * (1.0 - a) * (1.0 - b)
+            + g(x + 1, y) * a * (1.0 - b)
+            + g(x, y + 1) * (1.0 - a) * b
+            + g(x + 1, y + 1) * a * b,
+    )
+}
+
+/// Mean |centre offset| (px) and mean relative width error of the rendered tube.
+fn tube_geometry_errors(rig: &Rig, robot: &Robot, q: &Configuration) -> Vec<(f64, f64)> {
+    let look = Appearance::flat();
+    let renderer = StereoRenderer::new(rig, robot, &look).unwrap();
+    let imgs = renderer.render(Some(q), 0).unwrap();
+    let mid = (look.background_level + look.catheter_level) / 2.0;
+    let r = robot.outer_radius_mm;
+    let mut out = Vec::new();
+    for side in 0..2 {
+        let pose = rig.cam_from_base(side).unwrap();
+        let cam = rig.camera(side);
+        let cam_centre_base = pose.inverse().t_mm;
+        let mut centre_err = Vec::new();
+        let mut width_err = Vec::new();
+        for k in 0..=40 {
+            let s = q.length_mm * (0.15 + 0.7 * k as f64 / 40.0);
+            let f = arc_frame(q, s);
+            let side_dir = f.tangent.cross(&(f.point_mm - cam_centre_base)).normalize();
+            let pts: Vec<Vector3<f64>> = [
+                f.point_mm,
+                f.point_mm + f.tangent * 0.5,
+                f.point_mm + side_dir * r,
+                f.point_mm - side_dir * r,
+            ]
+            .iter()
+            .map(|p| pose.apply(p))
+            .collect();
+            let px =
+                project_points_cv(cam, &nalgebra::Matrix3::identity(), &Vector3::zeros(), &pts)
+                    .unwrap();
+            let along = (px[1] - px[0]).normalize();
+            let normal = Vector2::new(-along.y, along.x);
+            let true_width = ((px[2] - px[3]).dot(&normal)).abs();
+            // Walk out from the projected centre to the two mid-level crossings.
+            let crossing = |sign: f64| -> Option<f64> {
+                let step = 0.02;
+                let mut prev = bilinear(&imgs[side], px[0])?;
+                let mut d = 0.0;
+                while d < 40.0 {
+                    let next_d = d + step;
+                    let v = bilinear(&imgs[side], px[0] + normal * (sign * next_d))?;
+                    if prev >= mid && v < mid {
+                        return Some(sign * (d + step * (prev - mid) / (prev - v)));
+                    }
+                    prev = v;
+                    d = next_d;
+                }
+                None
+            };
+            let (Some(a), Some(b)) = (crossing(1.0), crossing(-1.0)) else {
+                continue;
+            };
+            centre_err.push(((a + b) / 2.0).abs());
+            width_err.push(((a - b).abs() - true_width).abs() / true_width);
+        }
+        assert!(
+            centre_err.len() > 30,
+            "too few profiles measured: {}",
+            centre_err.len()
+        );
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        out.push((mean(&centre_err), mean(&width_err)));
+    }
+    out
+}
+
+#[test]
+fn rendered_tube_lies_on_projected_centreline() {
+    let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let robot = Robot::paper(4);
+    for q in [
+        Configuration::from_degrees(0.0, 0.0, 160.0),
+        Configuration::from_degrees(60.0, 30.0, 156.0),
+        Configuration::from_degrees(80.0, 250.0, 155.0),
+    ] {
+        for (side, (centre, width)) in tube_geometry_errors(&rig, &robot, &q)
+            .into_iter()
+            .enumerate()
+        {
+            eprintln!(
+                "q={:?} side {side}: mean centre offset {centre:.4} px, width error {:.3} %",
+                q,
+                width * 100.0
+            );
+            assert!(centre < 0.1, "centre line off by {centre} px");
+            assert!(width < 0.02, "width off by {} %", width * 100.0);
+        }
+    }
+}
+
+#[test]
+fn renderer_projection_is_opencvs() {
+    let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let pose = rig.cam_from_base(1).unwrap();
+    let q = Configuration::from_degrees(70.0, 123.0, 157.0);
+    let pts: Vec<Vector3<f64>> = (0..50)
+        .map(|i| arc_frame(&q, 157.0 * i as f64 / 49.0).point_mm)
+        .collect();
+    let cv = project_points_cv(&rig.right, &pose.r, &pose.t_mm, &pts).unwrap();
+    for (p, c) in pts.iter().zip(&cv) {
+        let ours = rig.right.project(&pose.apply(p)).unwrap();
+        assert!((ours - c).norm() < 1e-9, "ours {ours} vs OpenCV {c}");
+        // Undistortion inverts it.
+        let n = rig.right.undistort(*c);
+        let back = rig.right.project(&Vector3::new(n.x, n.y, 1.0)).unwrap();
+        assert!((back - c).norm() < 1e-8);
+    }
+}
+
+#[test]
+fn chessboard_corners_found_where_rendered() {
+    let rig = RigSpec::default().build();
+    let spec = ChessboardSpec::default();
+    let look = Appearance {
+        background: tendonscope::twin::Background::Gradient,
+        ..Appearance::default()
+    };
+    let mut all = Vec::new();
+    for (i, pose) in board_poses(&spec, 3, 5, 400.0).iter().enumerate() {
+        let v = render_chessboard_pair(&rig, &spec, pose, &look, i as u64).unwrap();
+        for side in 0..2 {
+            let mut corners: Vector<Point2f> = Vector::new();
+            let found = opencv::calib3d::find_chessboard_corners(
+                &v.images[side],
+                Size::new(9, 6),
+                &mut corners,
+                opencv::calib3d::CALIB_CB_ADAPTIVE_THRESH
+                    + opencv::calib3d::CALIB_CB_NORMALIZE_IMAGE,
+            )
+            .unwrap();
+            assert!(found, "pair {i} side {side}: board not found");
+            let crit = TermCriteria::new(
+                TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+                50,
+                1e-4,
+            )
+            .unwrap();
+            opencv::imgproc::corner_sub_pix(
+                &v.images[side],
+                &mut corners,
+                Size::new(5, 5),
+                Size::new(-1, -1),
+                crit,
+            )
+            .unwrap();
+            for c in corners.iter() {
+                let c = Vector2::new(c.x as f64, c.y as f64);
+                let d = v.corners_px[side]
+                    .iter()
+                    .map(|t| (t - c).norm())
+                    .fold(f64::MAX, f64::min);
+                all.push(d);
+            }
+        }
+    }
+    let mean = all.iter().sum::<f64>() / all.len() as f64;
+    let max = all.iter().cloned().fold(0.0, f64::max);
+    eprintln!(
+        "chessboard corners: mean {mean:.4} px, max {max:.4} px over {}",
+        all.len()
+    );
+    assert!(mean < 0.1, "mean corner error {mean}");
+    assert!(max < 0.3, "max corner error {max}");
+}
+
+#[test]
+fn same_seed_same_images_other_seed_other_noise() {
+    let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let robot = Robot::paper(4);
+    let q = Configuration::from_degrees(40.0, 100.0, 157.0);
+    let render = |seed| {
+        StereoRenderer::new(
+            &rig,
+            &robot,
+            &Appearance {
+                seed,
+                ..Appearance::default()
+            },
+        )
+        .unwrap()
+        .render(Some(&q), 3)
+        .unwrap()
+    };
+    let a = render(5);
+    let b = render(5);
+    let c = render(6);
+    for side in 0..2 {
+        let (da, dc) = (a[side].data_bytes().unwrap(), c[side].data_bytes().unwrap());
+        assert_eq!(
+            da,
+            b[side].data_bytes().unwrap(),
+            "same seed must give identical images"
+        );
+        let differing = da.iter().zip(dc).filter(|(x, y)| x != y).count();
+        assert!(
+            differing > da.len() / 4,
+            "another seed changed only {differing} pixels"
+        );
+    }
+}
+
+#[test]
+fn rig_round_trip_through_filestorage() {
+    let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    assert!((rig.baseline_mm() - 60.0).abs() < 1e-9);
+    let dir = std::env::temp_dir().join(format!("ts-rig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("rig.yaml");
+    let mut r2 = rig.clone();
+    r2.rms_stereo_px = Some(0.25);
+    r2.save(&p).unwrap();
+    let back = Rig::load(&p).unwrap();
+    assert_eq!(back.rms_stereo_px, Some(0.25));
+    assert!((back.left.k - rig.left.k).amax() < 1e-12);
+    assert!((back.right_from_left.t_mm - rig.right_from_left.t_mm).amax() < 1e-12);
+    assert!((back.left_from_base.unwrap().r - rig.left_from_base.unwrap().r).amax() < 1e-12);
+    // The base frame is the documented one: the straight catheter's tip is below its base.
+    let base_px = rig.project_base(0, &Vector3::zeros()).unwrap();
+    let tip_px = rig.project_base(0, &Vector3::new(0.0, 0.0, 160.0)).unwrap();
+    assert!(
+        tip_px.y > base_px.y + 250.0,
+        "catheter hangs down: base {base_px}, tip {tip_px}"
+    );
+    assert!((tip_px.x - 320.0).abs() < 20.0 && (base_px.x - 320.0).abs() < 20.0);
+}
+
+#[test]
+fn file_written_by_opencv_loads() {
+    // Literal file written by OpenCV's FileStorage from Python (tests/data).
+    let rig = Rig::load(crate::crate_path("tests/data/opencv-written-rig.yaml")).unwrap();
+    assert_eq!((rig.image_width, rig.image_height), (640, 480));
+    assert!((rig.left.fx() - 812.5).abs() < 1e-12);
+    assert!((rig.right_from_left.t_mm.x + 59.7).abs() < 1e-12);
+    assert_eq!(rig.rms_stereo_px, Some(0.31));
+    assert!(rig.left_from_base.is_none());
+}
+
+#[test]
+fn broken_rig_files_name_the_field() {
+    let dir = std::env::temp_dir().join(format!("ts-rigbad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = std::fs::read_to_string(crate::crate_path("calib/rig.yaml")).unwrap();
+    let cut = |field: &str| {
+        // Drop a top-level key and its indented block.
+        let mut out = String::new();
+        let mut skipping = false;
+        for line in good.lines() {
+            if line.starts_with(&format!("{field}:")) {
+                skipping = true;
+                continue;
+            }
+            if skipping && line.starts_with("   ") {
+                continue;
+            }
+            skipping = false;
+            out.push_str(line);
+            out.push('\n');
+        }
+        out
+    };
+    for field in ["K1", "D2", "T", "image_width"] {
+        let p = dir.join(format!("no-{field}.yaml"));
+        std::fs::write(&p, cut(field)).unwrap();
+        let e = Rig::load(&p).unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
+    assert!(Rig::load(dir.join("absent.yaml"))
+        .unwrap_err()
+        .to_string()
+        .contains("absent.yaml"));
+}
