@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod calibrate;
 mod design;
 mod plot;
 mod render;
@@ -31,6 +32,8 @@ enum Command {
     Render(render::Args),
     /// Write a synthetic rig.yaml (the bundled default rig, or one given by its numbers).
     MakeRig(render::MakeRigArgs),
+    /// Calibrate a stereo rig from chessboard photos and write rig.yaml.
+    Calibrate(calibrate::Args),
 }
 
 /// Where the bundled default robot lives (relative to the working directory, then to
@@ -63,5 +66,6 @@ pub fn run() -> Result<ExitCode> {
         Command::Design(a) => design::run(a),
         Command::Render(a) => render::run(a),
         Command::MakeRig(a) => render::make_rig(a),
+        Command::Calibrate(a) => calibrate::run(a),
     }
 }

@@ -128,7 +128,6 @@ pub fn project_points_cv(
     points: &[Vector3<f64>],
 ) -> opencv::Result<Vec<Vector2<f64>>> {
     use opencv::core::{Point2d, Point3d, Vector};
-    use opencv::prelude::*;
     let obj: Vector<Point3d> = points.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
     let mut rvec = opencv::core::Mat::default();
     opencv::calib3d::rodrigues(

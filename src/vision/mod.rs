@@ -1,6 +1,7 @@
 //! The only place that touches OpenCV: rig calibration files, camera models,
 //! image I/O, chessboard calibration, segmentation, centrelines, triangulation.
 
+pub mod calibrate;
 pub mod camera;
 pub mod cvt;
 pub mod rig;

@@ -1,5 +1,6 @@
 //! One integration-test binary (STYLE.md): modules per concern.
 
+mod calibrate;
 mod cli;
 mod model;
 mod robot_file;
