@@ -18,6 +18,9 @@
 //! - Tensions are positive when a tendon pulls; a configuration that needs a push is
 //!   reported as slack, never clamped.
 
+pub mod fit;
 pub mod model;
+pub mod pipeline;
+pub mod source;
 pub mod twin;
 pub mod vision;

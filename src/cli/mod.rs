@@ -5,9 +5,11 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod bench;
 mod calibrate;
 mod design;
 mod plot;
+mod process;
 mod render;
 mod tensions;
 
@@ -34,6 +36,10 @@ enum Command {
     MakeRig(render::MakeRigArgs),
     /// Calibrate a stereo rig from chessboard photos and write rig.yaml.
     Calibrate(calibrate::Args),
+    /// Process a stereo recording into θ, ϕ, Lc and tensions per frame.
+    Process(process::Args),
+    /// Pipeline speed on one thread over a recording decoded in memory.
+    Bench(bench::Args),
 }
 
 /// Where the bundled default robot lives (relative to the working directory, then to
@@ -67,5 +73,7 @@ pub fn run() -> Result<ExitCode> {
         Command::Render(a) => render::run(a),
         Command::MakeRig(a) => render::make_rig(a),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::Process(a) => process::run(a),
+        Command::Bench(a) => bench::run(a),
     }
 }

@@ -140,3 +140,100 @@ pub fn design_plot(robot: &Robot, rows: &[DesignRow], path: &Path) -> Result<()>
         |a| draw_design(a, robot, rows),
     )
 }
+
+fn draw_series<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    rec: &tendonscope::source::recording::Recording,
+    res: &[tendonscope::pipeline::Estimate],
+    n: usize,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing failed: {e:?}");
+    root.fill(&WHITE).map_err(err)?;
+    let panels = root.split_evenly((4, 1));
+    let t: Vec<f64> = rec.frames.iter().map(|f| f.time_s).collect();
+    let tmax = t.iter().cloned().fold(0.0, f64::max).max(1e-3);
+    let series: Vec<(&str, Vec<Vec<(f64, f64)>>)> = vec![
+        (
+            "θ (deg)",
+            vec![t
+                .iter()
+                .zip(res)
+                .filter_map(|(t, e)| e.theta_deg.map(|v| (*t, v)))
+                .collect()],
+        ),
+        (
+            "ϕ (deg)",
+            vec![t
+                .iter()
+                .zip(res)
+                .filter_map(|(t, e)| e.phi_deg.map(|v| (*t, v)))
+                .collect()],
+        ),
+        (
+            "Lc (mm)",
+            vec![t
+                .iter()
+                .zip(res)
+                .filter_map(|(t, e)| e.length_mm.map(|v| (*t, v)))
+                .collect()],
+        ),
+        (
+            "tension (N)",
+            (0..n)
+                .map(|i| {
+                    t.iter()
+                        .zip(res)
+                        .filter_map(|(t, e)| e.tensions_n.as_ref().map(|v| (*t, v[i])))
+                        .collect()
+                })
+                .collect(),
+        ),
+    ];
+    for (panel, (name, lines)) in panels.iter().zip(series) {
+        let all: Vec<f64> = lines.iter().flatten().map(|p| p.1).collect();
+        let (lo, hi) = all
+            .iter()
+            .fold((f64::MAX, f64::MIN), |a, v| (a.0.min(*v), a.1.max(*v)));
+        let (lo, hi) = if lo < hi {
+            (lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+        } else {
+            (lo - 1.0, lo + 1.0)
+        };
+        let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(8)
+            .x_label_area_size(28)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..tmax, lo..hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .y_desc(name)
+            .x_desc("time (s)")
+            .draw()
+            .map_err(err)?;
+        for (i, l) in lines.into_iter().enumerate() {
+            chart
+                .draw_series(LineSeries::new(l, colour(i).stroke_width(2)))
+                .map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+pub fn time_series_plot(
+    rec: &tendonscope::source::recording::Recording,
+    res: &[tendonscope::pipeline::Estimate],
+    n: usize,
+    path: &Path,
+) -> Result<()> {
+    with_area(
+        path,
+        (1000, 1000),
+        |a| draw_series(a, rec, res, n),
+        |a| draw_series(a, rec, res, n),
+    )
+}

@@ -3,8 +3,10 @@
 
 pub mod calibrate;
 pub mod camera;
+pub mod centreline;
 pub mod cvt;
 pub mod rig;
+pub mod stereo;
 
 pub use camera::Camera;
 pub use rig::{Rig, RigError};

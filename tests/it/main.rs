@@ -3,6 +3,7 @@
 mod calibrate;
 mod cli;
 mod model;
+mod pipeline;
 mod robot_file;
 mod twin;
 

@@ -1,0 +1,291 @@
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use tendonscope::model::{LoadModel, Robot};
+use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
+use tendonscope::source::recording::{read_pair, Recording};
+use tendonscope::vision::centreline::Polarity;
+use tendonscope::vision::Rig;
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+pub enum PolarityArg {
+    /// Catheter brighter than its background (default).
+    Bright,
+    Dark,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Recording folder (left/, right/, optional truth.csv, rig.yaml, robot.yaml).
+    rec: PathBuf,
+    #[arg(long)]
+    rig: Option<PathBuf>,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Results file (CSV; JSON Lines with --jsonl).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    jsonl: bool,
+    /// Plot θ, ϕ, Lc and the tensions over time into this PNG/SVG.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = PolarityArg::Bright)]
+    polarity: PolarityArg,
+}
+
+/// Rig and robot: flags, then the recording's own files, then calib/.
+pub fn setup(
+    rec: &Recording,
+    rig: Option<PathBuf>,
+    robot: Option<PathBuf>,
+    polarity: PolarityArg,
+) -> Result<Pipeline> {
+    let rig_path = rig
+        .or_else(|| rec.rig_path())
+        .unwrap_or_else(|| super::default_calib("rig.yaml"));
+    let robot_path = robot
+        .or_else(|| rec.robot_path())
+        .unwrap_or_else(|| super::default_calib("robot.yaml"));
+    let rig = Rig::load(&rig_path)?;
+    let robot = Robot::from_file(&robot_path)?;
+    let options = PipelineOptions {
+        polarity: match polarity {
+            PolarityArg::Bright => Polarity::Bright,
+            PolarityArg::Dark => Polarity::Dark,
+        },
+    };
+    Ok(Pipeline::new(rig, LoadModel::new(robot), options)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))?)
+}
+
+pub fn header(n: usize) -> String {
+    let mut h = String::from("frame,time_s,status,theta_deg,phi_deg,length_mm");
+    for i in 1..=n {
+        h.push_str(&format!(",tension_{i}_n"));
+    }
+    for i in 1..=n {
+        h.push_str(&format!(",tension_{i}_sd_n"));
+    }
+    for i in 1..=n {
+        h.push_str(&format!(",no_slack_tension_{i}_n"));
+    }
+    h.push_str(",theta_sd_deg,phi_sd_deg,length_sd_mm,rms_px,points_used,total_ms");
+    h
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| format!("{x:.5}")).unwrap_or_default()
+}
+
+pub fn csv_row(frame: usize, t: f64, e: &Estimate, n: usize) -> String {
+    let mut s = format!(
+        "{frame},{t:.6},{},{},{},{}",
+        e.status.as_str(),
+        opt(e.theta_deg),
+        opt(e.phi_deg),
+        opt(e.length_mm)
+    );
+    for v in [&e.tensions_n, &e.tension_sd_n, &e.no_slack_tensions_n] {
+        for i in 0..n {
+            s.push(',');
+            s.push_str(&opt(v.as_ref().map(|x| x[i])));
+        }
+    }
+    let ok = e.status == Status::Ok;
+    s.push_str(&format!(
+        ",{},{},{},{},{},{:.3}",
+        opt(e.theta_sd_deg),
+        opt(e.phi_sd_deg),
+        opt(e.length_sd_mm),
+        opt(e.rms_px.filter(|_| ok)),
+        if ok {
+            e.points_used.to_string()
+        } else {
+            String::new()
+        },
+        e.timings.total_us / 1e3
+    ));
+    s
+}
+
+pub fn json_row(frame: usize, t: f64, e: &Estimate) -> serde_json::Value {
+    let mut v = serde_json::to_value(e).unwrap_or_default();
+    if let Some(o) = v.as_object_mut() {
+        o.insert("frame".into(), frame.into());
+        o.insert("time_s".into(), t.into());
+        o.insert("status".into(), e.status.as_str().into());
+    }
+    v
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let rec = Recording::open(&a.rec)?;
+    let pipe = setup(&rec, a.rig.clone(), a.robot.clone(), a.polarity)?;
+    let n = pipe.model().tendons();
+    let bar = super::render::progress(rec.frames.len() as u64);
+    let start = std::time::Instant::now();
+    let results: Vec<Estimate> = rec
+        .frames
+        .par_iter()
+        .map(|f| {
+            let e = match read_pair(f) {
+                Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
+                Err(s) => Estimate::failed(s),
+            };
+            bar.inc(1);
+            e
+        })
+        .collect();
+    let secs = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(&a.out)
+            .with_context(|| format!("cannot create {}", a.out.display()))?,
+    );
+    if !a.jsonl {
+        writeln!(out, "{}", header(n))?;
+    }
+    for (f, e) in rec.frames.iter().zip(&results) {
+        if a.jsonl {
+            writeln!(out, "{}", json_row(f.index, f.time_s, e))?;
+        } else {
+            writeln!(out, "{}", csv_row(f.index, f.time_s, e, n))?;
+        }
+    }
+    out.flush()?;
+    let mut by: BTreeMap<&str, usize> = BTreeMap::new();
+    for e in &results {
+        *by.entry(e.status.as_str()).or_default() += 1;
+    }
+    let ok = by.get("ok").copied().unwrap_or(0);
+    println!(
+        "frames {}  ok {}  failed {}  ({:.1} frames/s incl. decoding, {} threads)",
+        results.len(),
+        ok,
+        results.len() - ok,
+        results.len() as f64 / secs,
+        rayon::current_num_threads()
+    );
+    for (k, v) in &by {
+        if *k != "ok" {
+            println!("  {k}: {v}");
+        }
+    }
+    if let Some(truth) = &rec.truth {
+        print_errors(&pipe, truth, &results);
+    }
+    if let Some(p) = &a.plot {
+        super::plot::time_series_plot(&rec, &results, n, p)?;
+        eprintln!("wrote {}", p.display());
+    }
+    eprintln!("wrote {}", a.out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Errors against the truth, as the bars in the issues state them.
+#[derive(Debug, Default, Clone, serde::Serialize)]
+pub struct ErrorStats {
+    pub frames: usize,
+    pub theta_mean_deg: f64,
+    pub theta_median_deg: f64,
+    pub theta_max_deg: f64,
+    pub phi_mean_deg: f64,
+    pub phi_median_deg: f64,
+    pub phi_max_deg: f64,
+    pub length_mean_mm: f64,
+    pub length_median_mm: f64,
+    pub length_max_mm: f64,
+    pub tension_mean_n: f64,
+    pub tension_max_n: f64,
+}
+
+fn stats(v: &mut [f64]) -> (f64, f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0, 0.0);
+    }
+    v.sort_by(f64::total_cmp);
+    (
+        v.iter().sum::<f64>() / v.len() as f64,
+        v[v.len() / 2],
+        v[v.len() - 1],
+    )
+}
+
+pub fn error_stats(
+    pipe: &Pipeline,
+    truth: &[Option<tendonscope::model::Configuration>],
+    results: &[Estimate],
+) -> ErrorStats {
+    let (mut th, mut ph, mut lc, mut tn) = (vec![], vec![], vec![], vec![]);
+    for (t, e) in truth.iter().zip(results) {
+        let (Some(t), Status::Ok) = (t, e.status) else {
+            continue;
+        };
+        let (Some(et), Some(el)) = (e.theta_deg, e.length_mm) else {
+            continue;
+        };
+        th.push((et - t.theta_deg()).abs());
+        lc.push((el - t.length_mm).abs());
+        if t.theta_deg() >= 10.0 {
+            if let Some(ep) = e.phi_deg {
+                ph.push(((ep - t.phi_deg() + 540.0).rem_euclid(360.0) - 180.0).abs());
+            }
+        }
+        if let (Ok(tt), Some(et)) = (pipe.model().tensions(t), &e.tensions_n) {
+            for (a, b) in tt.iter().zip(et) {
+                tn.push((a - b).abs());
+            }
+        }
+    }
+    let n = th.len();
+    let (a, b, c) = stats(&mut th);
+    let (d, e_, f) = stats(&mut ph);
+    let (g, h, i) = stats(&mut lc);
+    let (j, _, k) = stats(&mut tn);
+    ErrorStats {
+        frames: n,
+        theta_mean_deg: a,
+        theta_median_deg: b,
+        theta_max_deg: c,
+        phi_mean_deg: d,
+        phi_median_deg: e_,
+        phi_max_deg: f,
+        length_mean_mm: g,
+        length_median_mm: h,
+        length_max_mm: i,
+        tension_mean_n: j,
+        tension_max_n: k,
+    }
+}
+
+fn print_errors(
+    pipe: &Pipeline,
+    truth: &[Option<tendonscope::model::Configuration>],
+    results: &[Estimate],
+) {
+    let s = error_stats(pipe, truth, results);
+    println!(
+        "errors against truth.csv over {} ok frames (mean / median / max):",
+        s.frames
+    );
+    println!(
+        "  θ            {:.3} / {:.3} / {:.3} deg",
+        s.theta_mean_deg, s.theta_median_deg, s.theta_max_deg
+    );
+    println!(
+        "  ϕ (θ ≥ 10°)  {:.3} / {:.3} / {:.3} deg",
+        s.phi_mean_deg, s.phi_median_deg, s.phi_max_deg
+    );
+    println!(
+        "  Lc           {:.3} / {:.3} / {:.3} mm",
+        s.length_mean_mm, s.length_median_mm, s.length_max_mm
+    );
+    println!(
+        "  tension      {:.3} mean, {:.3} max N (vs the model at the true shape)",
+        s.tension_mean_n, s.tension_max_n
+    );
+}

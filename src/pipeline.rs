@@ -1,0 +1,525 @@
+//! One stereo frame → one estimate: trace both centrelines from the projected base,
+//! match and triangulate (initial arc), refine θ, ϕ, Lc against both images
+//! (centre points and tip edge, robust Gauss–Newton), propagate the covariance to
+//! the tensions, and report status, quality and per-stage timings.
+
+use crate::fit::fit_arc;
+use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
+use crate::vision::centreline::{trace, Centreline, GreyView, Polarity, TraceFailure};
+use crate::vision::rig::Rig;
+use crate::vision::stereo::{match_epipolar, normalise, triangulate};
+use nalgebra::{Matrix3, Vector2, Vector3};
+use serde::Serialize;
+use std::time::Instant;
+
+/// Trace starts this far below the base, clear of the mount's lower face.
+const START_BELOW_BASE_MM: f64 = 4.0;
+/// Station spacing along the tube (px).
+const STEP_PX: f64 = 3.0;
+const MAX_STATIONS: usize = 400;
+/// Centre points this close to the tip edge (in tube widths) see the end face, not
+/// the body, and are left out of the fit.
+const TIP_EXCLUSION_WIDTHS: f64 = 0.7;
+/// Model samples along the arc for the image residuals.
+const MODEL_SAMPLES: usize = 40;
+/// Huber threshold of the image residuals (px).
+const HUBER_PX: f64 = 1.0;
+/// Weight of each tip coordinate relative to one centre point: the tip is the only
+/// measurement of length along the axis.
+const TIP_WEIGHT: f64 = 4.0;
+const GN_ITERATIONS: usize = 12;
+/// A fit whose robust RMS exceeds this is rejected rather than reported.
+pub const MAX_FIT_RMS_PX: f64 = 2.0;
+/// Below this θ the bending plane ϕ is reported as undefined.
+pub const PHI_UNDEFINED_BELOW_DEG: f64 = 1.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    Ok,
+    NoCatheter,
+    BaseNotInView,
+    TipNotVisible,
+    FitFailed,
+    UnreadableImage,
+    MissingImage,
+    SizeMismatch,
+    Unreachable,
+}
+
+impl Status {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::NoCatheter => "no_catheter",
+            Status::BaseNotInView => "base_not_in_view",
+            Status::TipNotVisible => "tip_not_visible",
+            Status::FitFailed => "fit_failed",
+            Status::UnreadableImage => "unreadable_image",
+            Status::MissingImage => "missing_image",
+            Status::SizeMismatch => "size_mismatch",
+            Status::Unreachable => "unreachable",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Timings {
+    pub segment_us: f64,
+    pub stereo_us: f64,
+    pub fit_us: f64,
+    pub model_us: f64,
+    pub total_us: f64,
+}
+
+/// The estimate of one stereo frame. Numbers are `None` unless `status` is `ok`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Estimate {
+    pub status: Status,
+    pub theta_deg: Option<f64>,
+    /// `None` when θ is too small for a bending plane to exist.
+    pub phi_deg: Option<f64>,
+    pub length_mm: Option<f64>,
+    pub tensions_n: Option<Vec<f64>>,
+    pub slack: Option<Vec<bool>>,
+    /// Standard deviation of each tension from the fit's covariance.
+    pub tension_sd_n: Option<Vec<f64>>,
+    /// Tensions assuming the no-slack controller (θ, ϕ only; far less length-sensitive).
+    pub no_slack_tensions_n: Option<Vec<f64>>,
+    pub theta_sd_deg: Option<f64>,
+    pub phi_sd_deg: Option<f64>,
+    pub length_sd_mm: Option<f64>,
+    /// Robust RMS image residual of the refined arc (px).
+    pub rms_px: Option<f64>,
+    /// RMS distance of the triangulated points from the initial arc (mm).
+    pub rms_3d_mm: Option<f64>,
+    pub points_used: usize,
+    pub triangulated: usize,
+    pub tip_seen: [bool; 2],
+    /// Image centrelines (px), for overlays.
+    #[serde(skip)]
+    pub centrelines: [Vec<Vector2<f64>>; 2],
+    pub timings: Timings,
+}
+
+impl Estimate {
+    pub fn failed(status: Status) -> Self {
+        Estimate {
+            status,
+            theta_deg: None,
+            phi_deg: None,
+            length_mm: None,
+            tensions_n: None,
+            slack: None,
+            tension_sd_n: None,
+            no_slack_tensions_n: None,
+            theta_sd_deg: None,
+            phi_sd_deg: None,
+            length_sd_mm: None,
+            rms_px: None,
+            rms_3d_mm: None,
+            points_used: 0,
+            triangulated: 0,
+            tip_seen: [false, false],
+            centrelines: [Vec::new(), Vec::new()],
+            timings: Timings::default(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PipelineOptions {
+    pub polarity: Polarity,
+}
+
+/// The pipeline for one rig and robot; everything per-rig is computed once.
+pub struct Pipeline {
+    rig: Rig,
+    model: LoadModel,
+    options: PipelineOptions,
+    starts: [(Vector2<f64>, Vector2<f64>, f64); 2],
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("{0}")]
+    Rig(String),
+}
+
+struct ViewMeasure<'a> {
+    centres: Vec<Vector2<f64>>,
+    tip: Option<Vector2<f64>>,
+    line: &'a Centreline,
+}
+
+impl Pipeline {
+    pub fn new(
+        rig: Rig,
+        model: LoadModel,
+        options: PipelineOptions,
+    ) -> Result<Self, PipelineError> {
+        let mut starts = [(Vector2::zeros(), Vector2::zeros(), 0.0); 2];
+        for (side, start) in starts.iter_mut().enumerate() {
+            let pose = rig.cam_from_base(side).map_err(PipelineError::Rig)?;
+            let cam = rig.camera(side);
+            let a = pose.apply(&Vector3::new(0.0, 0.0, START_BELOW_BASE_MM));
+            let b = pose.apply(&Vector3::new(0.0, 0.0, START_BELOW_BASE_MM + 2.0));
+            let (Some(pa), Some(pb)) = (cam.project(&a), cam.project(&b)) else {
+                return Err(PipelineError::Rig(format!(
+                    "the catheter base is behind camera {side}"
+                )));
+            };
+            let width = 2.0 * model.robot().outer_radius_mm * cam.fx() / a.z;
+            *start = (pa, (pb - pa).normalize(), width);
+        }
+        Ok(Pipeline {
+            rig,
+            model,
+            options,
+            starts,
+        })
+    }
+
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+    pub fn model(&self) -> &LoadModel {
+        &self.model
+    }
+
+    /// Runs on two grey images (row-major bytes).
+    pub fn process(&self, left: (&[u8], usize, usize), right: (&[u8], usize, usize)) -> Estimate {
+        let t0 = Instant::now();
+        let views = [left, right];
+        if left.1 != right.1
+            || left.2 != right.2
+            || left.1 != self.rig.image_width as usize
+            || left.2 != self.rig.image_height as usize
+        {
+            return Estimate::failed(Status::SizeMismatch);
+        }
+        let mut lines = Vec::with_capacity(2);
+        for (side, (data, w, h)) in views.iter().enumerate() {
+            let g = GreyView {
+                data,
+                w: *w,
+                h: *h,
+                polarity: self.options.polarity,
+            };
+            let (start, dir, width) = self.starts[side];
+            match trace(&g, start, dir, width, STEP_PX, MAX_STATIONS) {
+                Ok(c) => lines.push(c),
+                Err(TraceFailure::NoCatheter) => {
+                    return timed(Estimate::failed(Status::NoCatheter), t0)
+                }
+                Err(TraceFailure::BaseNotInView) => {
+                    return timed(Estimate::failed(Status::BaseNotInView), t0)
+                }
+            }
+        }
+        let t_seg = t0.elapsed();
+        let tip_seen = [lines[0].tip.is_some(), lines[1].tip.is_some()];
+        let centrelines = [lines[0].points.clone(), lines[1].points.clone()];
+        if !tip_seen[0] && !tip_seen[1] {
+            let mut e = Estimate::failed(Status::TipNotVisible);
+            e.centrelines = centrelines;
+            return timed(e, t0);
+        }
+        let measures: Vec<ViewMeasure> = lines
+            .iter()
+            .map(|c| {
+                let w =
+                    c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
+                let centres = c
+                    .points
+                    .iter()
+                    .filter(|p| {
+                        c.tip
+                            .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
+                    })
+                    .cloned()
+                    .collect();
+                ViewMeasure {
+                    centres,
+                    tip: c.tip,
+                    line: c,
+                }
+            })
+            .collect();
+        // Stereo: correspondences along the curves, triangulated, into the base frame.
+        let base_from_left = match self.rig.cam_from_base(0) {
+            Ok(p) => p.inverse(),
+            Err(_) => return Estimate::failed(Status::FitFailed),
+        };
+        let nl = normalise(&self.rig, 0, &measures[0].line.points);
+        let nr = normalise(&self.rig, 1, &measures[1].line.points);
+        let pairs = match_epipolar(&self.rig, &nl, &nr);
+        let pts: Vec<Vector3<f64>> = triangulate(&self.rig, &pairs)
+            .unwrap_or_default()
+            .iter()
+            .map(|p| base_from_left.apply(p))
+            .collect();
+        let t_stereo = t0.elapsed();
+        let init = fit_arc(&pts, None);
+        let q0 = init.map(|f| f.configuration).unwrap_or(Configuration {
+            theta_rad: 0.05,
+            phi_rad: 0.0,
+            length_mm: self.model.robot().length_mm,
+        });
+        let refined = self.refine(q0, &measures);
+        let t_fit = t0.elapsed();
+        let Some((q, rms_px, cov, used)) = refined else {
+            let mut e = Estimate::failed(Status::FitFailed);
+            e.centrelines = centrelines;
+            return timed(e, t0);
+        };
+        if rms_px > MAX_FIT_RMS_PX {
+            let mut e = Estimate::failed(Status::FitFailed);
+            e.rms_px = Some(rms_px);
+            e.centrelines = centrelines;
+            return timed(e, t0);
+        }
+        let mut e = Estimate::failed(Status::Ok);
+        e.centrelines = centrelines;
+        e.tip_seen = tip_seen;
+        e.points_used = used;
+        e.triangulated = pts.len();
+        e.rms_px = Some(rms_px);
+        e.rms_3d_mm = init.map(|f| f.rms_mm);
+        let tensions = match self.model.tensions(&q) {
+            Ok(t) => t,
+            Err(_) => {
+                let mut u = Estimate::failed(Status::Unreachable);
+                u.centrelines = e.centrelines;
+                return timed(u, t0);
+            }
+        };
+        let j = self.model.jacobian(&q);
+        let sd: Vec<f64> = (0..tensions.len())
+            .map(|i| {
+                let g = Vector3::new(
+                    j.dtension_dtheta_n_per_rad[i],
+                    j.dtension_dphi_n_per_rad[i],
+                    j.dtension_dlength_n_per_mm[i],
+                );
+                (g.transpose() * cov * g)[(0, 0)].max(0.0).sqrt()
+            })
+            .collect();
+        e.theta_deg = Some(q.theta_deg());
+        e.phi_deg = (q.theta_deg() >= PHI_UNDEFINED_BELOW_DEG).then(|| q.phi_deg());
+        e.length_mm = Some(q.length_mm);
+        e.theta_sd_deg = Some(cov[(0, 0)].max(0.0).sqrt().to_degrees());
+        e.phi_sd_deg = e.phi_deg.map(|_| cov[(1, 1)].max(0.0).sqrt().to_degrees());
+        e.length_sd_mm = Some(cov[(2, 2)].max(0.0).sqrt());
+        e.slack = Some(tensions.iter().map(|t| *t < 0.0).collect());
+        e.tensions_n = Some(tensions);
+        e.tension_sd_n = Some(sd);
+        e.no_slack_tensions_n = self
+            .model
+            .no_slack(q.theta_rad, q.phi_rad, SlackRule::WorstCase)
+            .ok()
+            .map(|n| n.tensions_n);
+        e.timings = Timings {
+            segment_us: t_seg.as_secs_f64() * 1e6,
+            stereo_us: (t_stereo - t_seg).as_secs_f64() * 1e6,
+            fit_us: (t_fit - t_stereo).as_secs_f64() * 1e6,
+            model_us: 0.0,
+            total_us: 0.0,
+        };
+        let t_model = t0.elapsed();
+        e.timings.model_us = (t_model - t_fit).as_secs_f64() * 1e6;
+        e.timings.total_us = t_model.as_secs_f64() * 1e6;
+        e
+    }
+
+    /// Image residuals of configuration `x = (θ cos ϕ, θ sin ϕ, Lc)` (the curvature
+    /// vector form, smooth at straight), with their weights' square roots applied.
+    fn residuals(&self, x: &Vector3<f64>, measures: &[ViewMeasure], out: &mut Vec<f64>) -> bool {
+        out.clear();
+        let q = from_params(x);
+        if !(q.length_mm > 1.0) {
+            return false;
+        }
+        let arc: Vec<Vector3<f64>> = (0..=MODEL_SAMPLES)
+            .map(|i| arc_point(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
+            .collect();
+        let tipf = arc_frame(&q, q.length_mm);
+        for (side, m) in measures.iter().enumerate() {
+            let Ok(pose) = self.rig.cam_from_base(side) else {
+                return false;
+            };
+            let cam = self.rig.camera(side);
+            let mut poly = Vec::with_capacity(arc.len());
+            for p in &arc {
+                match cam.project(&pose.apply(p)) {
+                    Some(px) => poly.push(px),
+                    None => return false,
+                }
+            }
+            for c in &m.centres {
+                out.push(signed_distance(&poly, c));
+            }
+            if let Some(t) = m.tip {
+                // The end edge seen along the image axis: the rim point of the end face
+                // farthest along the projected tip direction.
+                let Some(tip_px) = cam.project(&pose.apply(&tipf.point_mm)) else {
+                    return false;
+                };
+                let dir = (tip_px - poly[poly.len() - 2]).normalize();
+                let mut best = tip_px;
+                let mut best_d = 0.0;
+                for k in 0..24 {
+                    let a = k as f64 / 24.0 * std::f64::consts::TAU;
+                    let rim = tipf.point_mm
+                        + (tipf.normal * a.cos() + tipf.binormal * a.sin())
+                            * self.model.robot().outer_radius_mm;
+                    if let Some(px) = cam.project(&pose.apply(&rim)) {
+                        let d = (px - tip_px).dot(&dir);
+                        if d > best_d {
+                            best_d = d;
+                            best = tip_px + dir * d;
+                        }
+                    }
+                }
+                let r = t - best;
+                out.push(r.x * TIP_WEIGHT.sqrt());
+                out.push(r.y * TIP_WEIGHT.sqrt());
+            }
+        }
+        true
+    }
+
+    /// Robust Gauss–Newton (IRLS with Huber weights) over the curvature vector and
+    /// length. Returns the configuration, robust RMS (px), covariance of (θ, ϕ, Lc)
+    /// and the number of residuals.
+    fn refine(
+        &self,
+        q0: Configuration,
+        measures: &[ViewMeasure],
+    ) -> Option<(Configuration, f64, Matrix3<f64>, usize)> {
+        let mut x = Vector3::new(
+            q0.theta_rad * q0.phi_rad.cos(),
+            q0.theta_rad * q0.phi_rad.sin(),
+            q0.length_mm,
+        );
+        let mut r = Vec::new();
+        let mut rp = Vec::new();
+        let steps = [1e-6, 1e-6, 1e-4];
+        let mut jtj = Matrix3::zeros();
+        let mut rms = f64::MAX;
+        for _ in 0..GN_ITERATIONS {
+            if !self.residuals(&x, measures, &mut r) || r.len() < 6 {
+                return None;
+            }
+            let w: Vec<f64> = r
+                .iter()
+                .map(|v| {
+                    if v.abs() <= HUBER_PX {
+                        1.0
+                    } else {
+                        HUBER_PX / v.abs()
+                    }
+                })
+                .collect();
+            let mut jac = vec![Vector3::zeros(); r.len()];
+            for k in 0..3 {
+                let mut xp = x;
+                xp[k] += steps[k];
+                if !self.residuals(&xp, measures, &mut rp) || rp.len() != r.len() {
+                    return None;
+                }
+                for i in 0..r.len() {
+                    jac[i][k] = (rp[i] - r[i]) / steps[k];
+                }
+            }
+            jtj = Matrix3::zeros();
+            let mut jtr = Vector3::zeros();
+            for i in 0..r.len() {
+                jtj += jac[i] * jac[i].transpose() * w[i];
+                jtr += jac[i] * (r[i] * w[i]);
+            }
+            let damped = jtj + Matrix3::from_diagonal(&jtj.diagonal().map(|d| d * 1e-6 + 1e-12));
+            let delta = damped.try_inverse()? * jtr;
+            x -= delta;
+            rms = (r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / r.len() as f64).sqrt();
+            if delta[0].abs() < 1e-8 && delta[1].abs() < 1e-8 && delta[2].abs() < 1e-6 {
+                break;
+            }
+        }
+        if !self.residuals(&x, measures, &mut r) {
+            return None;
+        }
+        let n = r.len();
+        let w: Vec<f64> = r
+            .iter()
+            .map(|v| {
+                if v.abs() <= HUBER_PX {
+                    1.0
+                } else {
+                    HUBER_PX / v.abs()
+                }
+            })
+            .collect();
+        let s2 = r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / (n as f64 - 3.0).max(1.0);
+        rms = rms.min((s2 * (n as f64 - 3.0).max(1.0) / n as f64).sqrt());
+        let cov_x = jtj.try_inverse()? * s2;
+        let q = from_params(&x);
+        // (θ, ϕ, Lc) from (kx, ky, Lc): θ = |k|, ϕ = atan2(ky, kx).
+        let th = q.theta_rad.max(1e-9);
+        let t = Matrix3::new(
+            x[0] / th,
+            x[1] / th,
+            0.0,
+            -x[1] / (th * th),
+            x[0] / (th * th),
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        );
+        Some((q, rms, t * cov_x * t.transpose(), n))
+    }
+}
+
+fn from_params(x: &Vector3<f64>) -> Configuration {
+    let theta = x[0].hypot(x[1]);
+    let phi = if theta > 0.0 {
+        x[1].atan2(x[0]).rem_euclid(std::f64::consts::TAU)
+    } else {
+        0.0
+    };
+    Configuration {
+        theta_rad: theta,
+        phi_rad: phi,
+        length_mm: x[2],
+    }
+}
+
+/// Signed distance from `p` to a polyline (positive on its left).
+fn signed_distance(poly: &[Vector2<f64>], p: &Vector2<f64>) -> f64 {
+    let mut best = (f64::MAX, 0.0);
+    for s in poly.windows(2) {
+        let d = s[1] - s[0];
+        let l2 = d.norm_squared();
+        if l2 < 1e-18 {
+            continue;
+        }
+        let t = ((p - s[0]).dot(&d) / l2).clamp(0.0, 1.0);
+        let v = p - (s[0] + d * t);
+        let dist = v.norm();
+        if dist < best.0 {
+            let sign = if d.x * v.y - d.y * v.x >= 0.0 {
+                1.0
+            } else {
+                -1.0
+            };
+            best = (dist, sign * dist);
+        }
+    }
+    best.1
+}
+
+fn timed(mut e: Estimate, t0: Instant) -> Estimate {
+    e.timings.total_us = t0.elapsed().as_secs_f64() * 1e6;
+    e
+}

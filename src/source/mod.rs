@@ -1,0 +1,3 @@
+//! Where frames come from: recorded folders (and, in the service, the live twin).
+
+pub mod recording;

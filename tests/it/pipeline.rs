@@ -1,0 +1,130 @@
+//! The shape pipeline and `process`/`bench` on the committed fixtures. The accuracy
+//! asserted here is the pipeline's current regression level, NOT yet the bars of the
+//! shape-sensing issue (see README "Status").
+
+use super::cli::bin;
+
+fn run_process(rec: &str, extra: &[&str]) -> (String, String) {
+    let out = std::env::temp_dir().join(format!(
+        "ts-proc-{}-{}.out",
+        std::process::id(),
+        rec.replace('/', "_")
+    ));
+    let o = bin()
+        .args(["process", rec, "--out"])
+        .arg(&out)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (
+        std::fs::read_to_string(&out).unwrap(),
+        String::from_utf8_lossy(&o.stdout).to_string(),
+    )
+}
+
+fn rows(csv: &str) -> Vec<Vec<String>> {
+    csv.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+#[test]
+fn results_csv_has_the_fixed_columns() {
+    let (csv, summary) = run_process("fixtures/paper-grid", &[]);
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    assert_eq!(
+        &header[..10],
+        &[
+            "frame",
+            "time_s",
+            "status",
+            "theta_deg",
+            "phi_deg",
+            "length_mm",
+            "tension_1_n",
+            "tension_2_n",
+            "tension_3_n",
+            "tension_4_n"
+        ]
+    );
+    let r = rows(&csv);
+    assert_eq!(r.len(), 25);
+    assert!(r.iter().all(|x| x[2] == "ok"), "{summary}");
+    assert!(summary.contains("errors against truth.csv"));
+    // Regression level against the truth (independent: the renderer's configurations).
+    let truth =
+        std::fs::read_to_string(crate::crate_path("fixtures/paper-grid/truth.csv")).unwrap();
+    let t = rows(&truth);
+    let mut dth: Vec<f64> = r
+        .iter()
+        .zip(&t)
+        .map(|(a, b)| (a[3].parse::<f64>().unwrap() - b[2].parse::<f64>().unwrap()).abs())
+        .collect();
+    let mut dl: Vec<f64> = r
+        .iter()
+        .zip(&t)
+        .map(|(a, b)| (a[5].parse::<f64>().unwrap() - b[4].parse::<f64>().unwrap()).abs())
+        .collect();
+    dth.sort_by(f64::total_cmp);
+    dl.sort_by(f64::total_cmp);
+    let (mth, ml) = (dth[dth.len() / 2], dl[dl.len() / 2]);
+    eprintln!("paper-grid median |Δθ| {mth:.3}°, median |ΔLc| {ml:.3} mm");
+    assert!(mth < 3.0, "median θ error {mth}");
+    assert!(ml < 2.5, "median Lc error {ml}");
+    // In-plane bends (ϕ = 0°) are measured well already: frames 9 and 17.
+    for i in [9, 17] {
+        let e = (r[i][3].parse::<f64>().unwrap() - t[i][2].parse::<f64>().unwrap()).abs();
+        assert!(e < 1.0, "frame {i}: θ error {e}");
+    }
+}
+
+#[test]
+fn hard_recording_gives_every_frame_a_row_and_a_reason() {
+    let (csv, _) = run_process("fixtures/hard", &[]);
+    let r = rows(&csv);
+    assert_eq!(r.len(), 10, "one row per input frame");
+    assert_eq!(r[6][2], "no_catheter");
+    assert_eq!(r[7][2], "unreadable_image");
+    assert_eq!(r[8][2], "missing_image");
+    for row in &r {
+        if row[2] != "ok" {
+            assert!(
+                row[3..10].iter().all(|v| v.is_empty()),
+                "numbers in a failed row: {row:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn jsonl_rows_carry_uncertainty() {
+    let (jl, _) = run_process("fixtures/paper-grid", &["--jsonl"]);
+    let v: Vec<serde_json::Value> = jl
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(v.len(), 25);
+    let bent = &v[12];
+    assert_eq!(bent["status"], "ok");
+    let sd = bent["tension_sd_n"].as_array().unwrap();
+    assert_eq!(sd.len(), 4);
+    assert!(sd.iter().all(|x| x.as_f64().unwrap() > 0.0));
+    assert!(bent["no_slack_tensions_n"].as_array().unwrap().len() == 4);
+    // Straight frame: ϕ undefined.
+    assert!(v[0]["phi_deg"].is_null() || v[0]["theta_deg"].as_f64().unwrap() >= 1.0);
+}
+
+#[test]
+fn bench_json_line() {
+    let o = bin()
+        .args(["bench", "fixtures/paper-grid", "--repeat", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(v["pairs_per_s"].as_f64().unwrap() > 0.0);
+    assert!(v["p50_ms"].as_f64().unwrap() <= v["p99_ms"].as_f64().unwrap());
+    assert_eq!(v["pairs"], 25);
+}
