@@ -7,14 +7,15 @@ deps:
 
 demo: deps
 	cargo build --release
+	./target/release/tendonscope process fixtures/sweep --out target/sweep-results.csv --plot target/sweep.png
 	./target/release/tendonscope tensions --theta-deg 50 --phi-deg 30 --length-mm 157
-	./target/release/tendonscope design --plot target/design.svg
 
 test: deps
 	cargo test --all-targets
 
 bench: deps
-	cargo bench --bench model
+	cargo bench
+	cargo build --release && ./target/release/tendonscope bench fixtures/sweep
 
 fixtures:
 	./scripts/make-fixtures.sh
