@@ -144,6 +144,44 @@ fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool) -> Option<(f64, f6
     best
 }
 
+/// Sub-pixel correction of an edge at sample `e` (outward direction `out` = ±1 in
+/// samples): with the step height and the inside slope measured beside it and the
+/// blur estimated from the peak gradient, the peak of (blurred step + ramp) lies
+/// `ramp σ² / step` inside the true edge.
+fn correct_edge(p: &[f64], e: f64, out: f64) -> f64 {
+    let at = |x: f64| -> Option<f64> {
+        if x < 0.0 || x > (p.len() - 1) as f64 {
+            return None;
+        }
+        let i = (x.floor() as usize).min(p.len() - 2);
+        let f = x - i as f64;
+        Some(p[i] * (1.0 - f) + p[i + 1] * f)
+    };
+    let px = 1.0 / PROFILE_STEP_PX; // samples per px
+    let (Some(o), Some(i2), Some(i4), Some(g1), Some(g0)) = (
+        at(e + out * 3.0 * px),
+        at(e - out * 2.0 * px),
+        at(e - out * 4.0 * px),
+        at(e + out * 0.25 * px),
+        at(e - out * 0.25 * px),
+    ) else {
+        return e;
+    };
+    // Inside slope towards the edge (grey/px, positive when brighter inwards).
+    let ramp = (i4 - i2) / 2.0 * -1.0;
+    let step = (i2 + ramp * 2.0) - o;
+    let peak = (g0 - g1).abs() / 0.5;
+    if !(step > 1.0) || !(peak > 0.0) {
+        return e;
+    }
+    let sigma = (step
+        / ((peak - ramp.abs() / 2.0).max(1e-6) * (2.0 * std::f64::consts::PI).sqrt()))
+    .clamp(0.3, 3.0);
+    // A ramp rising inwards (ramp < 0 here means brighter inside) pulls the peak inwards.
+    let shift_px = (-ramp * sigma * sigma / step).clamp(-1.0, 1.0);
+    e + out * shift_px * px
+}
+
 fn derivative(p: &[f64]) -> Vec<f64> {
     let n = p.len();
     (0..n)
@@ -213,6 +251,14 @@ pub fn trace(
         // a shading ramp inside a side-lit tube is not taken for its edge.
         let found =
             nearest_extremum(&d, mid - half_w, true).zip(nearest_extremum(&d, mid + half_w, false));
+        // Side light: a shading ramp inside the edge pulls the gradient peak inwards by
+        // ramp·σ²/step (step blurred by σ plus a ramp); measure and undo it.
+        let found = found.map(|((a, ga), (b, gb))| {
+            (
+                (correct_edge(&prof, a, -1.0), ga),
+                (correct_edge(&prof, b, 1.0), gb),
+            )
+        });
         let ok = found.and_then(|((a, ga), (b, gb))| {
             let w = (b - a) * PROFILE_STEP_PX;
             let good = ga >= MIN_EDGE_GRADIENT
