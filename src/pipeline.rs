@@ -146,11 +146,18 @@ pub enum PipelineError {
     Rig(String),
 }
 
+/// One view's measurements for the fit: weighted tube edges and the tip edge.
 struct ViewMeasure<'a> {
-    centres: Vec<Vector2<f64>>,
+    /// (edge px, side of the axis, √weight).
+    edges: Vec<(Vector2<f64>, f64, f64)>,
     tip: Option<Vector2<f64>>,
     line: &'a Centreline,
 }
+
+/// Edge weights are (gradient / G)², G the 90th-percentile gradient of the view: an
+/// edge's localisation error grows as its gradient falls, and the dim limb of a
+/// side-lit tube is also the one that a shading ramp biases. Floor keeps it counted.
+const EDGE_WEIGHT_FLOOR: f64 = 0.02;
 
 impl Pipeline {
     pub fn new(
@@ -230,17 +237,42 @@ impl Pipeline {
             .map(|c| {
                 let w =
                     c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
-                let centres = c
+                let mut g: Vec<f64> = c
+                    .edges
+                    .iter()
+                    .flat_map(|e| [e[0].gradient, e[1].gradient])
+                    .collect();
+                g.sort_by(f64::total_cmp);
+                let g90 = g
+                    .get((g.len() as f64 * 0.9) as usize)
+                    .copied()
+                    .unwrap_or(1.0)
+                    .max(1e-9);
+                let edges = c
                     .points
                     .iter()
-                    .filter(|p| {
+                    .zip(&c.edges)
+                    .filter(|(p, _)| {
                         c.tip
                             .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
                     })
-                    .cloned()
+                    .flat_map(|(_, e)| {
+                        e.iter()
+                            .map(|x| {
+                                (
+                                    x.px,
+                                    x.side,
+                                    (x.gradient / g90)
+                                        .powi(2)
+                                        .clamp(EDGE_WEIGHT_FLOOR, 1.0)
+                                        .sqrt(),
+                                )
+                            })
+                            .collect::<Vec<_>>()
+                    })
                     .collect();
                 ViewMeasure {
-                    centres,
+                    edges,
                     tip: c.tip,
                     line: c,
                 }
@@ -344,20 +376,48 @@ impl Pipeline {
             .map(|i| arc_point(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
             .collect();
         let tipf = arc_frame(&q, q.length_mm);
+        let r_mm = self.model.robot().outer_radius_mm;
         for (side, m) in measures.iter().enumerate() {
             let Ok(pose) = self.rig.cam_from_base(side) else {
                 return false;
             };
             let cam = self.rig.camera(side);
+            let centre_base = pose.inverse().t_mm;
             let mut poly = Vec::with_capacity(arc.len());
-            for p in &arc {
-                match cam.project(&pose.apply(p)) {
-                    Some(px) => poly.push(px),
-                    None => return false,
+            // Silhouette lines: axis ± r across the viewing ray, projected.
+            let mut sil: [Vec<Vector2<f64>>; 2] =
+                [Vec::with_capacity(arc.len()), Vec::with_capacity(arc.len())];
+            for (i, p) in arc.iter().enumerate() {
+                let Some(px) = cam.project(&pose.apply(p)) else {
+                    return false;
+                };
+                poly.push(px);
+                let t = arc_frame(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64).tangent;
+                let u = t.cross(&(p - centre_base));
+                let un = u.norm();
+                if un < 1e-12 {
+                    return false;
                 }
+                let u = u / un;
+                let (Some(ea), Some(eb)) = (
+                    cam.project(&pose.apply(&(p + u * r_mm))),
+                    cam.project(&pose.apply(&(p - u * r_mm))),
+                ) else {
+                    return false;
+                };
+                sil[0].push(ea);
+                sil[1].push(eb);
             }
-            for c in &m.centres {
-                out.push(signed_distance(&poly, c));
+            // Which projected silhouette lies on which side of the projected axis.
+            let k = poly.len() / 2;
+            let along = poly[k + 1] - poly[k - 1];
+            let s0 = along.x * (sil[0][k].y - poly[k].y) - along.y * (sil[0][k].x - poly[k].x);
+            let (neg, pos) = if s0 < 0.0 { (0, 1) } else { (1, 0) };
+            let mut hints = [0usize; 2];
+            for (e, side_sign, sw) in &m.edges {
+                let which = if *side_sign < 0.0 { 0 } else { 1 };
+                let line = &sil[if which == 0 { neg } else { pos }];
+                out.push(signed_distance_hint(line, e, &mut hints[which]) * sw);
             }
             if let Some(t) = m.tip {
                 // The end edge seen along the image axis: the rim point of the end face
@@ -495,10 +555,21 @@ fn from_params(x: &Vector3<f64>) -> Configuration {
     }
 }
 
-/// Signed distance from `p` to a polyline (positive on its left).
-fn signed_distance(poly: &[Vector2<f64>], p: &Vector2<f64>) -> f64 {
-    let mut best = (f64::MAX, 0.0);
-    for s in poly.windows(2) {
+/// Signed distance from `p` to a polyline (positive on its left), searching near
+/// `hint` (the segment of the previous, neighbouring point) and updating it; points
+/// come ordered along the curve, so the search stays local.
+fn signed_distance_hint(poly: &[Vector2<f64>], p: &Vector2<f64>, hint: &mut usize) -> f64 {
+    const BACK: usize = 2;
+    const AHEAD: usize = 6;
+    let n = poly.len().saturating_sub(1);
+    let (lo, hi) = if *hint == 0 {
+        (0, n)
+    } else {
+        (hint.saturating_sub(BACK), (*hint + AHEAD).min(n))
+    };
+    let mut best = (f64::MAX, 0.0, *hint);
+    for j in lo..hi {
+        let s = [poly[j], poly[j + 1]];
         let d = s[1] - s[0];
         let l2 = d.norm_squared();
         if l2 < 1e-18 {
@@ -513,9 +584,10 @@ fn signed_distance(poly: &[Vector2<f64>], p: &Vector2<f64>) -> f64 {
             } else {
                 -1.0
             };
-            best = (dist, sign * dist);
+            best = (dist, sign * dist, j.max(1));
         }
     }
+    *hint = best.2;
     best.1
 }
 

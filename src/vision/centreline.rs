@@ -144,42 +144,61 @@ fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool) -> Option<(f64, f6
     best
 }
 
-/// Sub-pixel correction of an edge at sample `e` (outward direction `out` = ±1 in
-/// samples): with the step height and the inside slope measured beside it and the
-/// blur estimated from the peak gradient, the peak of (blurred step + ramp) lies
-/// `ramp σ² / step` inside the true edge.
-fn correct_edge(p: &[f64], e: f64, out: f64) -> f64 {
-    let at = |x: f64| -> Option<f64> {
-        if x < 0.0 || x > (p.len() - 1) as f64 {
-            return None;
-        }
-        let i = (x.floor() as usize).min(p.len() - 2);
-        let f = x - i as f64;
-        Some(p[i] * (1.0 - f) + p[i + 1] * f)
-    };
-    let px = 1.0 / PROFILE_STEP_PX; // samples per px
-    let (Some(o), Some(i2), Some(i4), Some(g1), Some(g0)) = (
-        at(e + out * 3.0 * px),
-        at(e - out * 2.0 * px),
-        at(e - out * 4.0 * px),
-        at(e + out * 0.25 * px),
-        at(e - out * 0.25 * px),
-    ) else {
-        return e;
-    };
-    // Inside slope towards the edge (grey/px, positive when brighter inwards).
-    let ramp = (i4 - i2) / 2.0 * -1.0;
-    let step = (i2 + ramp * 2.0) - o;
-    let peak = (g0 - g1).abs() / 0.5;
-    if !(step > 1.0) || !(peak > 0.0) {
-        return e;
+/// How far beyond the last centre the end face is searched (tube widths): a face
+/// seen face-on extends about one width beyond the body's end.
+const TIP_REACH_WIDTHS: f64 = 2.2;
+/// The end edge is where the axis profile returns to within this fraction of the
+/// tube–background contrast of the background.
+const TIP_BACKGROUND_FRACTION: f64 = 0.3;
+/// Background must continue this far (px) beyond the end.
+const TIP_BACKGROUND_RUN_PX: f64 = 4.0;
+
+/// The end of the tube along the axis profile `p` (sample 0 is `back` px before the
+/// last centre): the outermost place where the profile still differs from the
+/// background `bg`, refined to the gradient extremum of either sign beside it. An end
+/// face seen face-on is lit differently from the body; the body–face boundary is an
+/// edge too, but not the end.
+fn end_edge(p: &[f64], d: &[f64], back: f64, bg: f64) -> Option<f64> {
+    if !bg.is_finite() || p.len() < 8 {
+        return None;
     }
-    let sigma = (step
-        / ((peak - ramp.abs() / 2.0).max(1e-6) * (2.0 * std::f64::consts::PI).sqrt()))
-    .clamp(0.3, 3.0);
-    // A ramp rising inwards (ramp < 0 here means brighter inside) pulls the peak inwards.
-    let shift_px = (-ramp * sigma * sigma / step).clamp(-1.0, 1.0);
-    e + out * shift_px * px
+    let centre = ((back / PROFILE_STEP_PX) as usize).min(p.len() - 1);
+    let tube = p[centre];
+    let contrast = tube - bg;
+    if contrast.abs() < 2.0 * MIN_EDGE_GRADIENT {
+        return None;
+    }
+    let limit = TIP_BACKGROUND_FRACTION * contrast.abs();
+    // Walking out from the last centre, the end is where a run of background begins
+    // (clutter farther out does not matter).
+    let run = (TIP_BACKGROUND_RUN_PX / PROFILE_STEP_PX) as usize;
+    let is_bg = |k: usize| (p[k] - bg).abs() <= limit;
+    let first_bg = (centre..p.len().saturating_sub(run)).find(|&k| (k..k + run).all(is_bg))?;
+    let last_inside = first_bg.checked_sub(1)?;
+    let span = (3.0 / PROFILE_STEP_PX) as usize;
+    let (lo, hi) = (
+        last_inside.saturating_sub(span).max(1),
+        (last_inside + span).min(d.len() - 1),
+    );
+    let (mut bi, mut bv) = (lo, 0.0);
+    for (k, v) in d.iter().enumerate().take(hi).skip(lo) {
+        if v.abs() > bv {
+            bv = v.abs();
+            bi = k;
+        }
+    }
+    if bv / PROFILE_STEP_PX < MIN_EDGE_GRADIENT {
+        return None;
+    }
+    let mut off = 0.0;
+    if bi > 0 && bi + 1 < d.len() {
+        let (a, b, c) = (d[bi - 1].abs(), bv, d[bi + 1].abs());
+        let den = a - 2.0 * b + c;
+        if den.abs() > 1e-12 {
+            off = (0.5 * (a - c) / den).clamp(-0.5, 0.5);
+        }
+    }
+    Some(bi as f64 + off)
 }
 
 fn derivative(p: &[f64]) -> Vec<f64> {
@@ -195,11 +214,23 @@ fn derivative(p: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// One measured tube edge: where, how sharp, and on which side of the axis
+/// (`side` = sign of `along × (edge − centre)`).
+#[derive(Debug, Clone, Copy)]
+pub struct Edge {
+    pub px: Vector2<f64>,
+    /// Gradient magnitude at the edge (grey levels per px): its localisation weight.
+    pub gradient: f64,
+    pub side: f64,
+}
+
 #[derive(Debug, Clone)]
 pub struct Centreline {
     /// Centre points from base to tip (px, distorted image coordinates).
     pub points: Vec<Vector2<f64>>,
     pub widths_px: Vec<f64>,
+    /// Both tube edges at every station (same order as `points`).
+    pub edges: Vec<[Edge; 2]>,
     /// The end-face edge on the axis, if seen.
     pub tip: Option<Vector2<f64>>,
     /// Axis direction at the tip (unit, px).
@@ -231,11 +262,13 @@ pub fn trace(
     }
     let mut points: Vec<Vector2<f64>> = Vec::new();
     let mut widths: Vec<f64> = Vec::new();
+    let mut edges: Vec<[Edge; 2]> = Vec::new();
     let mut width = width_px;
     let mut along = dir.normalize();
     let mut pos = start;
     let mut left_image = false;
     let mut misses = 0;
+    let mut last_bg = f64::NAN;
     for _ in 0..max_stations {
         let across = Vector2::new(-along.y, along.x);
         let half = width * 1.1;
@@ -251,29 +284,37 @@ pub fn trace(
         // a shading ramp inside a side-lit tube is not taken for its edge.
         let found =
             nearest_extremum(&d, mid - half_w, true).zip(nearest_extremum(&d, mid + half_w, false));
-        // Side light: a shading ramp inside the edge pulls the gradient peak inwards by
-        // ramp·σ²/step (step blurred by σ plus a ramp); measure and undo it.
-        let found = found.map(|((a, ga), (b, gb))| {
-            (
-                (correct_edge(&prof, a, -1.0), ga),
-                (correct_edge(&prof, b, 1.0), gb),
-            )
-        });
         let ok = found.and_then(|((a, ga), (b, gb))| {
             let w = (b - a) * PROFILE_STEP_PX;
             let good = ga >= MIN_EDGE_GRADIENT
                 && gb >= MIN_EDGE_GRADIENT
                 && w >= WIDTH_RANGE.0 * width
                 && w <= WIDTH_RANGE.1 * width;
-            good.then_some((a, b, w))
+            good.then_some((a, b, w, ga, gb))
         });
         match ok {
-            Some((a, b, w)) => {
+            Some((a, b, w, ga, gb)) => {
                 misses = 0;
                 let c = -half + (a + b) / 2.0 * PROFILE_STEP_PX;
                 let centre = pos + across * c;
+                let nprof = prof.len();
+                last_bg =
+                    (prof[..3].iter().sum::<f64>() + prof[nprof - 3..].iter().sum::<f64>()) / 6.0;
                 points.push(centre);
+                edges.push([
+                    Edge {
+                        px: pos + across * (-half + a * PROFILE_STEP_PX),
+                        gradient: ga,
+                        side: -1.0,
+                    },
+                    Edge {
+                        px: pos + across * (-half + b * PROFILE_STEP_PX),
+                        gradient: gb,
+                        side: 1.0,
+                    },
+                ]);
                 widths.push(w);
+
                 width = 0.8 * width + 0.2 * w;
                 if points.len() >= 4 {
                     let k = points.len();
@@ -304,7 +345,7 @@ pub fn trace(
     // The end face: the strongest falling edge along the axis beyond the last centre.
     let mut tip = None;
     if !left_image {
-        let reach = width * 1.5 + step_px;
+        let reach = width * TIP_REACH_WIDTHS + step_px;
         let back = width * 0.8;
         let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
         let across = Vector2::new(-along.y, along.x);
@@ -324,11 +365,14 @@ pub fn trace(
         if inside {
             let prof = smooth(&prof);
             let d = derivative(&prof);
-            if let Some((i, g)) = extreme(&d, 1, d.len() - 1, false) {
-                if g >= MIN_EDGE_GRADIENT {
-                    tip = Some(last + along * (-back + i * PROFILE_STEP_PX));
-                }
-            }
+            // Fallback when the profile never settles to the background (clutter beyond
+            // the tip): the strongest falling edge.
+            let end = end_edge(&prof, &d, back, last_bg).or_else(|| {
+                extreme(&d, 1, d.len() - 1, false)
+                    .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
+                    .map(|(i, _)| i)
+            });
+            tip = end.map(|i| last + along * (-back + i * PROFILE_STEP_PX));
         } else {
             left_image = true;
         }
@@ -336,6 +380,7 @@ pub fn trace(
     Ok(Centreline {
         points,
         widths_px: widths,
+        edges,
         tip,
         tip_dir: along,
         left_image,
