@@ -5,7 +5,9 @@
 
 use crate::fit::fit_arc;
 use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
-use crate::vision::centreline::{trace, Centreline, GreyView, Polarity, TraceFailure};
+use crate::vision::centreline::{
+    find_end, trace, Centreline, EndSearch, GreyView, Polarity, TraceFailure,
+};
 use crate::vision::rig::Rig;
 use crate::vision::stereo::{match_epipolar, normalise, triangulate};
 use nalgebra::{Matrix3, Vector2, Vector3};
@@ -26,8 +28,17 @@ const MODEL_SAMPLES: usize = 40;
 const HUBER_PX: f64 = 1.0;
 /// Weight of each tip coordinate relative to one centre point: the tip is the only
 /// measurement of length along the axis.
-const TIP_WEIGHT: f64 = 4.0;
+const TIP_WEIGHT: f64 = 8.0;
 const GN_ITERATIONS: usize = 12;
+/// Rim points sampled to find the end of the tube's outline (15°: < 0.01 r error).
+const RIM_SAMPLES: usize = 24;
+/// A tip residual above this (px) and this many times the other view's is an outlier.
+const TIP_OUTLIER_PX: f64 = 1.5;
+const TIP_OUTLIER_RATIO: f64 = 3.0;
+/// The second end search starts this many tube radii before the fitted tip (clear of
+/// the end face) and reaches this many widths beyond it.
+const END_SEARCH_FROM_RADII: f64 = 2.5;
+const END_SEARCH_REACH_WIDTHS: f64 = 1.5;
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
 /// Below this θ the bending plane ϕ is reported as undefined.
@@ -232,52 +243,7 @@ impl Pipeline {
             e.centrelines = centrelines;
             return timed(e, t0);
         }
-        let measures: Vec<ViewMeasure> = lines
-            .iter()
-            .map(|c| {
-                let w =
-                    c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
-                let mut g: Vec<f64> = c
-                    .edges
-                    .iter()
-                    .flat_map(|e| [e[0].gradient, e[1].gradient])
-                    .collect();
-                g.sort_by(f64::total_cmp);
-                let g90 = g
-                    .get((g.len() as f64 * 0.9) as usize)
-                    .copied()
-                    .unwrap_or(1.0)
-                    .max(1e-9);
-                let edges = c
-                    .points
-                    .iter()
-                    .zip(&c.edges)
-                    .filter(|(p, _)| {
-                        c.tip
-                            .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
-                    })
-                    .flat_map(|(_, e)| {
-                        e.iter()
-                            .map(|x| {
-                                (
-                                    x.px,
-                                    x.side,
-                                    (x.gradient / g90)
-                                        .powi(2)
-                                        .clamp(EDGE_WEIGHT_FLOOR, 1.0)
-                                        .sqrt(),
-                                )
-                            })
-                            .collect::<Vec<_>>()
-                    })
-                    .collect();
-                ViewMeasure {
-                    edges,
-                    tip: c.tip,
-                    line: c,
-                }
-            })
-            .collect();
+        let mut measures = Self::measure(&lines);
         // Stereo: correspondences along the curves, triangulated, into the base frame.
         let base_from_left = match self.rig.cam_from_base(0) {
             Ok(p) => p.inverse(),
@@ -298,7 +264,56 @@ impl Pipeline {
             phi_rad: 0.0,
             length_mm: self.model.robot().length_mm,
         });
-        let refined = self.refine(q0, &measures);
+        let mut refined = self.refine(q0, &measures);
+        // Second look at the ends, along the fitted axis: the measured centre near the
+        // tip can sit off the axis (a dark limb), and off-axis lines meet a face-on end
+        // face early.
+        if let Some((q, ..)) = &refined {
+            let q = *q;
+            let mut changed = false;
+            for (side, (data, w, h)) in views.iter().enumerate() {
+                let g = GreyView {
+                    data,
+                    w: *w,
+                    h: *h,
+                    polarity: self.options.polarity,
+                };
+                if let Some(t) = self.end_along_model(
+                    &g,
+                    side,
+                    &q,
+                    lines[side].width_px,
+                    lines[side].background_grey,
+                ) {
+                    measures[side].tip = Some(t);
+                    changed = true;
+                }
+            }
+            if changed {
+                refined = self.refine(q, &measures).or(refined);
+            }
+        }
+        // A tip that touches clutter (a bright bar continuing the tube) is found too far
+        // out in that view: with both tips seen, drop one that disagrees with the fit
+        // by far more than the other, and fit again.
+        if let Some((q, ..)) = &refined {
+            let r: Vec<Option<f64>> = (0..2)
+                .map(|side| {
+                    measures[side]
+                        .tip
+                        .and_then(|t| self.tip_residual_px(q, side, &t))
+                })
+                .collect();
+            if let (Some(a), Some(b)) = (r[0], r[1]) {
+                let (worst, other) = if a.abs() > b.abs() { (0, b) } else { (1, a) };
+                let bad = a.abs().max(b.abs());
+                if bad > TIP_OUTLIER_PX && bad > TIP_OUTLIER_RATIO * other.abs() {
+                    measures[worst].tip = None;
+                    let q = *q;
+                    refined = self.refine(q, &measures).or(refined);
+                }
+            }
+        }
         let t_fit = t0.elapsed();
         let Some((q, rms_px, cov, used)) = refined else {
             let mut e = Estimate::failed(Status::FitFailed);
@@ -375,7 +390,6 @@ impl Pipeline {
         let arc: Vec<Vector3<f64>> = (0..=MODEL_SAMPLES)
             .map(|i| arc_point(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
             .collect();
-        let tipf = arc_frame(&q, q.length_mm);
         let r_mm = self.model.robot().outer_radius_mm;
         for (side, m) in measures.iter().enumerate() {
             let Ok(pose) = self.rig.cam_from_base(side) else {
@@ -420,33 +434,174 @@ impl Pipeline {
                 out.push(signed_distance_hint(line, e, &mut hints[which]) * sw);
             }
             if let Some(t) = m.tip {
-                // The end edge seen along the image axis: the rim point of the end face
-                // farthest along the projected tip direction.
-                let Some(tip_px) = cam.project(&pose.apply(&tipf.point_mm)) else {
+                // Along the axis only: across it the edges already constrain the arc, and
+                // the measured tip's lateral position is as uncertain as the axis direction.
+                let Some(r) = self.tip_residual_px(&q, side, &t) else {
                     return false;
                 };
-                let dir = (tip_px - poly[poly.len() - 2]).normalize();
-                let mut best = tip_px;
-                let mut best_d = 0.0;
-                for k in 0..24 {
-                    let a = k as f64 / 24.0 * std::f64::consts::TAU;
-                    let rim = tipf.point_mm
-                        + (tipf.normal * a.cos() + tipf.binormal * a.sin())
-                            * self.model.robot().outer_radius_mm;
-                    if let Some(px) = cam.project(&pose.apply(&rim)) {
-                        let d = (px - tip_px).dot(&dir);
-                        if d > best_d {
-                            best_d = d;
-                            best = tip_px + dir * d;
-                        }
-                    }
-                }
-                let r = t - best;
-                out.push(r.x * TIP_WEIGHT.sqrt());
-                out.push(r.y * TIP_WEIGHT.sqrt());
+                out.push(r * TIP_WEIGHT.sqrt());
             }
         }
         true
+    }
+
+    /// The end of the tube searched along the projected axis of a fitted arc.
+    fn end_along_model(
+        &self,
+        img: &GreyView,
+        side: usize,
+        q: &Configuration,
+        width_px: f64,
+        bg: f64,
+    ) -> Option<Vector2<f64>> {
+        let pose = self.rig.cam_from_base(side).ok()?;
+        let cam = self.rig.camera(side);
+        let r = self.model.robot().outer_radius_mm;
+        let s_from = (q.length_mm - END_SEARCH_FROM_RADII * r).max(0.5 * q.length_mm);
+        let from = cam.project(&pose.apply(&arc_point(q, s_from)))?;
+        let end = cam.project(&pose.apply(&arc_point(q, q.length_mm)))?;
+        let along = (end - from).try_normalize(1e-9)?;
+        let reach = (end - from).norm() + END_SEARCH_REACH_WIDTHS * width_px;
+        match find_end(img, from, along, width_px, bg, 0.3 * width_px, reach) {
+            EndSearch::Found(t) => Some(t),
+            _ => None,
+        }
+    }
+
+    /// The fit's inputs from both traced centrelines.
+    fn measure(lines: &[Centreline]) -> Vec<ViewMeasure<'_>> {
+        lines
+            .iter()
+            .map(|c| {
+                let w =
+                    c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
+                let mut g: Vec<f64> = c
+                    .edges
+                    .iter()
+                    .flat_map(|e| [e[0].gradient, e[1].gradient])
+                    .collect();
+                g.sort_by(f64::total_cmp);
+                let g90 = g
+                    .get((g.len() as f64 * 0.9) as usize)
+                    .copied()
+                    .unwrap_or(1.0)
+                    .max(1e-9);
+                let edges = c
+                    .points
+                    .iter()
+                    .zip(&c.edges)
+                    .filter(|(p, _)| {
+                        c.tip
+                            .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
+                    })
+                    .flat_map(|(_, e)| {
+                        e.iter()
+                            .map(|x| {
+                                (
+                                    x.px,
+                                    x.side,
+                                    (x.gradient / g90)
+                                        .powi(2)
+                                        .clamp(EDGE_WEIGHT_FLOOR, 1.0)
+                                        .sqrt(),
+                                )
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                    .collect();
+                ViewMeasure {
+                    edges,
+                    tip: c.tip,
+                    line: c,
+                }
+            })
+            .collect()
+    }
+
+    /// Diagnostic: trace both views and report, per view, the RMS edge residual (px) and
+    /// the tip residual (px) of a given configuration — for checking a rig or a known pose.
+    pub fn diagnose(
+        &self,
+        left: (&[u8], usize, usize),
+        right: (&[u8], usize, usize),
+        q: &Configuration,
+    ) -> Option<[(f64, Option<f64>, usize); 2]> {
+        let mut lines = Vec::with_capacity(2);
+        for (side, (data, w, h)) in [left, right].iter().enumerate() {
+            let g = GreyView {
+                data,
+                w: *w,
+                h: *h,
+                polarity: self.options.polarity,
+            };
+            let (start, dir, width) = self.starts[side];
+            lines.push(trace(&g, start, dir, width, STEP_PX, MAX_STATIONS).ok()?);
+        }
+        let measures = Self::measure(&lines);
+        let mut out = [(0.0, None, 0); 2];
+        for side in 0..2 {
+            let only: Vec<ViewMeasure> = (0..2)
+                .map(|k| ViewMeasure {
+                    edges: if k == side {
+                        measures[k].edges.clone()
+                    } else {
+                        Vec::new()
+                    },
+                    tip: None,
+                    line: measures[k].line,
+                })
+                .collect();
+            let mut r = Vec::new();
+            self.residuals(
+                &Vector3::new(
+                    q.theta_rad * q.phi_rad.cos(),
+                    q.theta_rad * q.phi_rad.sin(),
+                    q.length_mm,
+                ),
+                &only,
+                &mut r,
+            );
+            let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
+            out[side] = (
+                rms,
+                measures[side]
+                    .tip
+                    .and_then(|t| self.tip_residual_px(q, side, &t)),
+                r.len(),
+            );
+        }
+        Some(out)
+    }
+
+    /// Measured minus predicted end of the tube along the projected tip direction (px).
+    /// The predicted end is the rim point of the end face farthest along that
+    /// direction: the outline of a tube's image ends there whether the face is seen
+    /// face-on, edge-on or from behind.
+    fn tip_residual_px(
+        &self,
+        q: &Configuration,
+        side: usize,
+        measured: &Vector2<f64>,
+    ) -> Option<f64> {
+        let pose = self.rig.cam_from_base(side).ok()?;
+        let cam = self.rig.camera(side);
+        let tipf = arc_frame(q, q.length_mm);
+        let tip_px = cam.project(&pose.apply(&tipf.point_mm))?;
+        let before = cam.project(&pose.apply(&arc_point(
+            q,
+            q.length_mm * (1.0 - 1.0 / MODEL_SAMPLES as f64),
+        )))?;
+        let dir = (tip_px - before).try_normalize(1e-12)?;
+        let r_mm = self.model.robot().outer_radius_mm;
+        let mut best_d = 0.0f64;
+        for k in 0..RIM_SAMPLES {
+            let a = k as f64 / RIM_SAMPLES as f64 * std::f64::consts::TAU;
+            let rim = tipf.point_mm + (tipf.normal * a.cos() + tipf.binormal * a.sin()) * r_mm;
+            if let Some(px) = cam.project(&pose.apply(&rim)) {
+                best_d = best_d.max((px - tip_px).dot(&dir));
+            }
+        }
+        Some((measured - (tip_px + dir * best_d)).dot(&dir))
     }
 
     /// Robust Gauss–Newton (IRLS with Huber weights) over the curvature vector and

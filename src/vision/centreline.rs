@@ -148,56 +148,63 @@ fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool) -> Option<(f64, f6
 /// seen face-on extends about one width beyond the body's end.
 const TIP_REACH_WIDTHS: f64 = 2.2;
 /// The end edge is where the axis profile returns to within this fraction of the
-/// tube–background contrast of the background.
-const TIP_BACKGROUND_FRACTION: f64 = 0.3;
+/// tube–background contrast of the background (low enough that a dim end face seen
+/// face-on still counts as tube).
+const TIP_BACKGROUND_FRACTION: f64 = 0.04;
+/// The end edge found there needs only this gradient (grey/px): that an edge is
+/// there is already known; a dim end face against the background is a weak one.
+const TIP_MIN_GRADIENT: f64 = 1.5;
+/// ... but never less than this many grey levels (well above smoothed noise).
+const TIP_BACKGROUND_GREY: f64 = 5.0;
 /// Background must continue this far (px) beyond the end.
 const TIP_BACKGROUND_RUN_PX: f64 = 4.0;
 
 /// The end of the tube along the axis profile `p` (sample 0 is `back` px before the
-/// last centre): the outermost place where the profile still differs from the
-/// background `bg`, refined to the gradient extremum of either sign beside it. An end
-/// face seen face-on is lit differently from the body; the body–face boundary is an
-/// edge too, but not the end.
-fn end_edge(p: &[f64], d: &[f64], back: f64, bg: f64) -> Option<f64> {
+/// last centre): walking out from the last centre, the first place from which the
+/// profile stays at the background `bg` for a few px; the edge itself is the
+/// half-level crossing between the level just inside and the background. An end face
+/// seen face-on may be far dimmer than the body: the body–face boundary is an edge
+/// too, but not the end, so "background" is judged in grey levels, not relative to
+/// the body's contrast.
+fn end_edge(p: &[f64], back: f64, bg: f64) -> Option<f64> {
     if !bg.is_finite() || p.len() < 8 {
         return None;
     }
     let centre = ((back / PROFILE_STEP_PX) as usize).min(p.len() - 1);
-    let tube = p[centre];
-    let contrast = tube - bg;
-    if contrast.abs() < 2.0 * MIN_EDGE_GRADIENT {
-        return None;
-    }
-    let limit = TIP_BACKGROUND_FRACTION * contrast.abs();
-    // Walking out from the last centre, the end is where a run of background begins
-    // (clutter farther out does not matter).
+    let body = p[..=centre].iter().cloned().fold(f64::MIN, f64::max);
+    let limit = TIP_BACKGROUND_GREY.max(TIP_BACKGROUND_FRACTION * (body - bg).abs());
     let run = (TIP_BACKGROUND_RUN_PX / PROFILE_STEP_PX) as usize;
     let is_bg = |k: usize| (p[k] - bg).abs() <= limit;
     let first_bg = (centre..p.len().saturating_sub(run)).find(|&k| (k..k + run).all(is_bg))?;
-    let last_inside = first_bg.checked_sub(1)?;
-    let span = (3.0 / PROFILE_STEP_PX) as usize;
+    // The edge: the last significant gradient extremum (either sign) before the
+    // background starts — not the strongest, which may be the body–face boundary.
+    let d = derivative(p);
     let (lo, hi) = (
-        last_inside.saturating_sub(span).max(1),
-        (last_inside + span).min(d.len() - 1),
+        first_bg
+            .saturating_sub((4.0 / PROFILE_STEP_PX) as usize)
+            .max(1),
+        (first_bg + 2).min(d.len() - 1),
     );
+    let thr = TIP_MIN_GRADIENT * PROFILE_STEP_PX;
     let (mut bi, mut bv) = (lo, 0.0);
-    for (k, v) in d.iter().enumerate().take(hi).skip(lo) {
-        if v.abs() > bv {
-            bv = v.abs();
+    for k in (lo..hi).rev() {
+        let v = d[k].abs();
+        if v >= thr && v >= d[k - 1].abs() && v >= d[k + 1].abs() {
             bi = k;
+            bv = v;
+            break;
         }
     }
-    if bv / PROFILE_STEP_PX < MIN_EDGE_GRADIENT {
+    if bv / PROFILE_STEP_PX < TIP_MIN_GRADIENT {
         return None;
     }
-    let mut off = 0.0;
-    if bi > 0 && bi + 1 < d.len() {
-        let (a, b, c) = (d[bi - 1].abs(), bv, d[bi + 1].abs());
-        let den = a - 2.0 * b + c;
-        if den.abs() > 1e-12 {
-            off = (0.5 * (a - c) / den).clamp(-0.5, 0.5);
-        }
-    }
+    let (a, b, c) = (d[bi - 1].abs(), bv, d[bi + 1].abs());
+    let den = a - 2.0 * b + c;
+    let off = if den.abs() > 1e-12 {
+        (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    };
     Some(bi as f64 + off)
 }
 
@@ -237,6 +244,10 @@ pub struct Centreline {
     pub tip_dir: Vector2<f64>,
     /// The trace ran into the image border before the tip.
     pub left_image: bool,
+    /// Background grey level beside the tube near its end.
+    pub background_grey: f64,
+    /// Tube width near its end (px).
+    pub width_px: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -345,36 +356,12 @@ pub fn trace(
     // The end face: the strongest falling edge along the axis beyond the last centre.
     let mut tip = None;
     if !left_image {
-        let reach = width * TIP_REACH_WIDTHS + step_px;
         let back = width * 0.8;
-        let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
-        let across = Vector2::new(-along.y, along.x);
-        let mut prof = Vec::with_capacity(n);
-        let mut inside = true;
-        for k in 0..n {
-            let t = -back + k as f64 * PROFILE_STEP_PX;
-            let mut acc = 0.0;
-            for o in [-0.25, 0.0, 0.25] {
-                match img.sample(last + along * t + across * (o * width)) {
-                    Some(v) => acc += v,
-                    None => inside = false,
-                }
-            }
-            prof.push(acc / 3.0);
-        }
-        if inside {
-            let prof = smooth(&prof);
-            let d = derivative(&prof);
-            // Fallback when the profile never settles to the background (clutter beyond
-            // the tip): the strongest falling edge.
-            let end = end_edge(&prof, &d, back, last_bg).or_else(|| {
-                extreme(&d, 1, d.len() - 1, false)
-                    .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
-                    .map(|(i, _)| i)
-            });
-            tip = end.map(|i| last + along * (-back + i * PROFILE_STEP_PX));
-        } else {
-            left_image = true;
+        let reach = width * TIP_REACH_WIDTHS + step_px;
+        match find_end(img, last, along, width, last_bg, back, reach) {
+            EndSearch::Found(t) => tip = Some(t),
+            EndSearch::OutOfImage => left_image = true,
+            EndSearch::NotFound => {}
         }
     }
     Ok(Centreline {
@@ -384,5 +371,57 @@ pub fn trace(
         tip,
         tip_dir: along,
         left_image,
+        background_grey: last_bg,
+        width_px: width,
     })
+}
+
+/// Outcome of an end-face search along an axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EndSearch {
+    Found(Vector2<f64>),
+    /// The search line leaves the image: the end may be outside it.
+    OutOfImage,
+    NotFound,
+}
+
+/// Searches the tube's end along `along` from `from` (a point on the axis inside the
+/// tube), `back` px behind it to `reach` px beyond; `bg` is the local background.
+pub fn find_end(
+    img: &GreyView,
+    from: Vector2<f64>,
+    along: Vector2<f64>,
+    width: f64,
+    bg: f64,
+    back: f64,
+    reach: f64,
+) -> EndSearch {
+    let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
+    let across = Vector2::new(-along.y, along.x);
+    let mut prof = Vec::with_capacity(n);
+    for k in 0..n {
+        let t = -back + k as f64 * PROFILE_STEP_PX;
+        let mut acc = 0.0;
+        // Close to the axis: the end outline is curved, lines far off it end early.
+        for o in [-0.08, 0.0, 0.08] {
+            match img.sample(from + along * t + across * (o * width)) {
+                Some(v) => acc += v,
+                None => return EndSearch::OutOfImage,
+            }
+        }
+        prof.push(acc / 3.0);
+    }
+    let prof = smooth(&prof);
+    let d = derivative(&prof);
+    // Fallback when the profile never settles to the background (clutter beyond the
+    // tip): the strongest falling edge.
+    let end = end_edge(&prof, back, bg).or_else(|| {
+        extreme(&d, 1, d.len() - 1, false)
+            .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
+            .map(|(i, _)| i)
+    });
+    match end {
+        Some(i) => EndSearch::Found(from + along * (-back + i * PROFILE_STEP_PX)),
+        None => EndSearch::NotFound,
+    }
 }

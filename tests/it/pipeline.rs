@@ -72,8 +72,8 @@ fn results_csv_has_the_fixed_columns() {
     dl.sort_by(f64::total_cmp);
     let (mth, ml) = (dth[dth.len() / 2], dl[dl.len() / 2]);
     eprintln!("paper-grid median |Δθ| {mth:.3}°, median |ΔLc| {ml:.3} mm");
-    assert!(mth < 1.5, "median θ error {mth}");
-    assert!(ml < 1.0, "median Lc error {ml}");
+    assert!(mth < 0.5, "median θ error {mth}");
+    assert!(ml < 0.5, "median Lc error {ml}");
     // In-plane bends (ϕ = 0°) are measured well already: frames 9 and 17.
     for i in [9, 17] {
         let e = (r[i][3].parse::<f64>().unwrap() - t[i][2].parse::<f64>().unwrap()).abs();
