@@ -6,7 +6,7 @@
 use crate::fit::fit_arc;
 use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
 use crate::vision::centreline::{
-    find_end, trace, Centreline, EndSearch, GreyView, Polarity, TraceFailure,
+    end_candidates, trace, Centreline, GreyView, Polarity, TraceFailure,
 };
 use crate::vision::rig::Rig;
 use crate::vision::stereo::{match_epipolar, normalise, triangulate};
@@ -24,12 +24,17 @@ const MAX_STATIONS: usize = 400;
 const TIP_EXCLUSION_WIDTHS: f64 = 0.7;
 /// Model samples along the arc for the image residuals.
 const MODEL_SAMPLES: usize = 40;
-/// Huber threshold of the image residuals (px).
-const HUBER_PX: f64 = 1.0;
+/// Threshold of the robust (Huber) loss on image residuals (px): good edges sit within
+/// ~0.1 px of the model; an edge pushed by clutter or a dim limb is down-weighted.
+/// (A redescending Cauchy loss gave better medians but local minima: 30° ϕ outliers.)
+const HUBER_PX: f64 = 0.3;
 /// Weight of each tip coordinate relative to one centre point: the tip is the only
 /// measurement of length along the axis.
 const TIP_WEIGHT: f64 = 8.0;
 const GN_ITERATIONS: usize = 12;
+/// Steps below these (rad of curvature vector, mm) end the iterations: 0.0006° and
+/// 0.1 µm, far below what the images resolve.
+const GN_STOP: (f64, f64) = (1e-5, 1e-4);
 /// Rim points sampled to find the end of the tube's outline (15°: < 0.01 r error).
 const RIM_SAMPLES: usize = 24;
 /// A tip residual above this (px) and this many times the other view's is an outlier.
@@ -39,6 +44,14 @@ const TIP_OUTLIER_RATIO: f64 = 3.0;
 /// the end face) and reaches this many widths beyond it.
 const END_SEARCH_FROM_RADII: f64 = 2.5;
 const END_SEARCH_REACH_WIDTHS: f64 = 1.5;
+/// Starting bends tried besides the triangulated arc (cost evaluated, best refined).
+const START_THETAS_DEG: [f64; 3] = [5.0, 35.0, 70.0];
+const START_PHIS: usize = 6;
+/// A triangulated start whose mean robust cost is below that of a residual this large
+/// (px) is used directly.
+const GOOD_START_PX: f64 = 1.5;
+/// Fitted lengths outside this fraction of L0 are not a catheter this model describes.
+const PLAUSIBLE_LENGTH: (f64, f64) = (0.6, 1.15);
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
 /// Below this θ the bending plane ϕ is reported as undefined.
@@ -259,18 +272,14 @@ impl Pipeline {
             .collect();
         let t_stereo = t0.elapsed();
         let init = fit_arc(&pts, None);
-        let q0 = init.map(|f| f.configuration).unwrap_or(Configuration {
-            theta_rad: 0.05,
-            phi_rad: 0.0,
-            length_mm: self.model.robot().length_mm,
-        });
+        let q0 = self.best_start(init.map(|f| f.configuration), &measures);
         let mut refined = self.refine(q0, &measures);
         // Second look at the ends, along the fitted axis: the measured centre near the
         // tip can sit off the axis (a dark limb), and off-axis lines meet a face-on end
         // face early.
         if let Some((q, ..)) = &refined {
             let q = *q;
-            let mut changed = false;
+            let mut cands: Vec<Vec<Vector2<f64>>> = Vec::with_capacity(2);
             for (side, (data, w, h)) in views.iter().enumerate() {
                 let g = GreyView {
                     data,
@@ -278,13 +287,38 @@ impl Pipeline {
                     h: *h,
                     polarity: self.options.polarity,
                 };
-                if let Some(t) = self.end_along_model(
+                cands.push(self.end_along_model(
                     &g,
                     side,
                     &q,
                     lines[side].width_px,
                     lines[side].background_grey,
-                ) {
+                ));
+            }
+            // Both views must agree on one length: take the pair of candidates whose
+            // implied lengths agree best (the first candidate of each breaks ties).
+            let mut choice: [Option<Vector2<f64>>; 2] =
+                [cands[0].first().copied(), cands[1].first().copied()];
+            if !cands[0].is_empty() && !cands[1].is_empty() {
+                let mut best = f64::MAX;
+                for (i, a) in cands[0].iter().enumerate() {
+                    for (j, b) in cands[1].iter().enumerate() {
+                        if let (Some(la), Some(lb)) = (
+                            self.implied_length_change(&q, 0, a),
+                            self.implied_length_change(&q, 1, b),
+                        ) {
+                            let d = (la - lb).abs() + 0.05 * (i + j) as f64;
+                            if d < best {
+                                best = d;
+                                choice = [Some(*a), Some(*b)];
+                            }
+                        }
+                    }
+                }
+            }
+            let mut changed = false;
+            for side in 0..2 {
+                if let Some(t) = choice[side] {
                     measures[side].tip = Some(t);
                     changed = true;
                 }
@@ -320,7 +354,7 @@ impl Pipeline {
             e.centrelines = centrelines;
             return timed(e, t0);
         };
-        if rms_px > MAX_FIT_RMS_PX {
+        if rms_px > MAX_FIT_RMS_PX || !self.plausible(&q) {
             let mut e = Estimate::failed(Status::FitFailed);
             e.rms_px = Some(rms_px);
             e.centrelines = centrelines;
@@ -387,8 +421,8 @@ impl Pipeline {
         if !(q.length_mm > 1.0) {
             return false;
         }
-        let arc: Vec<Vector3<f64>> = (0..=MODEL_SAMPLES)
-            .map(|i| arc_point(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
+        let frames: Vec<_> = (0..=MODEL_SAMPLES)
+            .map(|i| arc_frame(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
             .collect();
         let r_mm = self.model.robot().outer_radius_mm;
         for (side, m) in measures.iter().enumerate() {
@@ -397,16 +431,19 @@ impl Pipeline {
             };
             let cam = self.rig.camera(side);
             let centre_base = pose.inverse().t_mm;
-            let mut poly = Vec::with_capacity(arc.len());
+            let mut poly = Vec::with_capacity(frames.len());
             // Silhouette lines: axis ± r across the viewing ray, projected.
-            let mut sil: [Vec<Vector2<f64>>; 2] =
-                [Vec::with_capacity(arc.len()), Vec::with_capacity(arc.len())];
-            for (i, p) in arc.iter().enumerate() {
+            let mut sil: [Vec<Vector2<f64>>; 2] = [
+                Vec::with_capacity(frames.len()),
+                Vec::with_capacity(frames.len()),
+            ];
+            for f in &frames {
+                let p = &f.point_mm;
                 let Some(px) = cam.project(&pose.apply(p)) else {
                     return false;
                 };
                 poly.push(px);
-                let t = arc_frame(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64).tangent;
+                let t = f.tangent;
                 let u = t.cross(&(p - centre_base));
                 let un = u.norm();
                 if un < 1e-12 {
@@ -445,6 +482,70 @@ impl Pipeline {
         true
     }
 
+    /// The starting point of the refinement: the triangulated arc if it is plausible,
+    /// and a coarse grid of bends at the no-slack length; the one with the lowest
+    /// robust image cost wins. A wrong start (a bad triangulation where the curve runs
+    /// along the epipolar lines) would otherwise end in a confident wrong minimum.
+    fn best_start(
+        &self,
+        triangulated: Option<Configuration>,
+        measures: &[ViewMeasure],
+    ) -> Configuration {
+        let l0 = self.model.robot().length_mm;
+        let mut r = Vec::new();
+        let cost_of = |q: &Configuration, r: &mut Vec<f64>| -> Option<f64> {
+            let x = Vector3::new(
+                q.theta_rad * q.phi_rad.cos(),
+                q.theta_rad * q.phi_rad.sin(),
+                q.length_mm,
+            );
+            self.residuals(&x, measures, r)
+                .then(|| r.iter().map(|v| huber_cost(*v)).sum::<f64>() / r.len().max(1) as f64)
+        };
+        // A plausible triangulated arc that already fits the images is start enough.
+        let tri = triangulated.filter(|q| self.plausible(q));
+        if let Some(q) = tri {
+            if cost_of(&q, &mut r).is_some_and(|c| c < huber_cost(GOOD_START_PX)) {
+                return q;
+            }
+        }
+        let mut cands: Vec<Configuration> = tri.into_iter().collect();
+        for th in START_THETAS_DEG {
+            for k in 0..START_PHIS {
+                let phi = (k as f64 * 360.0 / START_PHIS as f64).to_radians();
+                let q = self
+                    .model
+                    .no_slack(th.to_radians(), phi, SlackRule::WorstCase)
+                    .map(|n| n.configuration)
+                    .unwrap_or(Configuration {
+                        theta_rad: th.to_radians(),
+                        phi_rad: phi,
+                        length_mm: l0,
+                    });
+                cands.push(q);
+            }
+        }
+        let mut best = (f64::MAX, cands[0]);
+        for q in cands {
+            if let Some(c) = cost_of(&q, &mut r) {
+                if c < best.0 {
+                    best = (c, q);
+                }
+            }
+        }
+        best.1
+    }
+
+    /// Physically possible for this robot: bends up to 180°, lengths within what the
+    /// body can be compressed to or stretched by.
+    fn plausible(&self, q: &Configuration) -> bool {
+        let l0 = self.model.robot().length_mm;
+        q.theta_rad.is_finite()
+            && q.theta_rad <= std::f64::consts::PI
+            && q.length_mm >= PLAUSIBLE_LENGTH.0 * l0
+            && q.length_mm <= PLAUSIBLE_LENGTH.1 * l0
+    }
+
     /// The end of the tube searched along the projected axis of a fitted arc.
     fn end_along_model(
         &self,
@@ -453,19 +554,46 @@ impl Pipeline {
         q: &Configuration,
         width_px: f64,
         bg: f64,
-    ) -> Option<Vector2<f64>> {
-        let pose = self.rig.cam_from_base(side).ok()?;
+    ) -> Vec<Vector2<f64>> {
+        let Ok(pose) = self.rig.cam_from_base(side) else {
+            return Vec::new();
+        };
         let cam = self.rig.camera(side);
         let r = self.model.robot().outer_radius_mm;
         let s_from = (q.length_mm - END_SEARCH_FROM_RADII * r).max(0.5 * q.length_mm);
-        let from = cam.project(&pose.apply(&arc_point(q, s_from)))?;
-        let end = cam.project(&pose.apply(&arc_point(q, q.length_mm)))?;
-        let along = (end - from).try_normalize(1e-9)?;
+        let (Some(from), Some(end)) = (
+            cam.project(&pose.apply(&arc_point(q, s_from))),
+            cam.project(&pose.apply(&arc_point(q, q.length_mm))),
+        ) else {
+            return Vec::new();
+        };
+        let Some(along) = (end - from).try_normalize(1e-9) else {
+            return Vec::new();
+        };
         let reach = (end - from).norm() + END_SEARCH_REACH_WIDTHS * width_px;
-        match find_end(img, from, along, width_px, bg, 0.3 * width_px, reach) {
-            EndSearch::Found(t) => Some(t),
-            _ => None,
-        }
+        end_candidates(img, from, along, width_px, bg, 0.3 * width_px, reach)
+    }
+
+    /// The change of length (mm) that would put the predicted end of view `side` on
+    /// `measured`, to first order.
+    fn implied_length_change(
+        &self,
+        q: &Configuration,
+        side: usize,
+        measured: &Vector2<f64>,
+    ) -> Option<f64> {
+        const DL: f64 = 0.5;
+        let r0 = self.tip_residual_px(q, side, measured)?;
+        let r1 = self.tip_residual_px(
+            &Configuration {
+                length_mm: q.length_mm + DL,
+                ..*q
+            },
+            side,
+            measured,
+        )?;
+        let j = (r1 - r0) / DL;
+        (j.abs() > 0.05).then(|| -r0 / j)
     }
 
     /// The fit's inputs from both traced centrelines.
@@ -626,16 +754,7 @@ impl Pipeline {
             if !self.residuals(&x, measures, &mut r) || r.len() < 6 {
                 return None;
             }
-            let w: Vec<f64> = r
-                .iter()
-                .map(|v| {
-                    if v.abs() <= HUBER_PX {
-                        1.0
-                    } else {
-                        HUBER_PX / v.abs()
-                    }
-                })
-                .collect();
+            let w: Vec<f64> = r.iter().map(|v| robust_weight(*v)).collect();
             let mut jac = vec![Vector3::zeros(); r.len()];
             for k in 0..3 {
                 let mut xp = x;
@@ -657,7 +776,10 @@ impl Pipeline {
             let delta = damped.try_inverse()? * jtr;
             x -= delta;
             rms = (r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / r.len() as f64).sqrt();
-            if delta[0].abs() < 1e-8 && delta[1].abs() < 1e-8 && delta[2].abs() < 1e-6 {
+            if delta[0].abs() < GN_STOP.0
+                && delta[1].abs() < GN_STOP.0
+                && delta[2].abs() < GN_STOP.1
+            {
                 break;
             }
         }
@@ -665,16 +787,7 @@ impl Pipeline {
             return None;
         }
         let n = r.len();
-        let w: Vec<f64> = r
-            .iter()
-            .map(|v| {
-                if v.abs() <= HUBER_PX {
-                    1.0
-                } else {
-                    HUBER_PX / v.abs()
-                }
-            })
-            .collect();
+        let w: Vec<f64> = r.iter().map(|v| robust_weight(*v)).collect();
         let s2 = r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / (n as f64 - 3.0).max(1.0);
         rms = rms.min((s2 * (n as f64 - 3.0).max(1.0) / n as f64).sqrt());
         let cov_x = jtj.try_inverse()? * s2;
@@ -693,6 +806,24 @@ impl Pipeline {
             1.0,
         );
         Some((q, rms, t * cov_x * t.transpose(), n))
+    }
+}
+
+/// Huber cost of one residual.
+fn huber_cost(r: f64) -> f64 {
+    if r.abs() <= HUBER_PX {
+        0.5 * r * r
+    } else {
+        HUBER_PX * (r.abs() - 0.5 * HUBER_PX)
+    }
+}
+
+/// IRLS weight of the Huber loss.
+fn robust_weight(r: f64) -> f64 {
+    if r.abs() <= HUBER_PX {
+        1.0
+    } else {
+        HUBER_PX / r.abs()
     }
 }
 

@@ -9,7 +9,7 @@ use nalgebra::Vector2;
 /// Profile sample spacing (px).
 const PROFILE_STEP_PX: f64 = 0.5;
 /// Parallel profile lines averaged per station, offsets along the axis (px).
-const PROFILE_LINES: [f64; 4] = [-1.5, -0.5, 0.5, 1.5];
+const PROFILE_LINES: [f64; 3] = [-1.0, 0.0, 1.0];
 /// An edge needs at least this gradient (grey levels per px after smoothing): well
 /// above sensor noise (σ ≈ 2 gives ≈ 0.7 here), well below a real tube edge (≥ 20).
 pub const MIN_EDGE_GRADIENT: f64 = 5.0;
@@ -376,6 +376,38 @@ pub fn trace(
     })
 }
 
+/// Width of the span that differs from the background, across the axis at `c`
+/// (px), or `None` when the line leaves the image.
+fn span_px(
+    img: &GreyView,
+    c: Vector2<f64>,
+    across: Vector2<f64>,
+    width: f64,
+    bg: f64,
+    limit: f64,
+) -> Option<f64> {
+    let half = width;
+    let inside =
+        |t: f64| -> Option<bool> { img.sample(c + across * t).map(|v| (v - bg).abs() > limit) };
+    if !inside(0.0)? {
+        return Some(0.0);
+    }
+    let mut a = 0.0;
+    while a < half && inside(-(a + 1.0))? {
+        a += 1.0;
+    }
+    let mut b = 0.0;
+    while b < half && inside(b + 1.0)? {
+        b += 1.0;
+    }
+    Some(a + b + 1.0)
+}
+
+/// Probe for the tube's width this far (tube widths) inside a found end, and call a
+/// span narrower than this fraction of the tube not tube.
+const END_PROBE_WIDTHS: f64 = 0.35;
+const NARROW_WIDTHS: f64 = 0.6;
+
 /// Outcome of an end-face search along an axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum EndSearch {
@@ -383,6 +415,39 @@ pub enum EndSearch {
     /// The search line leaves the image: the end may be outside it.
     OutOfImage,
     NotFound,
+}
+
+/// End candidates along an axis: the end found by [`find_end`], and the strongest
+/// falling edge on the axis if it lies elsewhere. A dim end face seen face-on and a
+/// dim blob of clutter beyond the tip look alike on one axis profile; the other view
+/// decides between them.
+pub fn end_candidates(
+    img: &GreyView,
+    from: Vector2<f64>,
+    along: Vector2<f64>,
+    width: f64,
+    bg: f64,
+    back: f64,
+    reach: f64,
+) -> Vec<Vector2<f64>> {
+    let mut out = Vec::new();
+    if let EndSearch::Found(t) = find_end(img, from, along, width, bg, back, reach) {
+        out.push(t);
+    }
+    let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
+    let prof: Option<Vec<f64>> = (0..n)
+        .map(|k| img.sample(from + along * (-back + k as f64 * PROFILE_STEP_PX)))
+        .collect();
+    if let Some(prof) = prof {
+        let d = derivative(&smooth(&prof));
+        if let Some((i, g)) = extreme(&d, 1, d.len() - 1, false) {
+            let t = from + along * (-back + i * PROFILE_STEP_PX);
+            if g >= MIN_EDGE_GRADIENT && out.iter().all(|o| (o - t).norm() > 1.0) {
+                out.push(t);
+            }
+        }
+    }
+    out
 }
 
 /// Searches the tube's end along `along` from `from` (a point on the axis inside the
@@ -420,8 +485,43 @@ pub fn find_end(
             .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
             .map(|(i, _)| i)
     });
+    let body = prof[..((back / PROFILE_STEP_PX) as usize).min(prof.len() - 1) + 1]
+        .iter()
+        .cloned()
+        .fold(f64::MIN, f64::max);
+    let limit = TIP_BACKGROUND_GREY.max(TIP_BACKGROUND_FRACTION * (body - bg).abs());
+    let at = |i: f64| from + along * (-back + i * PROFILE_STEP_PX);
     match end {
-        Some(i) => EndSearch::Found(from + along * (-back + i * PROFILE_STEP_PX)),
+        Some(i) => {
+            // Something narrower than the tube continuing its axis (a bar of clutter
+            // touching the tip) is not tube: if the span just inside the found end is
+            // narrow, the end is where the span first became narrow.
+            let probe = at(i) - along * (END_PROBE_WIDTHS * width);
+            if span_px(img, probe, across, width, bg, limit)
+                .is_some_and(|w| w < NARROW_WIDTHS * width)
+            {
+                let mut t = 0.0;
+                while t < reach + back {
+                    let c = from + along * (t - back);
+                    if span_px(img, c, across, width, bg, limit)
+                        .is_some_and(|w| w < NARROW_WIDTHS * width)
+                    {
+                        // The end edge near there, on the axis profile.
+                        let k = (t / PROFILE_STEP_PX) as usize;
+                        let lo = k
+                            .saturating_sub((0.5 * width / PROFILE_STEP_PX) as usize)
+                            .max(1);
+                        let hi = (k + (0.4 * width / PROFILE_STEP_PX) as usize).min(d.len() - 1);
+                        if let Some((j, _)) = extreme(&d, lo, hi, false) {
+                            return EndSearch::Found(at(j));
+                        }
+                        return EndSearch::Found(c);
+                    }
+                    t += 1.0;
+                }
+            }
+            EndSearch::Found(at(i))
+        }
         None => EndSearch::NotFound,
     }
 }
