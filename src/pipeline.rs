@@ -50,8 +50,10 @@ const START_PHIS: usize = 6;
 /// A triangulated start whose mean robust cost is below that of a residual this large
 /// (px) is used directly.
 const GOOD_START_PX: f64 = 1.5;
-/// Fitted lengths outside this fraction of L0 are not a catheter this model describes.
-const PLAUSIBLE_LENGTH: (f64, f64) = (0.6, 1.15);
+/// Fitted lengths outside this fraction of L0 are not taken: compressing the paper's
+/// catheter by 20 % takes ~130 N of total tendon pull, stretching it is impossible
+/// for tendons that only pull; a fit out there has latched onto something else.
+const PLAUSIBLE_LENGTH: (f64, f64) = (0.8, 1.03);
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
 /// Below this θ the bending plane ϕ is reported as undefined.

@@ -280,6 +280,7 @@ pub fn trace(
     let mut left_image = false;
     let mut misses = 0;
     let mut last_bg = f64::NAN;
+    let mut contrasts: Vec<f64> = Vec::new();
     for _ in 0..max_stations {
         let across = Vector2::new(-along.y, along.x);
         let half = width * 1.1;
@@ -311,6 +312,11 @@ pub fn trace(
                 let nprof = prof.len();
                 last_bg =
                     (prof[..3].iter().sum::<f64>() + prof[nprof - 3..].iter().sum::<f64>()) / 6.0;
+                // Mean over the middle half of the tube (not its centre sample alone,
+                // which a specular highlight can dominate).
+                let (ia, ib) = ((a + (b - a) * 0.25) as usize, (a + (b - a) * 0.75) as usize);
+                let inner = &prof[ia.min(nprof - 1)..=ib.min(nprof - 1)];
+                contrasts.push(inner.iter().sum::<f64>() / inner.len() as f64 - last_bg);
                 points.push(centre);
                 edges.push([
                     Edge {
@@ -355,7 +361,18 @@ pub fn trace(
     let last = points[points.len() - 1];
     // The end face: the strongest falling edge along the axis beyond the last centre.
     let mut tip = None;
-    if !left_image {
+    // A tube that fades into its background towards the end (lit from behind, or
+    // turning away from the light) has no end we can trust: its outline dissolves
+    // before the tube does.
+    let faded = {
+        let k = contrasts.len();
+        let mut first: Vec<f64> = contrasts[..k.min(FADE_REFERENCE_STATIONS)].to_vec();
+        first.sort_by(f64::total_cmp);
+        let reference = first.get(first.len() / 2).copied().unwrap_or(0.0);
+        let end = contrasts[k.saturating_sub(3)..].iter().sum::<f64>() / k.min(3).max(1) as f64;
+        reference > 0.0 && end < FADE_FRACTION * reference
+    };
+    if !left_image && !faded {
         let back = width * 0.8;
         let reach = width * TIP_REACH_WIDTHS + step_px;
         match find_end(img, last, along, width, last_bg, back, reach) {
@@ -407,6 +424,11 @@ fn span_px(
 /// span narrower than this fraction of the tube not tube.
 const END_PROBE_WIDTHS: f64 = 0.35;
 const NARROW_WIDTHS: f64 = 0.6;
+
+/// Stations near the base that set the tube's reference contrast, and the fraction of
+/// it below which the tube's end is taken as faded.
+const FADE_REFERENCE_STATIONS: usize = 10;
+const FADE_FRACTION: f64 = 0.2;
 
 /// Outcome of an end-face search along an axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
