@@ -8,9 +8,11 @@ use std::process::ExitCode;
 mod bench;
 mod calibrate;
 mod design;
+mod loadtest;
 mod plot;
 mod process;
 mod render;
+mod serve;
 mod tensions;
 
 /// Sensorless tendon-tension monitoring for tendon-driven catheters.
@@ -40,6 +42,10 @@ enum Command {
     Process(process::Args),
     /// Pipeline speed on one thread over a recording decoded in memory.
     Bench(bench::Args),
+    /// Live service: HTTP + WebSocket stream + dashboard.
+    Serve(serve::Args),
+    /// Load test of a running service's WebSocket stream.
+    Loadtest(loadtest::Args),
 }
 
 /// Where the bundled default robot lives (relative to the working directory, then to
@@ -75,5 +81,7 @@ pub fn run() -> Result<ExitCode> {
         Command::Calibrate(a) => calibrate::run(a),
         Command::Process(a) => process::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Serve(a) => serve::run(a),
+        Command::Loadtest(a) => loadtest::run(a),
     }
 }

@@ -5,6 +5,7 @@ mod cli;
 mod model;
 mod pipeline;
 mod robot_file;
+mod server;
 mod twin;
 
 /// Path of a file in the crate (tests run with the crate root as working directory).

@@ -1,0 +1,232 @@
+//! The live service: a pipeline thread off the async runtime publishes every
+//! estimate once, encoded once, to every WebSocket client through a bounded
+//! broadcast channel; a slow client skips messages (counted) and never holds back the
+//! others. Routes are built by [`app`] so tests can call them without a port.
+
+mod metrics;
+mod routes;
+
+pub use metrics::Metrics;
+
+use crate::model::LoadModel;
+use crate::pipeline::{Estimate, Pipeline, Status};
+use crate::source::live::Source;
+use crate::source::recording::Grey;
+use axum::extract::ws::Utf8Bytes;
+use serde::Serialize;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use tokio::sync::{broadcast, watch};
+
+/// Messages buffered per WebSocket client before it starts skipping: 1.25 s at 200 Hz.
+pub const STREAM_BUFFER: usize = 250;
+/// Request body limits: a pair of uncompressed 2-megapixel images fits.
+pub const FRAMES_BODY_LIMIT: usize = 16 * 1024 * 1024;
+pub const JSON_BODY_LIMIT: usize = 64 * 1024;
+
+/// The latest processed frame, for `/api/v1/estimate/latest` and the overlay image.
+pub struct Latest {
+    pub message: Utf8Bytes,
+    pub estimate: Estimate,
+    pub left: Option<Grey>,
+}
+
+pub struct AppState {
+    pub pipeline: Arc<Pipeline>,
+    pub model: LoadModel,
+    pub tx: broadcast::Sender<Utf8Bytes>,
+    pub latest: Mutex<Option<Latest>>,
+    pub metrics: Metrics,
+    pub shutdown: watch::Receiver<bool>,
+    pub source_name: String,
+}
+
+/// One WebSocket / latest-estimate message (INTERFACES.md fields first).
+#[derive(Serialize)]
+pub struct StreamMessage<'a> {
+    pub frame: u64,
+    pub time_s: f64,
+    /// Wall-clock time (ms since the Unix epoch) at which the source delivered the frame.
+    pub captured_unix_ms: f64,
+    pub processed_unix_ms: f64,
+    #[serde(flatten)]
+    pub estimate: &'a Estimate,
+}
+
+pub fn unix_ms() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64() * 1e3)
+        .unwrap_or(0.0)
+}
+
+pub use routes::app;
+
+/// Runs the pipeline over `source` on its own thread until `stop` is set, publishing
+/// each estimate. Paced sources are replayed at their recorded timing.
+pub fn spawn_worker(
+    state: Arc<AppState>,
+    mut source: Source,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let t0 = std::time::Instant::now();
+        let mut first_time: Option<f64> = None;
+        let mut frame = 0u64;
+        while !stop.load(Ordering::Relaxed) {
+            let Some(f) = source.next_frame() else { break };
+            if source.paced() {
+                let start = *first_time.get_or_insert(f.time_s);
+                let due = std::time::Duration::from_secs_f64((f.time_s - start).max(0.0));
+                if let Some(wait) = due.checked_sub(t0.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            let captured = unix_ms();
+            let (estimate, left) = match f.pair {
+                Ok((l, r)) => {
+                    let e = state.pipeline.process((&l.0, l.1, l.2), (&r.0, r.1, r.2));
+                    (e, Some(l))
+                }
+                Err(s) => (Estimate::failed(s), None),
+            };
+            publish(&state, frame, f.time_s, captured, estimate, left);
+            frame += 1;
+        }
+    })
+}
+
+/// Encodes an estimate once and hands it to every subscriber.
+pub fn publish(
+    state: &AppState,
+    frame: u64,
+    time_s: f64,
+    captured_unix_ms: f64,
+    estimate: Estimate,
+    left: Option<Grey>,
+) {
+    let m = &state.metrics;
+    m.frames_processed.fetch_add(1, Ordering::Relaxed);
+    if estimate.status != Status::Ok {
+        m.failure(estimate.status.as_str());
+    }
+    let t = &estimate.timings;
+    m.stages([t.segment_us, t.stereo_us, t.fit_us, t.model_us, t.total_us]);
+    let msg = StreamMessage {
+        frame,
+        time_s,
+        captured_unix_ms,
+        processed_unix_ms: unix_ms(),
+        estimate: &estimate,
+    };
+    let text = Utf8Bytes::from(
+        serde_json::to_string(&msg).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}")),
+    );
+    // No receivers is fine: nobody is watching.
+    let _ = state.tx.send(text.clone());
+    if let Ok(mut l) = state.latest.lock() {
+        *l = Some(Latest {
+            message: text,
+            estimate,
+            left,
+        });
+    }
+}
+
+/// A running service: its address, and the switch that shuts it down gracefully.
+pub struct Running {
+    pub addr: SocketAddr,
+    pub state: Arc<AppState>,
+    shutdown: watch::Sender<bool>,
+    server: tokio::task::JoinHandle<std::io::Result<()>>,
+    worker: std::thread::JoinHandle<()>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Running {
+    /// Closes every WebSocket with a Close frame, stops accepting, stops the worker.
+    pub async fn shutdown(self) -> anyhow::Result<()> {
+        let _ = self.shutdown.send(true);
+        self.server.await??;
+        self.stop.store(true, Ordering::Relaxed);
+        let w = self.worker;
+        let _ = tokio::task::spawn_blocking(move || w.join()).await;
+        Ok(())
+    }
+}
+
+/// Binds `bind` (port 0 for an ephemeral one), starts the worker and the server.
+pub async fn start(
+    pipeline: Pipeline,
+    source: Source,
+    source_name: String,
+    bind: SocketAddr,
+) -> anyhow::Result<Running> {
+    let (shutdown, shutdown_rx) = watch::channel(false);
+    let (tx, _) = broadcast::channel(STREAM_BUFFER);
+    let model = pipeline.model().clone();
+    let state = Arc::new(AppState {
+        pipeline: Arc::new(pipeline),
+        model,
+        tx,
+        latest: Mutex::new(None),
+        metrics: Metrics::default(),
+        shutdown: shutdown_rx.clone(),
+        source_name,
+    });
+    let listener = tokio::net::TcpListener::bind(bind)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot bind {bind}: {e}"))?;
+    let addr = listener.local_addr()?;
+    // Small messages at 200 Hz: without TCP_NODELAY, Nagle + delayed ACKs add ~40 ms.
+    use axum::serve::ListenerExt;
+    let listener = listener.tap_io(|tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::warn!("cannot set TCP_NODELAY: {e}");
+        }
+    });
+    let stop = Arc::new(AtomicBool::new(false));
+    let worker = spawn_worker(state.clone(), source, stop.clone());
+    let mut rx = shutdown_rx;
+    let serving = axum::serve(listener, app(state.clone())).with_graceful_shutdown(async move {
+        let _ = rx.wait_for(|v| *v).await;
+    });
+    let server = tokio::spawn(async move { serving.await });
+    Ok(Running {
+        addr,
+        state,
+        shutdown,
+        server,
+        worker,
+        stop,
+    })
+}
+
+/// Serves until Ctrl-C or SIGTERM; prints the address it bound.
+pub async fn serve(
+    pipeline: Pipeline,
+    source: Source,
+    source_name: String,
+    bind: SocketAddr,
+) -> anyhow::Result<()> {
+    let running = start(pipeline, source, source_name, bind).await?;
+    let addr = running.addr;
+    println!(
+        "tendonscope serving {} on http://{addr}/  (dashboard; stream ws://{addr}/api/v1/stream)",
+        running.state.source_name
+    );
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        tokio::select! {
+            _ = ctrl_c => {},
+            _ = term.recv() => {},
+        }
+    }
+    #[cfg(not(unix))]
+    ctrl_c.await?;
+    eprintln!("tendonscope: shutting down");
+    running.shutdown().await
+}

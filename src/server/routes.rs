@@ -1,0 +1,352 @@
+//! HTTP and WebSocket routes. Errors are `{"error": "…"}` with 400 (bad JSON or
+//! multipart), 413 (too large), 422 (unreachable configuration).
+
+use super::{AppState, FRAMES_BODY_LIMIT, JSON_BODY_LIMIT};
+use crate::model::{Configuration, ModelError};
+use crate::pipeline::Estimate;
+use crate::source::recording::mat_to_grey;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{DefaultBodyLimit, Multipart, Query, State};
+use axum::http::{header, StatusCode};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use futures_util::{SinkExt, StreamExt};
+use opencv::core::{Mat, Point, Scalar, Vector};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc};
+use serde::Deserialize;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use tokio::sync::broadcast::error::RecvError;
+
+const INDEX_HTML: &str = include_str!("assets/index.html");
+const APP_JS: &str = include_str!("assets/app.js");
+const UPLOT_JS: &str = include_str!("assets/uPlot.iife.min.js");
+const UPLOT_CSS: &str = include_str!("assets/uPlot.min.css");
+
+pub fn app(state: Arc<AppState>) -> Router {
+    Router::new()
+        .route("/", get(|| async { Html(INDEX_HTML) }))
+        .route(
+            "/assets/app.js",
+            get(|| async { ([(header::CONTENT_TYPE, "text/javascript")], APP_JS) }),
+        )
+        .route(
+            "/assets/uPlot.iife.min.js",
+            get(|| async { ([(header::CONTENT_TYPE, "text/javascript")], UPLOT_JS) }),
+        )
+        .route(
+            "/assets/uPlot.min.css",
+            get(|| async { ([(header::CONTENT_TYPE, "text/css")], UPLOT_CSS) }),
+        )
+        .route(
+            "/health",
+            get(|| async { Json(serde_json::json!({"status": "ok"})) }),
+        )
+        .route("/metrics", get(metrics))
+        .route("/api/v1/robot", get(robot))
+        .route(
+            "/api/v1/tensions",
+            post(tensions).layer(DefaultBodyLimit::max(JSON_BODY_LIMIT)),
+        )
+        .route("/api/v1/estimate/latest", get(latest))
+        .route(
+            "/api/v1/frames",
+            post(frames).layer(DefaultBodyLimit::max(FRAMES_BODY_LIMIT)),
+        )
+        .route("/api/v1/frames/latest.jpg", get(latest_jpg))
+        .route("/api/v1/stream", get(stream))
+        .fallback(|| async { error(StatusCode::NOT_FOUND, "no such route".into()) })
+        .with_state(state)
+}
+
+fn error(status: StatusCode, message: String) -> Response {
+    (status, Json(serde_json::json!({ "error": message }))).into_response()
+}
+
+async fn metrics(State(s): State<Arc<AppState>>) -> impl IntoResponse {
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        s.metrics.render(),
+    )
+}
+
+async fn robot(State(s): State<Arc<AppState>>) -> Response {
+    let r = s.model.robot();
+    Json(serde_json::json!({
+        "robot": r,
+        "area_mm2": r.area_mm2(),
+        "second_moment_mm4": r.second_moment_mm4(),
+        "axial_stiffness_n": r.axial_stiffness_n(),
+        "bending_stiffness_nmm2": r.bending_stiffness_nmm2(),
+        "source": s.source_name,
+    }))
+    .into_response()
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TensionsRequest {
+    theta_deg: f64,
+    phi_deg: f64,
+    length_mm: f64,
+}
+
+async fn tensions(State(s): State<Arc<AppState>>, body: Result<Bytes, BytesRejection>) -> Response {
+    let body = match body {
+        Ok(b) => b,
+        Err(e) => return error(e.status(), format!("request body: {}", e.body_text())),
+    };
+    let req: TensionsRequest = match serde_json::from_slice(&body) {
+        Ok(r) => r,
+        Err(e) => return error(StatusCode::BAD_REQUEST, format!("bad JSON: {e}")),
+    };
+    let q = Configuration::from_degrees(req.theta_deg, req.phi_deg, req.length_mm);
+    match s.model.report(&q) {
+        Ok(r) => Json(r).into_response(),
+        Err(e @ ModelError::Unreachable { .. }) | Err(e @ ModelError::InvalidInput { .. }) => {
+            error(StatusCode::UNPROCESSABLE_ENTITY, e.to_string())
+        }
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+    }
+}
+
+async fn latest(State(s): State<Arc<AppState>>) -> Response {
+    let msg = s
+        .latest
+        .lock()
+        .ok()
+        .and_then(|l| l.as_ref().map(|l| l.message.clone()));
+    match msg {
+        Some(m) => (
+            [(header::CONTENT_TYPE, "application/json")],
+            m.as_str().to_string(),
+        )
+            .into_response(),
+        None => error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no frame processed yet".into(),
+        ),
+    }
+}
+
+fn decode(bytes: &[u8], what: &str) -> Result<(Vec<u8>, usize, usize), Response> {
+    let buf = Vector::<u8>::from_slice(bytes);
+    let m = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE)
+        .map_err(|e| error(StatusCode::BAD_REQUEST, format!("{what}: {e}")))?;
+    mat_to_grey(&m).ok_or_else(|| {
+        error(
+            StatusCode::BAD_REQUEST,
+            format!("{what}: not an image OpenCV can decode"),
+        )
+    })
+}
+
+/// A stereo pair uploaded as multipart fields `left` and `right` → its estimate.
+async fn frames(
+    State(s): State<Arc<AppState>>,
+    mp: Result<Multipart, axum::extract::multipart::MultipartRejection>,
+) -> Response {
+    let mut mp = match mp {
+        Ok(m) => m,
+        Err(e) => return error(e.status(), format!("multipart: {}", e.body_text())),
+    };
+    let (mut left, mut right) = (None, None);
+    loop {
+        match mp.next_field().await {
+            Ok(Some(f)) => {
+                let name = f.name().unwrap_or("").to_string();
+                let data = match f.bytes().await {
+                    Ok(d) => d,
+                    Err(e) => {
+                        return error(
+                            e.status(),
+                            format!("multipart field {name}: {}", e.body_text()),
+                        )
+                    }
+                };
+                match name.as_str() {
+                    "left" => left = Some(data),
+                    "right" => right = Some(data),
+                    other => {
+                        return error(
+                            StatusCode::BAD_REQUEST,
+                            format!(
+                                "unexpected multipart field {other:?} (expected left and right)"
+                            ),
+                        )
+                    }
+                }
+            }
+            Ok(None) => break,
+            Err(e) => return error(e.status(), format!("multipart: {}", e.body_text())),
+        }
+    }
+    let (Some(l), Some(r)) = (left, right) else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "multipart needs both fields `left` and `right`".into(),
+        );
+    };
+    let (l, r) = match (decode(&l, "left"), decode(&r, "right")) {
+        (Ok(l), Ok(r)) => (l, r),
+        (Err(e), _) | (_, Err(e)) => return e,
+    };
+    let pipe = s.pipeline.clone();
+    let captured = super::unix_ms();
+    let est: Result<Estimate, _> =
+        tokio::task::spawn_blocking(move || pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2))).await;
+    match est {
+        Ok(e) => Json(super::StreamMessage {
+            frame: 0,
+            time_s: 0.0,
+            captured_unix_ms: captured,
+            processed_unix_ms: super::unix_ms(),
+            estimate: &e,
+        })
+        .into_response(),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+    }
+}
+
+/// The latest left view with the traced centreline (green) and the fitted arc (red).
+async fn latest_jpg(State(s): State<Arc<AppState>>) -> Response {
+    let snapshot = s.latest.lock().ok().and_then(|l| {
+        l.as_ref()
+            .and_then(|l| l.left.clone().map(|g| (g, l.estimate.clone())))
+    });
+    let Some(((data, w, h), est)) = snapshot else {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no frame processed yet".into(),
+        );
+    };
+    let pipe = s.pipeline.clone();
+    let jpg = tokio::task::spawn_blocking(move || overlay(&pipe, &data, w, h, &est)).await;
+    match jpg {
+        Ok(Ok(bytes)) => (
+            [
+                (header::CONTENT_TYPE, "image/jpeg"),
+                (header::CACHE_CONTROL, "no-store"),
+            ],
+            bytes,
+        )
+            .into_response(),
+        Ok(Err(e)) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
+    }
+}
+
+fn overlay(
+    pipe: &crate::pipeline::Pipeline,
+    data: &[u8],
+    w: usize,
+    h: usize,
+    est: &Estimate,
+) -> opencv::Result<Vec<u8>> {
+    let grey = Mat::new_rows_cols_with_data(h as i32, w as i32, data)?.try_clone()?;
+    let mut img = Mat::default();
+    imgproc::cvt_color_def(&grey, &mut img, imgproc::COLOR_GRAY2BGR)?;
+    let line = |img: &mut Mat, pts: &[nalgebra::Vector2<f64>], c: Scalar| -> opencv::Result<()> {
+        let v: Vector<Point> = pts
+            .iter()
+            .map(|p| Point::new(p.x.round() as i32, p.y.round() as i32))
+            .collect();
+        let all: Vector<Vector<Point>> = Vector::from_iter([v]);
+        imgproc::polylines(img, &all, false, c, 1, imgproc::LINE_AA, 0)
+    };
+    line(
+        &mut img,
+        &est.centrelines[0],
+        Scalar::new(0.0, 220.0, 0.0, 0.0),
+    )?;
+    if let (Some(th), Some(l)) = (est.theta_deg, est.length_mm) {
+        let q = Configuration::from_degrees(th, est.phi_deg.unwrap_or(0.0), l);
+        let pts: Vec<_> = (0..=60)
+            .filter_map(|i| {
+                pipe.rig()
+                    .project_base(0, &crate::model::arc_point(&q, l * i as f64 / 60.0))
+            })
+            .collect();
+        line(&mut img, &pts, Scalar::new(0.0, 0.0, 255.0, 0.0))?;
+    }
+    let mut out = Vector::<u8>::new();
+    imgcodecs::imencode(
+        ".jpg",
+        &img,
+        &mut out,
+        &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 85]),
+    )?;
+    Ok(out.to_vec())
+}
+
+#[derive(Deserialize)]
+struct StreamQuery {
+    /// Highest message rate this client wants (Hz); default: every frame.
+    hz: Option<f64>,
+}
+
+async fn stream(
+    State(s): State<Arc<AppState>>,
+    Query(q): Query<StreamQuery>,
+    ws: WebSocketUpgrade,
+) -> Response {
+    if let Some(hz) = q.hz {
+        if !(hz > 0.0 && hz.is_finite()) {
+            return error(
+                StatusCode::BAD_REQUEST,
+                format!("hz must be a positive number, got {hz}"),
+            );
+        }
+    }
+    let min_gap_ms = q.hz.map(|hz| 1000.0 / hz).unwrap_or(0.0);
+    ws.on_upgrade(move |socket| client(socket, s, min_gap_ms))
+}
+
+/// One WebSocket client: forwards shared, pre-encoded messages; skips (and counts)
+/// what it fell behind on; closes cleanly on server shutdown.
+async fn client(socket: WebSocket, s: Arc<AppState>, min_gap_ms: f64) {
+    let m = &s.metrics;
+    m.clients.fetch_add(1, Ordering::Relaxed);
+    let mut rx = s.tx.subscribe();
+    let mut shutdown = s.shutdown.clone();
+    let (mut sink, mut incoming) = socket.split();
+    let mut last_sent = f64::MIN;
+    loop {
+        tokio::select! {
+            msg = rx.recv() => match msg {
+                Ok(text) => {
+                    let now = super::unix_ms();
+                    if now - last_sent + 0.5 < min_gap_ms {
+                        continue;
+                    }
+                    last_sent = now;
+                    if sink.send(Message::Text(text)).await.is_err() {
+                        break;
+                    }
+                    m.messages_sent.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(RecvError::Lagged(n)) => {
+                    m.dropped_messages.fetch_add(n, Ordering::Relaxed);
+                }
+                Err(RecvError::Closed) => break,
+            },
+            inc = incoming.next() => match inc {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(_)) => {}
+            },
+            changed = shutdown.changed() => {
+                let stopping = changed.is_err() || *shutdown.borrow();
+                if !stopping {
+                    continue;
+                }
+                let _ = sink.send(Message::Close(Some(CloseFrame { code: 1001, reason: "server shutting down".into() }))).await;
+                break;
+            }
+        }
+    }
+    m.clients.fetch_sub(1, Ordering::Relaxed);
+}

@@ -1,0 +1,234 @@
+//! Frame sources for the live service: a recording replayed at its recorded timing
+//! (looping), the synthetic twin rendering a trajectory on the fly, and live cameras
+//! through OpenCV's VideoCapture (two devices, or one side-by-side device).
+
+use super::recording::{mat_to_grey, read_pair, Grey, Recording};
+use crate::model::Robot;
+use crate::pipeline::Status;
+use crate::twin::trajectory::Frame;
+use crate::twin::{Appearance, StereoRenderer};
+use crate::vision::Rig;
+use opencv::core::{Mat, Rect};
+use opencv::imgproc;
+use opencv::prelude::*;
+use opencv::videoio::{VideoCapture, CAP_ANY};
+
+/// One stereo frame from a source.
+pub struct SourceFrame {
+    /// Recording time of the frame (s); for paced sources the worker waits for it.
+    pub time_s: f64,
+    pub pair: Result<(Grey, Grey), Status>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error("{0}")]
+    Recording(#[from] super::recording::RecordingError),
+    #[error("camera {device}: {reason}")]
+    Camera { device: String, reason: String },
+    #[error("synthetic source: {0}")]
+    Synthetic(String),
+}
+
+pub enum Source {
+    /// Frames decoded once into memory, replayed at their timestamps.
+    Replay {
+        frames: Vec<(f64, Result<(Grey, Grey), Status>)>,
+        period_s: f64,
+        next: usize,
+        lap: u64,
+        looping: bool,
+    },
+    /// The twin rendering a trajectory as it goes (as fast as rendering allows).
+    Synthetic {
+        renderer: Box<StereoRenderer>,
+        trajectory: Vec<Frame>,
+        next: usize,
+        lap: u64,
+        period_s: f64,
+    },
+    /// Two cameras, or one side-by-side camera split in halves.
+    Cameras {
+        left: VideoCapture,
+        right: Option<VideoCapture>,
+        start: std::time::Instant,
+    },
+}
+
+fn grey_of(m: &Mat) -> Option<Grey> {
+    if m.channels() == 1 {
+        return mat_to_grey(m);
+    }
+    let mut g = Mat::default();
+    imgproc::cvt_color_def(m, &mut g, imgproc::COLOR_BGR2GRAY).ok()?;
+    mat_to_grey(&g)
+}
+
+fn open_camera(device: &str) -> Result<VideoCapture, SourceError> {
+    let err = |reason: String| SourceError::Camera {
+        device: device.to_string(),
+        reason,
+    };
+    let cap = match device.parse::<i32>() {
+        Ok(i) => VideoCapture::new(i, CAP_ANY),
+        Err(_) => VideoCapture::from_file(device, CAP_ANY),
+    }
+    .map_err(|e| err(e.to_string()))?;
+    if !cap.is_opened().map_err(|e| err(e.to_string()))? {
+        return Err(err(
+            "cannot be opened (missing, busy, or no permission)".into()
+        ));
+    }
+    Ok(cap)
+}
+
+impl Source {
+    /// Decodes a recording into memory for replay.
+    pub fn replay(rec: &Recording, looping: bool) -> Self {
+        let frames: Vec<_> = rec
+            .frames
+            .iter()
+            .map(|f| (f.time_s, read_pair(f)))
+            .collect();
+        let dt = if frames.len() > 1 {
+            (frames[frames.len() - 1].0 - frames[0].0) / (frames.len() - 1) as f64
+        } else {
+            0.005
+        };
+        let period_s = frames.last().map(|f| f.0).unwrap_or(0.0) + dt;
+        Source::Replay {
+            frames,
+            period_s,
+            next: 0,
+            lap: 0,
+            looping,
+        }
+    }
+
+    pub fn synthetic(
+        rig: &Rig,
+        robot: &Robot,
+        look: &Appearance,
+        trajectory: Vec<Frame>,
+        rate_hz: f64,
+    ) -> Result<Self, SourceError> {
+        if trajectory.is_empty() {
+            return Err(SourceError::Synthetic("empty trajectory".into()));
+        }
+        let renderer = StereoRenderer::new(rig, robot, look)
+            .map_err(|e| SourceError::Synthetic(e.to_string()))?;
+        let period_s = trajectory.len() as f64 / rate_hz;
+        Ok(Source::Synthetic {
+            renderer: Box::new(renderer),
+            trajectory,
+            next: 0,
+            lap: 0,
+            period_s,
+        })
+    }
+
+    /// `left` and `right` are device indices or paths/URLs; `right = None` means one
+    /// side-by-side device whose left half is the left view.
+    pub fn cameras(left: &str, right: Option<&str>) -> Result<Self, SourceError> {
+        let l = open_camera(left)?;
+        let r = right.map(open_camera).transpose()?;
+        Ok(Source::Cameras {
+            left: l,
+            right: r,
+            start: std::time::Instant::now(),
+        })
+    }
+
+    /// Whether the worker should wait for each frame's time (recordings), or take
+    /// frames as they come (cameras block on their own clock; the twin renders).
+    pub fn paced(&self) -> bool {
+        matches!(self, Source::Replay { .. })
+    }
+
+    /// The next frame, or `None` at the end of a non-looping source.
+    pub fn next_frame(&mut self) -> Option<SourceFrame> {
+        match self {
+            Source::Replay {
+                frames,
+                period_s,
+                next,
+                lap,
+                looping,
+            } => {
+                if *next >= frames.len() {
+                    if !*looping || frames.is_empty() {
+                        return None;
+                    }
+                    *next = 0;
+                    *lap += 1;
+                }
+                let (t, pair) = &frames[*next];
+                *next += 1;
+                Some(SourceFrame {
+                    time_s: *t + *lap as f64 * *period_s,
+                    pair: pair.clone(),
+                })
+            }
+            Source::Synthetic {
+                renderer,
+                trajectory,
+                next,
+                lap,
+                period_s,
+            } => {
+                if *next >= trajectory.len() {
+                    *next = 0;
+                    *lap += 1;
+                }
+                let (t, q) = trajectory[*next];
+                *next += 1;
+                let pair = renderer
+                    .render(q.as_ref(), *next as u64 + *lap * trajectory.len() as u64)
+                    .ok()
+                    .and_then(|[a, b]| Some((grey_of(&a)?, grey_of(&b)?)))
+                    .ok_or(Status::UnreadableImage);
+                Some(SourceFrame {
+                    time_s: t + *lap as f64 * *period_s,
+                    pair,
+                })
+            }
+            Source::Cameras { left, right, start } => {
+                let mut a = Mat::default();
+                let ok = left.read(&mut a).unwrap_or(false);
+                let time_s = start.elapsed().as_secs_f64();
+                if !ok || a.empty() {
+                    return Some(SourceFrame {
+                        time_s,
+                        pair: Err(Status::UnreadableImage),
+                    });
+                }
+                let pair = match right {
+                    Some(r) => {
+                        let mut b = Mat::default();
+                        if !r.read(&mut b).unwrap_or(false) || b.empty() {
+                            Err(Status::MissingImage)
+                        } else {
+                            grey_of(&a).zip(grey_of(&b)).ok_or(Status::UnreadableImage)
+                        }
+                    }
+                    None => {
+                        let w = a.cols() / 2;
+                        let halves = Mat::roi(&a, Rect::new(0, 0, w, a.rows())).and_then(|l| {
+                            Ok((
+                                l.try_clone()?,
+                                Mat::roi(&a, Rect::new(w, 0, w, a.rows()))?.try_clone()?,
+                            ))
+                        });
+                        match halves {
+                            Ok((l, r)) => {
+                                grey_of(&l).zip(grey_of(&r)).ok_or(Status::UnreadableImage)
+                            }
+                            Err(_) => Err(Status::UnreadableImage),
+                        }
+                    }
+                };
+                Some(SourceFrame { time_s, pair })
+            }
+        }
+    }
+}

@@ -1,0 +1,312 @@
+//! The live service against a real server on an ephemeral port: every endpoint, the
+//! error codes, and WebSocket messages with the fields INTERFACES.md fixes.
+
+use futures_util::StreamExt;
+use std::time::Duration;
+use tendonscope::model::{LoadModel, Robot};
+use tendonscope::pipeline::{Pipeline, PipelineOptions};
+use tendonscope::server::{start, Running};
+use tendonscope::source::live::Source;
+use tendonscope::source::recording::Recording;
+use tendonscope::vision::Rig;
+
+async fn server(robot_file: &str) -> Running {
+    let rec = Recording::open(crate::crate_path("fixtures/paper-grid")).unwrap();
+    let rig = Rig::load(crate::crate_path("fixtures/paper-grid/rig.yaml")).unwrap();
+    let robot = Robot::from_file(crate::crate_path(robot_file)).unwrap();
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    start(
+        pipe,
+        Source::replay(&rec, true),
+        "test".into(),
+        "127.0.0.1:0".parse().unwrap(),
+    )
+    .await
+    .unwrap()
+}
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+#[test]
+fn http_endpoints_and_errors() {
+    rt().block_on(async {
+        let s = server("calib/robot.yaml").await;
+        let base = format!("http://{}", s.addr);
+        let c = reqwest::Client::new();
+        let health: serde_json::Value = c
+            .get(format!("{base}/health"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(health, serde_json::json!({"status": "ok"}));
+
+        // Tensions: the worked value of MODEL-NOTES.md.
+        let r = c
+            .post(format!("{base}/api/v1/tensions"))
+            .body(r#"{"theta_deg":50,"phi_deg":30,"length_mm":157}"#)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let v: serde_json::Value = r.json().await.unwrap();
+        let t: Vec<f64> = v["tensions_n"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        for (g, w) in t.iter().zip([7.1802, 5.4675, -0.9245, 0.7882]) {
+            assert!((g - w).abs() < 1e-3);
+        }
+        assert_eq!(v["slack"][2], true);
+        // Bad JSON → 400, invalid → 422, too large → 413, each with {"error": …}.
+        for (body, code) in [
+            (r#"{"theta_deg":50,"#.to_string(), 400),
+            (
+                r#"{"theta_deg":"x","phi_deg":0,"length_mm":1}"#.to_string(),
+                400,
+            ),
+            (
+                r#"{"theta_deg":-5,"phi_deg":0,"length_mm":157}"#.to_string(),
+                422,
+            ),
+            (format!("{{\"pad\":\"{}\"}}", "x".repeat(100_000)), 413),
+        ] {
+            let r = c
+                .post(format!("{base}/api/v1/tensions"))
+                .body(body)
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), code);
+            let e: serde_json::Value = r.json().await.unwrap();
+            assert!(e["error"].as_str().is_some_and(|m| !m.is_empty()), "{e}");
+        }
+
+        let robot: serde_json::Value = c
+            .get(format!("{base}/api/v1/robot"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        assert_eq!(robot["robot"]["tendons"], 4);
+        assert!((robot["axial_stiffness_n"].as_f64().unwrap() - 667.274).abs() < 1e-2);
+
+        // Wait for the worker's first estimates.
+        let mut latest = serde_json::Value::Null;
+        for _ in 0..100 {
+            let r = c
+                .get(format!("{base}/api/v1/estimate/latest"))
+                .send()
+                .await
+                .unwrap();
+            if r.status() == 200 {
+                latest = r.json().await.unwrap();
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        for f in [
+            "frame",
+            "time_s",
+            "captured_unix_ms",
+            "status",
+            "theta_deg",
+            "phi_deg",
+            "length_mm",
+            "tensions_n",
+        ] {
+            assert!(latest.get(f).is_some(), "latest lacks {f}: {latest}");
+        }
+
+        let jpg = c
+            .get(format!("{base}/api/v1/frames/latest.jpg"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(jpg.status(), 200);
+        assert_eq!(jpg.headers()["content-type"], "image/jpeg");
+        let bytes = jpg.bytes().await.unwrap();
+        assert_eq!(&bytes[..2], &[0xFF, 0xD8], "JPEG magic");
+
+        // A stereo pair uploaded → its estimate (paper-grid frame 9: θ 30°, ϕ 0°).
+        let part = |p: &str| {
+            reqwest::multipart::Part::bytes(std::fs::read(crate::crate_path(p)).unwrap())
+                .file_name("x.png")
+        };
+        let form = reqwest::multipart::Form::new()
+            .part("left", part("fixtures/paper-grid/left/000009.png"))
+            .part("right", part("fixtures/paper-grid/right/000009.png"));
+        let r = c
+            .post(format!("{base}/api/v1/frames"))
+            .multipart(form)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let e: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(e["status"], "ok");
+        assert!((e["theta_deg"].as_f64().unwrap() - 30.0).abs() < 1.0, "{e}");
+        let form = reqwest::multipart::Form::new()
+            .part("left", part("fixtures/paper-grid/left/000009.png"));
+        assert_eq!(
+            c.post(format!("{base}/api/v1/frames"))
+                .multipart(form)
+                .send()
+                .await
+                .unwrap()
+                .status(),
+            400
+        );
+        let form = reqwest::multipart::Form::new()
+            .part(
+                "left",
+                reqwest::multipart::Part::bytes(b"not an image".to_vec()),
+            )
+            .part("right", part("fixtures/paper-grid/right/000009.png"));
+        assert_eq!(
+            c.post(format!("{base}/api/v1/frames"))
+                .multipart(form)
+                .send()
+                .await
+                .unwrap()
+                .status(),
+            400
+        );
+        let r = c
+            .post(format!("{base}/api/v1/frames"))
+            .body("plain")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 400);
+
+        let m = c
+            .get(format!("{base}/metrics"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        for k in [
+            "tendonscope_frames_processed_total",
+            "tendonscope_stage_latency_seconds_mean{stage=\"fit\"}",
+            "tendonscope_ws_clients",
+            "tendonscope_ws_dropped_messages_total",
+        ] {
+            assert!(m.contains(k), "metrics lack {k}");
+        }
+        let r = c.get(format!("{base}/nope")).send().await.unwrap();
+        assert_eq!(r.status(), 404);
+        let page = c
+            .get(format!("{base}/"))
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(page.contains("uPlot") && page.contains("tension-bars"));
+        s.shutdown().await.unwrap();
+    });
+}
+
+#[test]
+fn unreachable_configuration_is_422() {
+    rt().block_on(async {
+        let s = server("tests/data/two-tendon.yaml").await;
+        let r = reqwest::Client::new()
+            .post(format!("http://{}/api/v1/tensions", s.addr))
+            .body(r#"{"theta_deg":30,"phi_deg":45,"length_mm":158}"#)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 422);
+        let e: serde_json::Value = r.json().await.unwrap();
+        assert!(e["error"].as_str().unwrap().contains("unreachable"));
+        s.shutdown().await.unwrap();
+    });
+}
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Text messages received within `secs`, parsed.
+async fn collect(ws: &mut Ws, secs: f64) -> Vec<serde_json::Value> {
+    let until = tokio::time::Instant::now() + Duration::from_secs_f64(secs);
+    let mut msgs = Vec::new();
+    while let Ok(Some(Ok(m))) = tokio::time::timeout_at(until, ws.next()).await {
+        if let Ok(t) = m.to_text() {
+            if !t.is_empty() {
+                msgs.push(serde_json::from_str::<serde_json::Value>(t).unwrap());
+            }
+        }
+    }
+    msgs
+}
+
+#[test]
+fn websocket_stream_rates_fields_and_clean_close() {
+    rt().block_on(async {
+        let s = server("calib/robot.yaml").await;
+        let url = format!("ws://{}/api/v1/stream", s.addr);
+        let (mut full, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        let (mut slow, _) = tokio_tungstenite::connect_async(format!("{url}?hz=20"))
+            .await
+            .unwrap();
+        let (a, b) = tokio::join!(collect(&mut full, 1.5), collect(&mut slow, 1.5));
+        // The 20 Hz client never gets more than 20 Hz allows, whatever the machine's
+        // load; the full-rate client gets every frame the worker made (no timing bar:
+        // rates are measured by the load test, not asserted here).
+        assert!(b.len() <= 35, "20 Hz client got {} in 1.5 s", b.len());
+        assert!(b.len() >= 3, "20 Hz client got only {}", b.len());
+        assert!(
+            a.len() >= b.len() && a.len() > 10,
+            "full-rate client got {}",
+            a.len()
+        );
+        for f in [
+            "frame",
+            "time_s",
+            "captured_unix_ms",
+            "status",
+            "theta_deg",
+            "phi_deg",
+            "length_mm",
+            "tensions_n",
+        ] {
+            assert!(a[10].get(f).is_some(), "message lacks {f}");
+        }
+        assert!(a[10]["captured_unix_ms"].is_f64());
+        let frames: Vec<u64> = a.iter().map(|m| m["frame"].as_u64().unwrap()).collect();
+        assert!(frames.windows(2).all(|w| w[1] > w[0]), "frames in order");
+        let bad = reqwest::get(format!("http://{}/api/v1/stream?hz=0", s.addr))
+            .await
+            .unwrap();
+        assert_eq!(bad.status(), 400);
+        // Graceful shutdown: the client gets a Close frame.
+        let addr = s.addr;
+        let closer = tokio::spawn(async move { s.shutdown().await.unwrap() });
+        let mut closed = None;
+        while let Ok(Some(m)) = tokio::time::timeout(Duration::from_secs(5), full.next()).await {
+            if let Ok(tokio_tungstenite::tungstenite::Message::Close(c)) = m {
+                closed = c.map(|c| u16::from(c.code));
+                break;
+            }
+        }
+        assert_eq!(closed, Some(1001), "clean close from {addr}");
+        closer.await.unwrap();
+    });
+}
