@@ -8,10 +8,12 @@ deps:
 demo: deps
 	cargo build --release
 	./target/release/tendonscope process fixtures/sweep --out target/sweep-results.csv --plot target/sweep.png
-	./target/release/tendonscope tensions --theta-deg 50 --phi-deg 30 --length-mm 157
+	@echo "Starting the live service on the bundled recording; open the dashboard address below (Ctrl-C stops)."
+	./target/release/tendonscope serve
 
 test: deps
 	cargo test --all-targets
+	./scripts/browser-test.sh
 
 bench: deps
 	cargo bench
