@@ -21,6 +21,7 @@
 pub mod fit;
 pub mod model;
 pub mod pipeline;
+pub mod register;
 pub mod server;
 pub mod source;
 pub mod twin;

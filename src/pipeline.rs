@@ -8,7 +8,7 @@ use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
 use crate::vision::centreline::{
     end_candidates, trace, Centreline, GreyView, Polarity, TraceFailure,
 };
-use crate::vision::rig::Rig;
+use crate::vision::rig::{Pose, Rig};
 use crate::vision::stereo::{match_epipolar, normalise, triangulate};
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
@@ -173,11 +173,11 @@ pub enum PipelineError {
 }
 
 /// One view's measurements for the fit: weighted tube edges and the tip edge.
-struct ViewMeasure<'a> {
+#[derive(Debug, Clone)]
+pub struct ViewMeasure {
     /// (edge px, side of the axis, √weight).
     edges: Vec<(Vector2<f64>, f64, f64)>,
     tip: Option<Vector2<f64>>,
-    line: &'a Centreline,
 }
 
 /// Edge weights are (gradient / G)², G the 90th-percentile gradient of the view: an
@@ -264,8 +264,8 @@ impl Pipeline {
             Ok(p) => p.inverse(),
             Err(_) => return Estimate::failed(Status::FitFailed),
         };
-        let nl = normalise(&self.rig, 0, &measures[0].line.points);
-        let nr = normalise(&self.rig, 1, &measures[1].line.points);
+        let nl = normalise(&self.rig, 0, &lines[0].points);
+        let nr = normalise(&self.rig, 1, &lines[1].points);
         let pairs = match_epipolar(&self.rig, &nl, &nr);
         let pts: Vec<Vector3<f64>> = triangulate(&self.rig, &pairs)
             .unwrap_or_default()
@@ -418,6 +418,61 @@ impl Pipeline {
     /// Image residuals of configuration `x = (θ cos ϕ, θ sin ϕ, Lc)` (the curvature
     /// vector form, smooth at straight), with their weights' square roots applied.
     fn residuals(&self, x: &Vector3<f64>, measures: &[ViewMeasure], out: &mut Vec<f64>) -> bool {
+        let (Ok(a), Ok(b)) = (self.rig.cam_from_base(0), self.rig.cam_from_base(1)) else {
+            return false;
+        };
+        self.residuals_with(&[a, b], x, measures, out)
+    }
+
+    /// Image residuals (edges, tips; px, weighted) of configuration `q` seen through
+    /// the given camera poses (camera from base) — the base frame registration moves
+    /// the base and calls this.
+    pub fn residuals_for_base(
+        &self,
+        left_from_base: &Pose,
+        q: &Configuration,
+        measures: &[ViewMeasure],
+        out: &mut Vec<f64>,
+    ) -> bool {
+        let poses = [
+            *left_from_base,
+            self.rig.right_from_left.then_after(left_from_base),
+        ];
+        let x = Vector3::new(
+            q.theta_rad * q.phi_rad.cos(),
+            q.theta_rad * q.phi_rad.sin(),
+            q.length_mm,
+        );
+        self.residuals_with(&poses, &x, measures, out)
+    }
+
+    /// Traces both views (from the rig's base frame) and returns what the fit uses.
+    pub fn measure_pair(
+        &self,
+        left: (&[u8], usize, usize),
+        right: (&[u8], usize, usize),
+    ) -> Option<Vec<ViewMeasure>> {
+        let mut lines = Vec::with_capacity(2);
+        for (side, (data, w, h)) in [left, right].iter().enumerate() {
+            let g = GreyView {
+                data,
+                w: *w,
+                h: *h,
+                polarity: self.options.polarity,
+            };
+            let (start, dir, width) = self.starts[side];
+            lines.push(trace(&g, start, dir, width, STEP_PX, MAX_STATIONS).ok()?);
+        }
+        Some(Self::measure(&lines))
+    }
+
+    fn residuals_with(
+        &self,
+        poses: &[Pose; 2],
+        x: &Vector3<f64>,
+        measures: &[ViewMeasure],
+        out: &mut Vec<f64>,
+    ) -> bool {
         out.clear();
         let q = from_params(x);
         if !(q.length_mm > 1.0) {
@@ -428,9 +483,7 @@ impl Pipeline {
             .collect();
         let r_mm = self.model.robot().outer_radius_mm;
         for (side, m) in measures.iter().enumerate() {
-            let Ok(pose) = self.rig.cam_from_base(side) else {
-                return false;
-            };
+            let pose = poses[side];
             let cam = self.rig.camera(side);
             let centre_base = pose.inverse().t_mm;
             let mut poly = Vec::with_capacity(frames.len());
@@ -475,7 +528,7 @@ impl Pipeline {
             if let Some(t) = m.tip {
                 // Along the axis only: across it the edges already constrain the arc, and
                 // the measured tip's lateral position is as uncertain as the axis direction.
-                let Some(r) = self.tip_residual_px(&q, side, &t) else {
+                let Some(r) = self.tip_residual_pose(&q, side, &pose, &t) else {
                     return false;
                 };
                 out.push(r * TIP_WEIGHT.sqrt());
@@ -599,7 +652,7 @@ impl Pipeline {
     }
 
     /// The fit's inputs from both traced centrelines.
-    fn measure(lines: &[Centreline]) -> Vec<ViewMeasure<'_>> {
+    fn measure(lines: &[Centreline]) -> Vec<ViewMeasure> {
         lines
             .iter()
             .map(|c| {
@@ -639,11 +692,7 @@ impl Pipeline {
                             .collect::<Vec<_>>()
                     })
                     .collect();
-                ViewMeasure {
-                    edges,
-                    tip: c.tip,
-                    line: c,
-                }
+                ViewMeasure { edges, tip: c.tip }
             })
             .collect()
     }
@@ -678,7 +727,6 @@ impl Pipeline {
                         Vec::new()
                     },
                     tip: None,
-                    line: measures[k].line,
                 })
                 .collect();
             let mut r = Vec::new();
@@ -714,6 +762,16 @@ impl Pipeline {
         measured: &Vector2<f64>,
     ) -> Option<f64> {
         let pose = self.rig.cam_from_base(side).ok()?;
+        self.tip_residual_pose(q, side, &pose, measured)
+    }
+
+    fn tip_residual_pose(
+        &self,
+        q: &Configuration,
+        side: usize,
+        pose: &Pose,
+        measured: &Vector2<f64>,
+    ) -> Option<f64> {
         let cam = self.rig.camera(side);
         let tipf = arc_frame(q, q.length_mm);
         let tip_px = cam.project(&pose.apply(&tipf.point_mm))?;

@@ -11,6 +11,7 @@ mod design;
 mod loadtest;
 mod plot;
 mod process;
+mod register;
 mod render;
 mod serve;
 mod tensions;
@@ -38,6 +39,8 @@ enum Command {
     MakeRig(render::MakeRigArgs),
     /// Calibrate a stereo rig from chessboard photos and write rig.yaml.
     Calibrate(calibrate::Args),
+    /// Register the catheter's base frame from a rest and a bent-towards-tendon-1 recording.
+    RegisterBase(register::Args),
     /// Process a stereo recording into θ, ϕ, Lc and tensions per frame.
     Process(process::Args),
     /// Pipeline speed on one thread over a recording decoded in memory.
@@ -79,6 +82,7 @@ pub fn run() -> Result<ExitCode> {
         Command::Render(a) => render::run(a),
         Command::MakeRig(a) => render::make_rig(a),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::RegisterBase(a) => register::run(a),
         Command::Process(a) => process::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Serve(a) => serve::run(a),

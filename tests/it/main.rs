@@ -4,6 +4,7 @@ mod calibrate;
 mod cli;
 mod model;
 mod pipeline;
+mod register;
 mod robot_file;
 mod server;
 mod twin;

@@ -1,0 +1,112 @@
+use anyhow::{bail, Context, Result};
+use nalgebra::{Matrix3, Vector3};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use tendonscope::model::Robot;
+use tendonscope::register::register_base;
+use tendonscope::source::recording::Recording;
+use tendonscope::vision::rig::Pose;
+use tendonscope::vision::Rig;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Calibrated rig; its base frame (if any) is the starting guess.
+    #[arg(long)]
+    rig: PathBuf,
+    /// Recording of the catheter at rest (straight).
+    #[arg(long)]
+    rest: PathBuf,
+    /// Recording of the catheter bent towards tendon 1 (tendon 1 pulled alone).
+    #[arg(long)]
+    bent: PathBuf,
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Output rig file (default: overwrite --rig).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Rough base point in left-camera coordinates, mm: "x,y,z".
+    #[arg(long, allow_hyphen_values = true)]
+    guess_base_mm: Option<String>,
+    /// Rough rest axis (base → tip) in left-camera coordinates: "x,y,z" (default 0,1,0:
+    /// hanging down the image).
+    #[arg(long, allow_hyphen_values = true)]
+    guess_axis: Option<String>,
+    /// Frames of each recording to average.
+    #[arg(long, default_value_t = 20)]
+    frames: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+fn vec3(s: &str, what: &str) -> Result<Vector3<f64>> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("{what}: expected x,y,z"))?;
+    if v.len() != 3 {
+        bail!("{what}: expected three numbers x,y,z, got {}", v.len());
+    }
+    Ok(Vector3::new(v[0], v[1], v[2]))
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let mut rig = Rig::load(&a.rig)?;
+    if let Some(b) = &a.guess_base_mm {
+        let t = vec3(b, "--guess-base-mm")?;
+        let z = a
+            .guess_axis
+            .as_deref()
+            .map(|s| vec3(s, "--guess-axis"))
+            .transpose()?
+            .unwrap_or(Vector3::new(0.0, 1.0, 0.0))
+            .normalize();
+        // Any x perpendicular to z will do for the guess: the bent recording sets it.
+        let x = (Vector3::x() - z * z.x)
+            .try_normalize(1e-9)
+            .unwrap_or(Vector3::z());
+        rig.left_from_base = Some(Pose {
+            r: Matrix3::from_columns(&[x, z.cross(&x), z]),
+            t_mm: t,
+        });
+    }
+    let robot = Robot::from_file(
+        a.robot
+            .clone()
+            .unwrap_or_else(|| super::default_calib("robot.yaml")),
+    )?;
+    let rest = Recording::open(&a.rest)?;
+    let bent = Recording::open(&a.bent)?;
+    let reg = register_base(&rig, &robot, &rest, &bent, a.frames)?;
+    if let Some(old) = rig.left_from_base {
+        let d = (reg.left_from_base.t_mm - old.t_mm).norm();
+        let ang = ((old.r.transpose() * reg.left_from_base.r).trace() - 1.0).clamp(-2.0, 2.0) / 2.0;
+        eprintln!(
+            "moved from the starting frame by {d:.2} mm and {:.2}°",
+            ang.clamp(-1.0, 1.0).acos().to_degrees()
+        );
+    }
+    rig.left_from_base = Some(reg.left_from_base);
+    let out = a.out.clone().unwrap_or(a.rig.clone());
+    rig.save(&out)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&reg)?);
+    } else {
+        let b = reg.base_point_mm;
+        println!(
+            "base point (left camera) [{:.3}, {:.3}, {:.3}] mm (1σ {:.3} mm); axes 1σ {:.3}°",
+            b[0], b[1], b[2], reg.base_point_sd_mm, reg.axes_sd_deg
+        );
+        println!(
+            "rest: {} frames, RMS {:.3} px, length {:.2} mm",
+            reg.rest_frames, reg.rest_rms_px, reg.rest_length_mm
+        );
+        println!(
+            "bent: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm",
+            reg.bent_frames, reg.bent_rms_px, reg.bent_theta_deg, reg.bent_length_mm
+        );
+        println!("agreement: the bent recording alone, through the new frame, bends at ϕ = {:.3}° (0 expected)", reg.bent_phi_alone_deg);
+        println!("wrote base_R, base_t into {}", out.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}

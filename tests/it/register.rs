@@ -1,0 +1,100 @@
+//! Base-frame registration on rendered rest and bent recordings with a known base.
+
+use nalgebra::{Rotation3, Vector3};
+use tendonscope::model::{Configuration, LoadModel, Robot};
+use tendonscope::register::register_base;
+use tendonscope::source::recording::Recording;
+use tendonscope::twin::recording::{write_recording, ImageFormat};
+use tendonscope::twin::{Appearance, StereoRenderer};
+use tendonscope::vision::rig::Pose;
+use tendonscope::vision::Rig;
+
+fn record(
+    dir: &std::path::Path,
+    rig: &Rig,
+    robot: &Robot,
+    q: Configuration,
+    seed: u64,
+) -> Recording {
+    let r = StereoRenderer::new(
+        rig,
+        robot,
+        &Appearance {
+            seed,
+            ..Appearance::default()
+        },
+    )
+    .unwrap();
+    let frames: Vec<_> = (0..3).map(|i| (i as f64 / 200.0, Some(q))).collect();
+    write_recording(dir, &r, robot, &frames, ImageFormat::Png, &|| {}).unwrap();
+    Recording::open(dir).unwrap()
+}
+
+#[test]
+fn registers_the_rendered_base_frame() {
+    let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let robot = Robot::paper(4);
+    let tmp = std::env::temp_dir().join(format!("ts-reg-{}", std::process::id()));
+    let rest = record(
+        &tmp.join("rest"),
+        &truth,
+        &robot,
+        Configuration::from_degrees(0.0, 0.0, 160.0),
+        31,
+    );
+    let model = LoadModel::new(robot.clone());
+    let bent_q = model
+        .no_slack(
+            40f64.to_radians(),
+            0.0,
+            tendonscope::model::SlackRule::WorstCase,
+        )
+        .unwrap()
+        .configuration;
+    let bent = record(&tmp.join("bent"), &truth, &robot, bent_q, 32);
+    // Start 2 mm and 2° away from the truth.
+    let t = truth.left_from_base.unwrap();
+    let mut guess = truth.clone();
+    let turn = Rotation3::from_euler_angles(0.02, -0.015, 0.025);
+    guess.left_from_base = Some(Pose {
+        r: t.r * turn.matrix(),
+        t_mm: t.t_mm + Vector3::new(1.2, -1.0, 1.2),
+    });
+    let reg = register_base(&guess, &robot, &rest, &bent, 10).unwrap();
+    let got = reg.left_from_base;
+    let dt = (got.t_mm - t.t_mm).norm();
+    let ang = |a: Vector3<f64>, b: Vector3<f64>| a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees();
+    let dz = ang(got.r.column(2).into_owned(), t.r.column(2).into_owned());
+    let dx = ang(got.r.column(0).into_owned(), t.r.column(0).into_owned());
+    eprintln!("registration: base {dt:.3} mm, z axis {dz:.3}°, x axis {dx:.3}°; rest rms {:.3} px, bent rms {:.3} px, ϕ alone {:.3}°", reg.rest_rms_px, reg.bent_rms_px, reg.bent_phi_alone_deg);
+    assert!(dt < 0.5, "base point off by {dt} mm");
+    assert!(dz < 0.3, "rest axis off by {dz}°");
+    // The rotation about the axis comes from the bent recording's bending plane, whose
+    // depth the pipeline resolves to about 1° (see README): not yet the 0.3° bar.
+    assert!(dx < 1.5, "x axis off by {dx}°");
+    assert!(reg.rest_rms_px < 1.0 && reg.bent_rms_px < 1.0);
+}
+
+#[test]
+fn register_refuses_an_unbent_recording() {
+    let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let robot = Robot::paper(4);
+    let tmp = std::env::temp_dir().join(format!("ts-reg2-{}", std::process::id()));
+    let rest = record(
+        &tmp.join("rest"),
+        &truth,
+        &robot,
+        Configuration::from_degrees(0.0, 0.0, 160.0),
+        33,
+    );
+    let e = register_base(&truth, &robot, &rest, &rest, 3)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bent"), "{e}");
+    let mut none = truth.clone();
+    none.left_from_base = None;
+    assert!(register_base(&none, &robot, &rest, &rest, 3)
+        .unwrap_err()
+        .to_string()
+        .contains("base frame"));
+}
