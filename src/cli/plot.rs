@@ -143,7 +143,7 @@ pub fn design_plot(robot: &Robot, rows: &[DesignRow], path: &Path) -> Result<()>
 
 fn draw_series<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    rec: &tendonscope::source::recording::Recording,
+    t: &[f64],
     res: &[tendonscope::pipeline::Estimate],
     n: usize,
 ) -> Result<()>
@@ -153,7 +153,6 @@ where
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing failed: {e:?}");
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((4, 1));
-    let t: Vec<f64> = rec.frames.iter().map(|f| f.time_s).collect();
     let tmax = t.iter().cloned().fold(0.0, f64::max).max(1e-3);
     let series: Vec<(&str, Vec<Vec<(f64, f64)>>)> = vec![
         (
@@ -225,7 +224,7 @@ where
 }
 
 pub fn time_series_plot(
-    rec: &tendonscope::source::recording::Recording,
+    t: &[f64],
     res: &[tendonscope::pipeline::Estimate],
     n: usize,
     path: &Path,
@@ -233,7 +232,7 @@ pub fn time_series_plot(
     with_area(
         path,
         (1000, 1000),
-        |a| draw_series(a, rec, res, n),
-        |a| draw_series(a, rec, res, n),
+        |a| draw_series(a, t, res, n),
+        |a| draw_series(a, t, res, n),
     )
 }

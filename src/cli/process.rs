@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use tendonscope::model::{LoadModel, Robot};
 use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
 use tendonscope::source::recording::{read_pair, Recording};
+use tendonscope::source::video::VideoPair;
 use tendonscope::vision::centreline::Polarity;
 use tendonscope::vision::Rig;
 
@@ -20,7 +21,13 @@ pub enum PolarityArg {
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Recording folder (left/, right/, optional truth.csv, rig.yaml, robot.yaml).
-    rec: PathBuf,
+    #[arg(required_unless_present = "left_video")]
+    rec: Option<PathBuf>,
+    /// Read the recording from two video files instead (frame counts must match).
+    #[arg(long, requires = "right_video")]
+    left_video: Option<PathBuf>,
+    #[arg(long, requires = "left_video")]
+    right_video: Option<PathBuf>,
     #[arg(long)]
     rig: Option<PathBuf>,
     #[arg(long)]
@@ -122,26 +129,60 @@ pub fn json_row(frame: usize, t: f64, e: &Estimate) -> serde_json::Value {
     v
 }
 
+/// Decoded video frames processed per parallel batch (bounded memory).
+const VIDEO_BATCH: usize = 64;
+
 pub fn run(a: Args) -> Result<ExitCode> {
-    let rec = Recording::open(&a.rec)?;
-    let pipe = setup(&rec, a.rig.clone(), a.robot.clone(), a.polarity)?;
+    let rec = a.rec.as_ref().map(Recording::open).transpose()?;
+    let pipe = match &rec {
+        Some(r) => setup(r, a.rig.clone(), a.robot.clone(), a.polarity)?,
+        None => setup_files(a.rig.clone(), a.robot.clone(), a.polarity)?,
+    };
     let n = pipe.model().tendons();
-    let bar = super::render::progress(rec.frames.len() as u64);
     let start = std::time::Instant::now();
-    let results: Vec<Estimate> = rec
-        .frames
-        .par_iter()
-        .map(|f| {
-            let e = match read_pair(f) {
-                Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
-                Err(s) => Estimate::failed(s),
-            };
-            bar.inc(1);
-            e
-        })
-        .collect();
+    // (frame, time, estimate), one per input frame whatever happens to it.
+    let mut rows: Vec<(usize, f64, Estimate)> = Vec::new();
+    if let (Some(lv), Some(rv)) = (&a.left_video, &a.right_video) {
+        let mut video = VideoPair::open(lv, rv)?;
+        let bar = super::render::progress(video.frames.max(0) as u64);
+        loop {
+            let batch: Vec<_> = std::iter::from_fn(|| video.next_pair())
+                .take(VIDEO_BATCH)
+                .collect();
+            if batch.is_empty() {
+                break;
+            }
+            let done: Vec<(usize, f64, Estimate)> = batch
+                .into_par_iter()
+                .map(|(i, t, pair)| {
+                    let e = match pair {
+                        Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
+                        Err(s) => Estimate::failed(s),
+                    };
+                    (i, t, e)
+                })
+                .collect();
+            bar.inc(done.len() as u64);
+            rows.extend(done);
+        }
+        bar.finish_and_clear();
+    } else if let Some(rec) = &rec {
+        let bar = super::render::progress(rec.frames.len() as u64);
+        rows = rec
+            .frames
+            .par_iter()
+            .map(|f| {
+                let e = match read_pair(f) {
+                    Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
+                    Err(s) => Estimate::failed(s),
+                };
+                bar.inc(1);
+                (f.index, f.time_s, e)
+            })
+            .collect();
+        bar.finish_and_clear();
+    }
     let secs = start.elapsed().as_secs_f64();
-    bar.finish_and_clear();
     let mut out = std::io::BufWriter::new(
         std::fs::File::create(&a.out)
             .with_context(|| format!("cannot create {}", a.out.display()))?,
@@ -149,14 +190,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if !a.jsonl {
         writeln!(out, "{}", header(n))?;
     }
-    for (f, e) in rec.frames.iter().zip(&results) {
+    for (i, t, e) in &rows {
         if a.jsonl {
-            writeln!(out, "{}", json_row(f.index, f.time_s, e))?;
+            writeln!(out, "{}", json_row(*i, *t, e))?;
         } else {
-            writeln!(out, "{}", csv_row(f.index, f.time_s, e, n))?;
+            writeln!(out, "{}", csv_row(*i, *t, e, n))?;
         }
     }
     out.flush()?;
+    let results: Vec<Estimate> = rows.iter().map(|r| r.2.clone()).collect();
     let mut by: BTreeMap<&str, usize> = BTreeMap::new();
     for e in &results {
         *by.entry(e.status.as_str()).or_default() += 1;
@@ -175,15 +217,35 @@ pub fn run(a: Args) -> Result<ExitCode> {
             println!("  {k}: {v}");
         }
     }
-    if let Some(truth) = &rec.truth {
+    if let Some(truth) = rec.as_ref().and_then(|r| r.truth.as_ref()) {
         print_errors(&pipe, truth, &results);
     }
     if let Some(p) = &a.plot {
-        super::plot::time_series_plot(&rec, &results, n, p)?;
+        let times: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        super::plot::time_series_plot(&times, &results, n, p)?;
         eprintln!("wrote {}", p.display());
     }
     eprintln!("wrote {}", a.out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Rig and robot from flags or calib/ (no recording folder to take them from).
+fn setup_files(
+    rig: Option<PathBuf>,
+    robot: Option<PathBuf>,
+    polarity: PolarityArg,
+) -> Result<Pipeline> {
+    let rig_path = rig.unwrap_or_else(|| super::default_calib("rig.yaml"));
+    let rig = Rig::load(&rig_path)?;
+    let robot = Robot::from_file(robot.unwrap_or_else(|| super::default_calib("robot.yaml")))?;
+    let options = PipelineOptions {
+        polarity: match polarity {
+            PolarityArg::Bright => Polarity::Bright,
+            PolarityArg::Dark => Polarity::Dark,
+        },
+    };
+    Pipeline::new(rig, LoadModel::new(robot), options)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))
 }
 
 /// Errors against the truth, as the bars in the issues state them.

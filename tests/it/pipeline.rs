@@ -129,3 +129,90 @@ fn bench_json_line() {
     assert!(v["p50_ms"].as_f64().unwrap() <= v["p99_ms"].as_f64().unwrap());
     assert_eq!(v["pairs"], 25);
 }
+
+fn write_video(path: &std::path::Path, frames: &[std::path::PathBuf]) {
+    use opencv::prelude::*;
+    let four = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut w = opencv::videoio::VideoWriter::new(
+        path.to_str().unwrap(),
+        four,
+        200.0,
+        opencv::core::Size::new(640, 480),
+        false,
+    )
+    .unwrap();
+    assert!(w.is_opened().unwrap(), "VideoWriter cannot write MJPG");
+    for f in frames {
+        let img =
+            opencv::imgcodecs::imread(f.to_str().unwrap(), opencv::imgcodecs::IMREAD_GRAYSCALE)
+                .unwrap();
+        w.write(&img).unwrap();
+    }
+    w.release().unwrap();
+}
+
+#[test]
+fn process_reads_two_videos_and_checks_their_lengths() {
+    let dir = std::env::temp_dir().join(format!("ts-video-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let list = |side: &str| {
+        let mut v: Vec<_> =
+            std::fs::read_dir(crate::crate_path(&format!("fixtures/paper-grid/{side}")))
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .collect();
+        v.sort();
+        v
+    };
+    let (l, r) = (list("left"), list("right"));
+    write_video(&dir.join("left.avi"), &l);
+    write_video(&dir.join("right.avi"), &r);
+    write_video(&dir.join("short.avi"), &r[..20]);
+    let out = dir.join("v.csv");
+    let o = bin()
+        .args([
+            "process",
+            "--rig",
+            "fixtures/paper-grid/rig.yaml",
+            "--left-video",
+        ])
+        .arg(dir.join("left.avi"))
+        .arg("--right-video")
+        .arg(dir.join("right.avi"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let rows = rows(&csv);
+    assert_eq!(rows.len(), 25);
+    let ok = rows.iter().filter(|r| r[2] == "ok").count();
+    assert!(ok >= 23, "only {ok} ok frames from video");
+    // θ of frame 9 (30°) survives MJPG compression within 1°.
+    assert!(
+        (rows[9][3].parse::<f64>().unwrap() - 30.0).abs() < 1.0,
+        "{:?}",
+        rows[9]
+    );
+    let o = bin()
+        .args([
+            "process",
+            "--rig",
+            "fixtures/paper-grid/rig.yaml",
+            "--left-video",
+        ])
+        .arg(dir.join("left.avi"))
+        .arg("--right-video")
+        .arg(dir.join("short.avi"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("differ in length"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

@@ -1,0 +1,104 @@
+//! A stereo recording stored as two video files, read with OpenCV's VideoCapture.
+
+use super::recording::{mat_to_grey, Grey};
+use crate::pipeline::Status;
+use opencv::core::Mat;
+use opencv::imgproc;
+use opencv::prelude::*;
+use opencv::videoio::{VideoCapture, CAP_ANY, CAP_PROP_FPS, CAP_PROP_FRAME_COUNT};
+use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum VideoError {
+    #[error("video {path}: {reason}")]
+    Open { path: String, reason: String },
+    #[error(
+        "the videos differ in length: {left} has {left_frames} frames, {right} has {right_frames}"
+    )]
+    FrameCount {
+        left: String,
+        left_frames: i64,
+        right: String,
+        right_frames: i64,
+    },
+}
+
+/// Two synchronised videos, read frame by frame.
+pub struct VideoPair {
+    left: VideoCapture,
+    right: VideoCapture,
+    pub frames: i64,
+    pub fps: f64,
+    next: i64,
+}
+
+fn open(p: &Path) -> Result<(VideoCapture, i64, f64), VideoError> {
+    let shown = p.display().to_string();
+    let err = |reason: String| VideoError::Open {
+        path: shown.clone(),
+        reason,
+    };
+    if !p.exists() {
+        return Err(err("no such file".into()));
+    }
+    let cap = VideoCapture::from_file(&shown, CAP_ANY).map_err(|e| err(e.to_string()))?;
+    if !cap.is_opened().map_err(|e| err(e.to_string()))? {
+        return Err(err(
+            "OpenCV cannot open it (codec or format not supported)".into()
+        ));
+    }
+    let n = cap
+        .get(CAP_PROP_FRAME_COUNT)
+        .map_err(|e| err(e.to_string()))? as i64;
+    let fps = cap.get(CAP_PROP_FPS).map_err(|e| err(e.to_string()))?;
+    Ok((cap, n, if fps > 0.0 { fps } else { 200.0 }))
+}
+
+impl VideoPair {
+    pub fn open(left: &Path, right: &Path) -> Result<Self, VideoError> {
+        let (l, ln, fps) = open(left)?;
+        let (r, rn, _) = open(right)?;
+        if ln != rn {
+            return Err(VideoError::FrameCount {
+                left: left.display().to_string(),
+                left_frames: ln,
+                right: right.display().to_string(),
+                right_frames: rn,
+            });
+        }
+        Ok(VideoPair {
+            left: l,
+            right: r,
+            frames: ln,
+            fps,
+            next: 0,
+        })
+    }
+
+    /// The next pair (frame index, time, images or the reason they are missing);
+    /// `None` at the end of both videos.
+    pub fn next_pair(&mut self) -> Option<(usize, f64, Result<(Grey, Grey), Status>)> {
+        let (mut a, mut b) = (Mat::default(), Mat::default());
+        let la = self.left.read(&mut a).unwrap_or(false) && !a.empty();
+        let lb = self.right.read(&mut b).unwrap_or(false) && !b.empty();
+        if !la && !lb {
+            return None;
+        }
+        let i = self.next;
+        self.next += 1;
+        let grey = |m: &Mat| -> Option<Grey> {
+            if m.channels() == 1 {
+                return mat_to_grey(m);
+            }
+            let mut g = Mat::default();
+            imgproc::cvt_color_def(m, &mut g, imgproc::COLOR_BGR2GRAY).ok()?;
+            mat_to_grey(&g)
+        };
+        let pair = if !la || !lb {
+            Err(Status::MissingImage)
+        } else {
+            grey(&a).zip(grey(&b)).ok_or(Status::UnreadableImage)
+        };
+        Some((i as usize, i as f64 / self.fps, pair))
+    }
+}
