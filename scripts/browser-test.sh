@@ -5,5 +5,6 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 WITH_BROWSER=1 ./scripts/ensure-deps.sh
 [ -d tests/browser/node_modules/playwright-core ] || npm ci --prefix tests/browser --no-audit --no-fund
-cargo build -q --bin tendonscope
+# `cargo test` (run first by `make test`) has built the binary; build it only when absent.
+[ -x target/debug/tendonscope ] || cargo build -q --bin tendonscope
 node tests/browser/dashboard.mjs
