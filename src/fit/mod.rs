@@ -29,7 +29,8 @@ pub fn distance_to_arc(q: &Configuration, p: &Vector3<f64>, samples: usize) -> f
     // Golden-section refinement around the best sample.
     let h = q.length_mm / samples as f64;
     let (mut a, mut b) = ((best.1 - h).max(0.0), (best.1 + h).min(q.length_mm));
-    for _ in 0..30 {
+    // 20 golden-section steps shrink the bracket by 0.618^20 ≈ 7e-5 (µm at this scale).
+    for _ in 0..20 {
         let m1 = a + (b - a) * 0.382;
         let m2 = a + (b - a) * 0.618;
         if (arc_point(q, m1) - p).norm() < (arc_point(q, m2) - p).norm() {
@@ -95,7 +96,7 @@ pub fn fit_arc(points: &[Vector3<f64>], tip: Option<&Vector3<f64>>) -> Option<Ar
     };
     let ss: f64 = points
         .iter()
-        .map(|p| distance_to_arc(&q, p, 64).powi(2))
+        .map(|p| distance_to_arc(&q, p, 24).powi(2))
         .sum();
     Some(ArcFit {
         configuration: q,

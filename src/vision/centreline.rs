@@ -283,7 +283,8 @@ pub fn trace(
     let mut contrasts: Vec<f64> = Vec::new();
     for _ in 0..max_stations {
         let across = Vector2::new(-along.y, along.x);
-        let half = width * 1.1;
+        // Edges sit at ±w/2; ±0.85 w leaves room for the prediction to be off by a third of the width.
+        let half = width * 0.85;
         let Some(prof) = img.profile(pos, along, across, half) else {
             left_image = true;
             break;
