@@ -216,3 +216,70 @@ fn process_reads_two_videos_and_checks_their_lengths() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// Another look and another rig, rendered at test time: other light, brightness,
+/// contrast, background, noise, seed; another focal length, baseline, distance and
+/// viewing direction. Asserts the level reached today (README "Status"); the shape
+/// issue's bars (θ 0.3°, Lc 0.3 mm mean) are NOT yet met on this look.
+#[test]
+fn another_look_and_rig_regression_level() {
+    let dir = std::env::temp_dir().join(format!("ts-look-{}", std::process::id()));
+    let o = bin()
+        .args(["render", "--out"])
+        .arg(&dir)
+        .args([
+            "--trajectory",
+            "sweep",
+            "--duration-s",
+            "0.2",
+            "--rate-hz",
+            "200",
+            "--seed",
+            "77",
+            "--light-azimuth-deg",
+            "290",
+            "--light-elevation-deg",
+            "40",
+        ])
+        .args([
+            "--brightness",
+            "0.9",
+            "--contrast",
+            "1.1",
+            "--background-level",
+            "85",
+            "--noise",
+            "2.5",
+        ])
+        .args([
+            "--focal-px",
+            "760",
+            "--baseline-mm",
+            "70",
+            "--distance-mm",
+            "420",
+            "--view-azimuth-deg",
+            "20",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (csv, summary) = run_process(dir.to_str().unwrap(), &[]);
+    eprintln!("{summary}");
+    let r = rows(&csv);
+    assert_eq!(r.len(), 40);
+    let truth = rows(&std::fs::read_to_string(dir.join("truth.csv")).unwrap());
+    let ok: Vec<(&Vec<String>, &Vec<String>)> =
+        r.iter().zip(&truth).filter(|(a, _)| a[2] == "ok").collect();
+    assert!(ok.len() >= 36, "only {} of 40 frames ok", ok.len());
+    let mean = |k: usize, tk: usize| {
+        ok.iter()
+            .map(|(a, b)| (a[k].parse::<f64>().unwrap() - b[tk].parse::<f64>().unwrap()).abs())
+            .sum::<f64>()
+            / ok.len() as f64
+    };
+    let (dth, dl) = (mean(3, 2), mean(5, 4));
+    eprintln!("another look: mean |Δθ| {dth:.3}°, mean |ΔLc| {dl:.3} mm");
+    assert!(dth < 1.5, "mean θ error {dth}");
+    assert!(dl < 1.5, "mean Lc error {dl}");
+}
