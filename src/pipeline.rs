@@ -231,25 +231,15 @@ impl Pipeline {
         {
             return Estimate::failed(Status::SizeMismatch);
         }
-        let mut lines = Vec::with_capacity(2);
-        for (side, (data, w, h)) in views.iter().enumerate() {
-            let g = GreyView {
-                data,
-                w: *w,
-                h: *h,
-                polarity: self.options.polarity,
-            };
-            let (start, dir, width) = self.starts[side];
-            match trace(&g, start, dir, width, STEP_PX, MAX_STATIONS) {
-                Ok(c) => lines.push(c),
-                Err(TraceFailure::NoCatheter) => {
-                    return timed(Estimate::failed(Status::NoCatheter), t0)
-                }
-                Err(TraceFailure::BaseNotInView) => {
-                    return timed(Estimate::failed(Status::BaseNotInView), t0)
-                }
+        let lines = match self.trace_pair(left, right) {
+            Ok(l) => l,
+            Err(TraceFailure::NoCatheter) => {
+                return timed(Estimate::failed(Status::NoCatheter), t0)
             }
-        }
+            Err(TraceFailure::BaseNotInView) => {
+                return timed(Estimate::failed(Status::BaseNotInView), t0)
+            }
+        };
         let t_seg = t0.elapsed();
         let tip_seen = [lines[0].tip.is_some(), lines[1].tip.is_some()];
         let centrelines = [lines[0].points.clone(), lines[1].points.clone()];
@@ -446,12 +436,12 @@ impl Pipeline {
         self.residuals_with(&poses, &x, measures, out)
     }
 
-    /// Traces both views (from the rig's base frame) and returns what the fit uses.
-    pub fn measure_pair(
+    /// Traces the centreline in both views from the projected base.
+    fn trace_pair(
         &self,
         left: (&[u8], usize, usize),
         right: (&[u8], usize, usize),
-    ) -> Option<Vec<ViewMeasure>> {
+    ) -> Result<Vec<Centreline>, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
         for (side, (data, w, h)) in [left, right].iter().enumerate() {
             let g = GreyView {
@@ -461,8 +451,18 @@ impl Pipeline {
                 polarity: self.options.polarity,
             };
             let (start, dir, width) = self.starts[side];
-            lines.push(trace(&g, start, dir, width, STEP_PX, MAX_STATIONS).ok()?);
+            lines.push(trace(&g, start, dir, width, STEP_PX, MAX_STATIONS)?);
         }
+        Ok(lines)
+    }
+
+    /// Traces both views (from the rig's base frame) and returns what the fit uses.
+    pub fn measure_pair(
+        &self,
+        left: (&[u8], usize, usize),
+        right: (&[u8], usize, usize),
+    ) -> Option<Vec<ViewMeasure>> {
+        let lines = self.trace_pair(left, right).ok()?;
         Some(Self::measure(&lines))
     }
 
@@ -705,17 +705,7 @@ impl Pipeline {
         right: (&[u8], usize, usize),
         q: &Configuration,
     ) -> Option<[(f64, Option<f64>, usize); 2]> {
-        let mut lines = Vec::with_capacity(2);
-        for (side, (data, w, h)) in [left, right].iter().enumerate() {
-            let g = GreyView {
-                data,
-                w: *w,
-                h: *h,
-                polarity: self.options.polarity,
-            };
-            let (start, dir, width) = self.starts[side];
-            lines.push(trace(&g, start, dir, width, STEP_PX, MAX_STATIONS).ok()?);
-        }
+        let lines = self.trace_pair(left, right).ok()?;
         let measures = Self::measure(&lines);
         let mut out = [(0.0, None, 0); 2];
         for side in 0..2 {
