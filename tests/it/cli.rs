@@ -159,3 +159,33 @@ fn design_writes_table_and_plot() {
         assert!(meta.len() > 1000, "{ext} plot is {} bytes", meta.len());
     }
 }
+
+#[test]
+fn serve_with_a_missing_camera_fails_at_start() {
+    let out = bin()
+        .args([
+            "serve",
+            "--source",
+            "camera:/dev/video-none-97",
+            "--bind",
+            "127.0.0.1:0",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("camera") && err.contains("video-none-97"),
+        "{err}"
+    );
+}
+
+#[test]
+fn process_of_a_missing_folder_names_it() {
+    let out = bin()
+        .args(["process", "/nonexistent/rec", "--out", "/tmp/never.csv"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/rec"));
+}
