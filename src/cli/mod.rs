@@ -51,21 +51,24 @@ enum Command {
     Loadtest(loadtest::Args),
 }
 
-/// Where the bundled default robot lives (relative to the working directory, then to
-/// the crate root the binary was built from).
-pub fn default_calib(file: &str) -> PathBuf {
-    let local = PathBuf::from("calib").join(file);
+/// A bundled file (`calib/…`, `fixtures/…`): relative to the working directory, else
+/// to the crate root the binary was built from.
+pub fn bundled(rel: &str) -> PathBuf {
+    let local = PathBuf::from(rel);
     if local.exists() {
         return local;
     }
-    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("calib")
-        .join(file);
+    let built = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel);
     if built.exists() {
         built
     } else {
         local
     }
+}
+
+/// A bundled calibration file: `calib/<file>`.
+pub fn default_calib(file: &str) -> PathBuf {
+    bundled(&format!("calib/{file}"))
 }
 
 pub fn run() -> Result<ExitCode> {
