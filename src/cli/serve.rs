@@ -28,11 +28,10 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let spec = a.source.clone().unwrap_or_else(|| {
-        super::default_calib("../fixtures/sweep")
-            .display()
-            .to_string()
-    });
+    let spec = a
+        .source
+        .clone()
+        .unwrap_or_else(|| super::bundled("fixtures/sweep").display().to_string());
     let (source, rig_default, robot_default, name) = if spec == "synthetic" {
         let rig = a
             .rig
