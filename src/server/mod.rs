@@ -29,7 +29,8 @@ pub const JSON_BODY_LIMIT: usize = 64 * 1024;
 pub struct Latest {
     pub message: Utf8Bytes,
     pub estimate: Estimate,
-    pub left: Option<Grey>,
+    /// The frame's images (shared with the source), for the overlay.
+    pub images: Option<Arc<(Grey, Grey)>>,
 }
 
 pub struct AppState {
@@ -84,14 +85,15 @@ pub fn spawn_worker(
                 }
             }
             let captured = unix_ms();
-            let (estimate, left) = match f.pair {
-                Ok((l, r)) => {
+            let (estimate, images) = match f.pair {
+                Ok(pair) => {
+                    let (l, r) = (&pair.0, &pair.1);
                     let e = state.pipeline.process((&l.0, l.1, l.2), (&r.0, r.1, r.2));
-                    (e, Some(l))
+                    (e, Some(pair))
                 }
                 Err(s) => (Estimate::failed(s), None),
             };
-            publish(&state, frame, f.time_s, captured, estimate, left);
+            publish(&state, frame, f.time_s, captured, estimate, images);
             frame += 1;
         }
     })
@@ -104,7 +106,7 @@ pub fn publish(
     time_s: f64,
     captured_unix_ms: f64,
     estimate: Estimate,
-    left: Option<Grey>,
+    images: Option<Arc<(Grey, Grey)>>,
 ) {
     let m = &state.metrics;
     m.frames_processed.fetch_add(1, Ordering::Relaxed);
@@ -129,7 +131,7 @@ pub fn publish(
         *l = Some(Latest {
             message: text,
             estimate,
-            left,
+            images,
         });
     }
 }

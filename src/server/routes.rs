@@ -216,16 +216,20 @@ async fn frames(
 async fn latest_jpg(State(s): State<Arc<AppState>>) -> Response {
     let snapshot = s.latest.lock().ok().and_then(|l| {
         l.as_ref()
-            .and_then(|l| l.left.clone().map(|g| (g, l.estimate.clone())))
+            .and_then(|l| l.images.clone().map(|g| (g, l.estimate.clone())))
     });
-    let Some(((data, w, h), est)) = snapshot else {
+    let Some((images, est)) = snapshot else {
         return error(
             StatusCode::SERVICE_UNAVAILABLE,
             "no frame processed yet".into(),
         );
     };
     let pipe = s.pipeline.clone();
-    let jpg = tokio::task::spawn_blocking(move || overlay(&pipe, &data, w, h, &est)).await;
+    let jpg = tokio::task::spawn_blocking(move || {
+        let (data, w, h) = &images.0;
+        overlay(&pipe, data, *w, *h, &est)
+    })
+    .await;
     match jpg {
         Ok(Ok(bytes)) => (
             [

@@ -12,12 +12,14 @@ use opencv::core::{Mat, Rect};
 use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{VideoCapture, CAP_ANY};
+use std::sync::Arc;
 
 /// One stereo frame from a source.
 pub struct SourceFrame {
     /// Recording time of the frame (s); for paced sources the worker waits for it.
     pub time_s: f64,
-    pub pair: Result<(Grey, Grey), Status>,
+    /// Shared, so a replayed frame is not copied for every lap.
+    pub pair: Result<Arc<(Grey, Grey)>, Status>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -33,7 +35,7 @@ pub enum SourceError {
 pub enum Source {
     /// Frames decoded once into memory, replayed at their timestamps.
     Replay {
-        frames: Vec<(f64, Result<(Grey, Grey), Status>)>,
+        frames: Vec<(f64, Result<Arc<(Grey, Grey)>, Status>)>,
         period_s: f64,
         next: usize,
         lap: u64,
@@ -88,7 +90,7 @@ impl Source {
         let frames: Vec<_> = rec
             .frames
             .iter()
-            .map(|f| (f.time_s, read_pair(f)))
+            .map(|f| (f.time_s, read_pair(f).map(Arc::new)))
             .collect();
         let dt = if frames.len() > 1 {
             (frames[frames.len() - 1].0 - frames[0].0) / (frames.len() - 1) as f64
@@ -189,7 +191,7 @@ impl Source {
                     .ok_or(Status::UnreadableImage);
                 Some(SourceFrame {
                     time_s: t + *lap as f64 * *period_s,
-                    pair,
+                    pair: pair.map(Arc::new),
                 })
             }
             Source::Cameras { left, right, start } => {
@@ -227,7 +229,10 @@ impl Source {
                         }
                     }
                 };
-                Some(SourceFrame { time_s, pair })
+                Some(SourceFrame {
+                    time_s,
+                    pair: pair.map(Arc::new),
+                })
             }
         }
     }
