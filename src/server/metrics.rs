@@ -10,6 +10,7 @@ pub struct Metrics {
     pub failures: Mutex<BTreeMap<&'static str, u64>>,
     pub clients: AtomicI64,
     pub dropped_messages: AtomicU64,
+    pub stalled_disconnects: AtomicU64,
     pub messages_sent: AtomicU64,
     /// Sums (µs) and count of per-stage latencies.
     pub stage_us: Mutex<[f64; 5]>,
@@ -96,6 +97,15 @@ impl Metrics {
             format!(
                 "tendonscope_ws_dropped_messages_total {}\n",
                 self.dropped_messages.load(Ordering::Relaxed)
+            ),
+        );
+        line(
+            "tendonscope_ws_stalled_disconnects_total",
+            "WebSocket clients disconnected for not reading.",
+            "counter",
+            format!(
+                "tendonscope_ws_stalled_disconnects_total {}\n",
+                self.stalled_disconnects.load(Ordering::Relaxed)
             ),
         );
         line(

@@ -287,6 +287,10 @@ fn overlay(
     Ok(out.to_vec())
 }
 
+/// A client whose send has not completed for this long (its socket buffers, megabytes
+/// on loopback, full the whole time) is disconnected as stalled.
+const STALLED_AFTER: std::time::Duration = std::time::Duration::from_secs(5);
+
 #[derive(Deserialize)]
 struct StreamQuery {
     /// Highest message rate this client wants (Hz); default: every frame.
@@ -328,10 +332,19 @@ async fn client(socket: WebSocket, s: Arc<AppState>, min_gap_ms: f64) {
                         continue;
                     }
                     last_sent = now;
-                    if sink.send(Message::Text(text)).await.is_err() {
-                        break;
+                    match tokio::time::timeout(STALLED_AFTER, sink.send(Message::Text(text))).await {
+                        Ok(Ok(())) => {
+                            m.messages_sent.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Ok(Err(_)) => break,
+                        Err(_) => {
+                            // Its socket buffers have been full for seconds: a stalled
+                            // reader. Count what it missed and let it go.
+                            m.dropped_messages.fetch_add(rx.len() as u64, Ordering::Relaxed);
+                            m.stalled_disconnects.fetch_add(1, Ordering::Relaxed);
+                            break;
+                        }
                     }
-                    m.messages_sent.fetch_add(1, Ordering::Relaxed);
                 }
                 Err(RecvError::Lagged(n)) => {
                     m.dropped_messages.fetch_add(n, Ordering::Relaxed);
