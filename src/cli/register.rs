@@ -16,9 +16,11 @@ pub struct Args {
     /// Recording of the catheter at rest (straight).
     #[arg(long)]
     rest: PathBuf,
-    /// Recording of the catheter bent towards tendon 1 (tendon 1 pulled alone).
-    #[arg(long)]
-    bent: PathBuf,
+    /// Recording of the catheter bent by pulling one tendon alone: `REC` (tendon 1) or
+    /// `REC:K` (tendon K). Repeat it: a sideways bend and one towards or away from the
+    /// cameras together give the best frame.
+    #[arg(long, required = true)]
+    bent: Vec<String>,
     #[arg(long)]
     robot: Option<PathBuf>,
     /// Output rig file (default: overwrite --rig).
@@ -76,8 +78,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
             .unwrap_or_else(|| super::default_calib("robot.yaml")),
     )?;
     let rest = Recording::open(&a.rest)?;
-    let bent = Recording::open(&a.bent)?;
-    let reg = register_base(&rig, &robot, &rest, &bent, a.frames)?;
+    let mut bents = Vec::new();
+    for spec in &a.bent {
+        let (path, tendon) = match spec.rsplit_once(':') {
+            Some((p, k)) if k.chars().all(|c| c.is_ascii_digit()) && !k.is_empty() => {
+                (p.to_string(), k.parse::<usize>()?)
+            }
+            _ => (spec.clone(), 1),
+        };
+        bents.push((Recording::open(&path)?, tendon));
+    }
+    let refs: Vec<(&Recording, usize)> = bents.iter().map(|(r, k)| (r, *k)).collect();
+    let reg = register_base(&rig, &robot, &rest, &refs, a.frames)?;
     if let Some(old) = rig.left_from_base {
         let d = (reg.left_from_base.t_mm - old.t_mm).norm();
         let ang = ((old.r.transpose() * reg.left_from_base.r).trace() - 1.0).clamp(-2.0, 2.0) / 2.0;
@@ -101,11 +113,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "rest: {} frames, RMS {:.3} px, length {:.2} mm",
             reg.rest_frames, reg.rest_rms_px, reg.rest_length_mm
         );
-        println!(
-            "bent: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm",
-            reg.bent_frames, reg.bent_rms_px, reg.bent_theta_deg, reg.bent_length_mm
-        );
-        println!("agreement: the bent recording alone, through the new frame, bends at ϕ = {:.3}° (0 expected)", reg.bent_phi_alone_deg);
+        for b in &reg.bent {
+            println!(
+                "bent towards tendon {}: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
+                b.tendon, b.frames, b.rms_px, b.theta_deg, b.length_mm, b.phi_alone_deg
+            );
+        }
         println!("wrote base_R, base_t into {}", out.display());
     }
     Ok(ExitCode::SUCCESS)

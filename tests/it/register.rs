@@ -52,6 +52,16 @@ fn registers_the_rendered_base_frame() {
         .unwrap()
         .configuration;
     let bent = record(&tmp.join("bent"), &truth, &robot, bent_q, 32);
+    // Tendon 2 pulled: a bend away from the cameras (their view is along base +y).
+    let bent2_q = model
+        .no_slack(
+            40f64.to_radians(),
+            std::f64::consts::FRAC_PI_2,
+            tendonscope::model::SlackRule::WorstCase,
+        )
+        .unwrap()
+        .configuration;
+    let bent2 = record(&tmp.join("bent2"), &truth, &robot, bent2_q, 34);
     // Start 2 mm and 2° away from the truth.
     let t = truth.left_from_base.unwrap();
     let mut guess = truth.clone();
@@ -60,19 +70,20 @@ fn registers_the_rendered_base_frame() {
         r: t.r * turn.matrix(),
         t_mm: t.t_mm + Vector3::new(1.2, -1.0, 1.2),
     });
-    let reg = register_base(&guess, &robot, &rest, &bent, 10).unwrap();
+    let reg = register_base(&guess, &robot, &rest, &[(&bent, 1), (&bent2, 2)], 10).unwrap();
     let got = reg.left_from_base;
     let dt = (got.t_mm - t.t_mm).norm();
     let ang = |a: Vector3<f64>, b: Vector3<f64>| a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees();
     let dz = ang(got.r.column(2).into_owned(), t.r.column(2).into_owned());
     let dx = ang(got.r.column(0).into_owned(), t.r.column(0).into_owned());
-    eprintln!("registration: base {dt:.3} mm, z axis {dz:.3}°, x axis {dx:.3}°; rest rms {:.3} px, bent rms {:.3} px, ϕ alone {:.3}°", reg.rest_rms_px, reg.bent_rms_px, reg.bent_phi_alone_deg);
+    eprintln!("registration: base {dt:.3} mm, z axis {dz:.3}°, x axis {dx:.3}°; rest rms {:.3} px; bent {:?}", reg.rest_rms_px, reg.bent);
     assert!(dt < 0.5, "base point off by {dt} mm");
     assert!(dz < 0.3, "rest axis off by {dz}°");
-    // The rotation about the axis comes from the bent recording's bending plane, whose
-    // depth the pipeline resolves to about 1° (see README): not yet the 0.3° bar.
-    assert!(dx < 1.5, "x axis off by {dx}°");
-    assert!(reg.rest_rms_px < 1.0 && reg.bent_rms_px < 1.0);
+    // The rotation about the axis: the bend away from the cameras sees it sideways.
+    assert!(dx < 0.3, "x axis off by {dx}°");
+    let total = ((t.r.transpose() * got.r).trace() - 1.0).clamp(-2.0, 2.0) / 2.0;
+    assert!(total.clamp(-1.0, 1.0).acos().to_degrees() < 0.3);
+    assert!(reg.rest_rms_px < 1.0 && reg.bent.iter().all(|b| b.rms_px < 1.0));
 }
 
 #[test]
@@ -87,13 +98,13 @@ fn register_refuses_an_unbent_recording() {
         Configuration::from_degrees(0.0, 0.0, 160.0),
         33,
     );
-    let e = register_base(&truth, &robot, &rest, &rest, 3)
+    let e = register_base(&truth, &robot, &rest, &[(&rest, 1)], 3)
         .unwrap_err()
         .to_string();
     assert!(e.contains("bent"), "{e}");
     let mut none = truth.clone();
     none.left_from_base = None;
-    assert!(register_base(&none, &robot, &rest, &rest, 3)
+    assert!(register_base(&none, &robot, &rest, &[(&rest, 1)], 3)
         .unwrap_err()
         .to_string()
         .contains("base frame"));
