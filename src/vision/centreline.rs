@@ -548,21 +548,3 @@ pub fn find_end(
         None => EndSearch::NotFound,
     }
 }
-
-/// Distance (px) between the strongest edge (either polarity) on each side of `centre`
-/// across the axis `along`, within ±`half_px`: the width of whatever is there (tube,
-/// or a wider mount).
-pub fn width_at(
-    img: &GreyView,
-    centre: Vector2<f64>,
-    along: Vector2<f64>,
-    half_px: f64,
-) -> Option<f64> {
-    let across = Vector2::new(-along.y, along.x);
-    let prof = img.profile(centre, along, across, half_px)?;
-    let d: Vec<f64> = derivative(&prof).iter().map(|v| v.abs()).collect();
-    let mid = d.len() / 2;
-    let (a, ga) = extreme(&d, 1, mid, true)?;
-    let (b, gb) = extreme(&d, mid, d.len() - 1, true)?;
-    (ga >= MIN_EDGE_GRADIENT && gb >= MIN_EDGE_GRADIENT).then_some((b - a) * PROFILE_STEP_PX)
-}
