@@ -151,6 +151,28 @@ fn write_video(path: &std::path::Path, frames: &[std::path::PathBuf]) {
     w.release().unwrap();
 }
 
+/// `process` on a pair of video files with the paper-grid rig.
+fn process_videos(
+    left: &std::path::Path,
+    right: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Output {
+    bin()
+        .args([
+            "process",
+            "--rig",
+            "fixtures/paper-grid/rig.yaml",
+            "--left-video",
+        ])
+        .arg(left)
+        .arg("--right-video")
+        .arg(right)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn process_reads_two_videos_and_checks_their_lengths() {
     let dir = std::env::temp_dir().join(format!("ts-video-{}", std::process::id()));
@@ -169,20 +191,7 @@ fn process_reads_two_videos_and_checks_their_lengths() {
     write_video(&dir.join("right.avi"), &r);
     write_video(&dir.join("short.avi"), &r[..20]);
     let out = dir.join("v.csv");
-    let o = bin()
-        .args([
-            "process",
-            "--rig",
-            "fixtures/paper-grid/rig.yaml",
-            "--left-video",
-        ])
-        .arg(dir.join("left.avi"))
-        .arg("--right-video")
-        .arg(dir.join("right.avi"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = process_videos(&dir.join("left.avi"), &dir.join("right.avi"), &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let csv = std::fs::read_to_string(&out).unwrap();
     let rows = rows(&csv);
@@ -195,20 +204,7 @@ fn process_reads_two_videos_and_checks_their_lengths() {
         "{:?}",
         rows[9]
     );
-    let o = bin()
-        .args([
-            "process",
-            "--rig",
-            "fixtures/paper-grid/rig.yaml",
-            "--left-video",
-        ])
-        .arg(dir.join("left.avi"))
-        .arg("--right-video")
-        .arg(dir.join("short.avi"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = process_videos(&dir.join("left.avi"), &dir.join("short.avi"), &out);
     assert!(!o.status.success());
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("differ in length"),

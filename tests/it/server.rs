@@ -25,6 +25,11 @@ async fn server(robot_file: &str) -> Running {
     .unwrap()
 }
 
+/// Body of a GET as text.
+async fn get_text(c: &reqwest::Client, url: String) -> String {
+    c.get(url).send().await.unwrap().text().await.unwrap()
+}
+
 fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
@@ -192,14 +197,7 @@ fn http_endpoints_and_errors() {
             .unwrap();
         assert_eq!(r.status(), 400);
 
-        let m = c
-            .get(format!("{base}/metrics"))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let m = get_text(&c, format!("{base}/metrics")).await;
         for k in [
             "tendonscope_frames_processed_total",
             "tendonscope_stage_latency_seconds_mean{stage=\"fit\"}",
@@ -210,14 +208,7 @@ fn http_endpoints_and_errors() {
         }
         let r = c.get(format!("{base}/nope")).send().await.unwrap();
         assert_eq!(r.status(), 404);
-        let page = c
-            .get(format!("{base}/"))
-            .send()
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let page = get_text(&c, format!("{base}/")).await;
         assert!(page.contains("uPlot") && page.contains("tension-bars"));
         s.shutdown().await.unwrap();
     });
