@@ -50,6 +50,16 @@ const START_PHIS: usize = 6;
 /// A triangulated start whose mean robust cost is below that of a residual this large
 /// (px) is used directly.
 const GOOD_START_PX: f64 = 1.5;
+/// Looks at the ends along the fitted axis (again while the length moves by more than
+/// this, mm).
+const END_LOOKS: usize = 3;
+const END_LOOK_AGAIN_MM: f64 = 1.0;
+/// Two views' tips agree when their implied lengths are this close (mm).
+const TIP_AGREE_MM: f64 = 2.0;
+const NEAR_RIM_VOTE: f64 = 0.8;
+/// A near-rim and a far-rim reading this close (mm) are one face's two rims.
+const BOTH_RIMS_MM: f64 = 1.0;
+/// A near-rim reading's vote (a far rim's is 1): the far rim is the usual end.
 /// Fitted lengths outside this fraction of L0 are not taken: compressing the paper's
 /// catheter by 20 % takes ~130 N of total tendon pull, stretching it is impossible
 /// for tendons that only pull; a fit out there has latched onto something else.
@@ -178,6 +188,9 @@ pub struct ViewMeasure {
     /// (edge px, side of the axis, √weight).
     edges: Vec<(Vector2<f64>, f64, f64)>,
     tip: Option<Vector2<f64>>,
+    /// The tip measured is the near rim of an end face seen from its front (the
+    /// body–face boundary), not the far rim where the outline ends.
+    tip_near: bool,
 }
 
 /// Edge weights are (gradient / G)², G the 90th-percentile gradient of the view: an
@@ -268,55 +281,21 @@ impl Pipeline {
         let mut refined = self.refine(q0, &measures);
         // Second look at the ends, along the fitted axis: the measured centre near the
         // tip can sit off the axis (a dark limb), and off-axis lines meet a face-on end
-        // face early.
-        if let Some((q, ..)) = &refined {
+        // face early. Looked at again when the length moved: the search reaches only
+        // so far beyond the predicted end.
+        for _ in 0..END_LOOKS {
+            let Some((q, ..)) = &refined else { break };
             let q = *q;
-            let mut cands: Vec<Vec<Vector2<f64>>> = Vec::with_capacity(2);
-            for (side, (data, w, h)) in views.iter().enumerate() {
-                let g = GreyView {
-                    data,
-                    w: *w,
-                    h: *h,
-                    polarity: self.options.polarity,
-                };
-                cands.push(self.end_along_model(
-                    &g,
-                    side,
-                    &q,
-                    lines[side].width_px,
-                    lines[side].background_grey,
-                ));
+            if !self.choose_ends(&views, &lines, &q, &mut measures) {
+                break;
             }
-            // Both views must agree on one length: take the pair of candidates whose
-            // implied lengths agree best (the first candidate of each breaks ties).
-            let mut choice: [Option<Vector2<f64>>; 2] =
-                [cands[0].first().copied(), cands[1].first().copied()];
-            if !cands[0].is_empty() && !cands[1].is_empty() {
-                let mut best = f64::MAX;
-                for (i, a) in cands[0].iter().enumerate() {
-                    for (j, b) in cands[1].iter().enumerate() {
-                        if let (Some(la), Some(lb)) = (
-                            self.implied_length_change(&q, 0, a),
-                            self.implied_length_change(&q, 1, b),
-                        ) {
-                            let d = (la - lb).abs() + 0.05 * (i + j) as f64;
-                            if d < best {
-                                best = d;
-                                choice = [Some(*a), Some(*b)];
-                            }
-                        }
-                    }
-                }
-            }
-            let mut changed = false;
-            for side in 0..2 {
-                if let Some(t) = choice[side] {
-                    measures[side].tip = Some(t);
-                    changed = true;
-                }
-            }
-            if changed {
-                refined = self.refine(q, &measures).or(refined);
+            let next = self.refine(q, &measures).or(refined);
+            let moved = next
+                .as_ref()
+                .is_some_and(|(n, ..)| (n.length_mm - q.length_mm).abs() > END_LOOK_AGAIN_MM);
+            refined = next;
+            if !moved {
+                break;
             }
         }
         // A tip that touches clutter (a bright bar continuing the tube) is found too far
@@ -327,7 +306,7 @@ impl Pipeline {
                 .map(|side| {
                     measures[side]
                         .tip
-                        .and_then(|t| self.tip_residual_px(q, side, &t))
+                        .and_then(|t| self.tip_residual_px(q, side, &t, measures[side].tip_near))
                 })
                 .collect();
             if let (Some(a), Some(b)) = (r[0], r[1]) {
@@ -335,6 +314,7 @@ impl Pipeline {
                 let bad = a.abs().max(b.abs());
                 if bad > TIP_OUTLIER_PX && bad > TIP_OUTLIER_RATIO * other.abs() {
                     measures[worst].tip = None;
+                    measures[worst].tip_near = false;
                     let q = *q;
                     refined = self.refine(q, &measures).or(refined);
                 }
@@ -528,7 +508,7 @@ impl Pipeline {
             if let Some(t) = m.tip {
                 // Along the axis only: across it the edges already constrain the arc, and
                 // the measured tip's lateral position is as uncertain as the axis direction.
-                let Some(r) = self.tip_residual_pose(&q, side, &pose, &t) else {
+                let Some(r) = self.tip_residual_pose(&q, side, &pose, &t, m.tip_near) else {
                     return false;
                 };
                 out.push(r * TIP_WEIGHT.sqrt());
@@ -591,6 +571,156 @@ impl Pipeline {
         best.1
     }
 
+    /// Picks each view's end among the candidates found along the fitted axis, read
+    /// either as the far rim of the end face (where the outline ends) or, where that
+    /// view sees the face from the front, as its near rim (the body–face boundary): the
+    /// reading whose implied lengths agree best between the views wins. A view with no
+    /// candidate, or whose tip disagrees with the other's by more than
+    /// [`TIP_AGREE_MM`] while the other's candidate is the first found, loses its tip.
+    /// Returns whether any tip changed.
+    fn choose_ends(
+        &self,
+        views: &[(&[u8], usize, usize); 2],
+        lines: &[Centreline],
+        q: &Configuration,
+        measures: &mut [ViewMeasure],
+    ) -> bool {
+        // (tip, near rim?, implied length change mm, rank)
+        let mut hyps: [Vec<(Vector2<f64>, bool, f64, usize)>; 2] = [Vec::new(), Vec::new()];
+        for (side, (data, w, h)) in views.iter().enumerate() {
+            let g = GreyView {
+                data,
+                w: *w,
+                h: *h,
+                polarity: self.options.polarity,
+            };
+            let cands = self.end_along_model(
+                &g,
+                side,
+                q,
+                lines[side].width_px,
+                lines[side].background_grey,
+            );
+            let face_seen = self.face_rim_gap_px(q, side).is_some_and(|d| d > 1.0);
+            for (rank, c) in cands.iter().enumerate() {
+                for near in [false, true] {
+                    if near && !face_seen {
+                        continue;
+                    }
+                    if let Some(dl) = self.implied_length_change(q, side, c, near) {
+                        hyps[side].push((*c, near, dl, rank));
+                    }
+                }
+            }
+        }
+        let before: Vec<(Option<Vector2<f64>>, bool)> =
+            measures.iter().map(|m| (m.tip, m.tip_near)).collect();
+        // A view that shows both rims of a face seen from the front: a candidate whose
+        // near-rim reading agrees with another's far-rim reading is that near rim
+        // (never the far one), and the other is that far rim.
+        for h in hyps.iter_mut() {
+            let mut near_only: Vec<usize> = Vec::new();
+            let mut far_only: Vec<usize> = Vec::new();
+            for a in h.iter().filter(|a| a.1) {
+                for b in h.iter().filter(|b| !b.1 && b.3 != a.3) {
+                    if (a.2 - b.2).abs() <= BOTH_RIMS_MM {
+                        near_only.push(a.3);
+                        far_only.push(b.3);
+                    }
+                }
+            }
+            h.retain(|c| !((near_only.contains(&c.3) && !c.1) || (far_only.contains(&c.3) && c.1)));
+        }
+        if hyps[0].is_empty() && hyps[1].is_empty() {
+            return false;
+        }
+        // Every reading votes for the lengths near its own, far rims fully, near rims
+        // a little less, later candidates a little less again: where the face is seen
+        // its two rims both vote for the true length, while the near rim misread as
+        // the far one gets only the misreadings of the other view.
+        let weight = |h: &(Vector2<f64>, bool, f64, usize)| {
+            (if h.1 { NEAR_RIM_VOTE } else { 1.0 }) - 0.05 * h.3 as f64
+        };
+        let all: Vec<(usize, (Vector2<f64>, bool, f64, usize))> = (0..2)
+            .flat_map(|side| hyps[side].iter().map(move |h| (side, *h)))
+            .collect();
+        let score = |l: f64| -> f64 {
+            (0..2)
+                .map(|side| {
+                    // Each view counts its best reading, plus any second reading of
+                    // another candidate (both rims seen).
+                    let mut v: Vec<f64> = hyps[side]
+                        .iter()
+                        .map(|h| weight(h) * (1.0 - (h.2 - l).abs() / TIP_AGREE_MM).max(0.0))
+                        .collect();
+                    v.sort_by(|a, b| b.total_cmp(a));
+                    v.first().copied().unwrap_or(0.0) + 0.5 * v.get(1).copied().unwrap_or(0.0)
+                })
+                .sum()
+        };
+        let mut best = (f64::MIN, 0.0);
+        for (_, h) in &all {
+            let sc = score(h.2);
+            if sc > best.0 + 1e-9 {
+                best = (sc, h.2);
+            }
+        }
+        let target = best.1;
+        for side in 0..2 {
+            let pick = hyps[side]
+                .iter()
+                .filter(|h| (h.2 - target).abs() <= TIP_AGREE_MM)
+                .min_by(|x, y| {
+                    let cx = (x.2 - target).abs() + (1.0 - weight(x));
+                    let cy = (y.2 - target).abs() + (1.0 - weight(y));
+                    cx.total_cmp(&cy)
+                });
+            match pick {
+                Some(h) => {
+                    measures[side].tip = Some(h.0);
+                    measures[side].tip_near = h.1;
+                }
+                None => {
+                    // This view's end disagrees with the chosen length: a traced tip
+                    // stays only if it agrees, else the other view decides alone.
+                    let agrees = hyps[side].is_empty()
+                        && measures[side].tip.is_some_and(|t| {
+                            self.implied_length_change(q, side, &t, false)
+                                .is_some_and(|dl| (dl - target).abs() <= TIP_AGREE_MM)
+                        });
+                    let tie = !hyps[side].is_empty() && score(target) < 1.0 + 1e-9;
+                    if tie {
+                        // Nothing agrees anywhere: keep this view's first candidate.
+                        if let Some(h) = hyps[side].first() {
+                            measures[side].tip = Some(h.0);
+                            measures[side].tip_near = h.1;
+                        }
+                    } else if !agrees {
+                        measures[side].tip = None;
+                        measures[side].tip_near = false;
+                    }
+                }
+            }
+        }
+        measures
+            .iter()
+            .zip(&before)
+            .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1)
+    }
+
+    /// Along-axis distance (px) between the far and near rims of the end face in view
+    /// `side`, when that camera sees the face from its front; `None` when it does not.
+    fn face_rim_gap_px(&self, q: &Configuration, side: usize) -> Option<f64> {
+        let pose = self.rig.cam_from_base(side).ok()?;
+        let tipf = arc_frame(q, q.length_mm);
+        let cam_centre = pose.inverse().t_mm;
+        if tipf.tangent.dot(&(cam_centre - tipf.point_mm)) <= 0.0 {
+            return None;
+        }
+        let (_, _, reach) = self.tip_geometry(q, side, &pose)?;
+        Some(2.0 * reach)
+    }
+
     /// Physically possible for this robot: bends up to 180°, lengths within what the
     /// body can be compressed to or stretched by.
     fn plausible(&self, q: &Configuration) -> bool {
@@ -636,9 +766,10 @@ impl Pipeline {
         q: &Configuration,
         side: usize,
         measured: &Vector2<f64>,
+        near: bool,
     ) -> Option<f64> {
         const DL: f64 = 0.5;
-        let r0 = self.tip_residual_px(q, side, measured)?;
+        let r0 = self.tip_residual_px(q, side, measured, near)?;
         let r1 = self.tip_residual_px(
             &Configuration {
                 length_mm: q.length_mm + DL,
@@ -646,6 +777,7 @@ impl Pipeline {
             },
             side,
             measured,
+            near,
         )?;
         let j = (r1 - r0) / DL;
         (j.abs() > 0.05).then(|| -r0 / j)
@@ -692,7 +824,11 @@ impl Pipeline {
                             .collect::<Vec<_>>()
                     })
                     .collect();
-                ViewMeasure { edges, tip: c.tip }
+                ViewMeasure {
+                    edges,
+                    tip: c.tip,
+                    tip_near: false,
+                }
             })
             .collect()
     }
@@ -717,6 +853,7 @@ impl Pipeline {
                         Vec::new()
                     },
                     tip: None,
+                    tip_near: false,
                 })
                 .collect();
             let mut r = Vec::new();
@@ -734,7 +871,7 @@ impl Pipeline {
                 rms,
                 measures[side]
                     .tip
-                    .and_then(|t| self.tip_residual_px(q, side, &t)),
+                    .and_then(|t| self.tip_residual_px(q, side, &t, false)),
                 r.len(),
             );
         }
@@ -750,18 +887,20 @@ impl Pipeline {
         q: &Configuration,
         side: usize,
         measured: &Vector2<f64>,
+        near: bool,
     ) -> Option<f64> {
         let pose = self.rig.cam_from_base(side).ok()?;
-        self.tip_residual_pose(q, side, &pose, measured)
+        self.tip_residual_pose(q, side, &pose, measured, near)
     }
 
-    fn tip_residual_pose(
+    /// Projected tip centre, the projected axis direction there (unit) and how far
+    /// (px) the end face's rim reaches beyond the centre along it.
+    fn tip_geometry(
         &self,
         q: &Configuration,
         side: usize,
         pose: &Pose,
-        measured: &Vector2<f64>,
-    ) -> Option<f64> {
+    ) -> Option<(Vector2<f64>, Vector2<f64>, f64)> {
         let cam = self.rig.camera(side);
         let tipf = arc_frame(q, q.length_mm);
         let tip_px = cam.project(&pose.apply(&tipf.point_mm))?;
@@ -779,7 +918,27 @@ impl Pipeline {
                 best_d = best_d.max((px - tip_px).dot(&dir));
             }
         }
-        Some((measured - (tip_px + dir * best_d)).dot(&dir))
+        Some((tip_px, dir, best_d))
+    }
+
+    /// Measured minus predicted end along the projected tip direction (px): the far
+    /// rim (where the outline ends, whether the face is seen face-on, edge-on or from
+    /// behind) or, for `near`, the near rim of a face seen from the front.
+    fn tip_residual_pose(
+        &self,
+        q: &Configuration,
+        side: usize,
+        pose: &Pose,
+        measured: &Vector2<f64>,
+        near: bool,
+    ) -> Option<f64> {
+        let (tip_px, dir, reach) = self.tip_geometry(q, side, pose)?;
+        let predicted = if near {
+            tip_px - dir * reach
+        } else {
+            tip_px + dir * reach
+        };
+        Some((measured - predicted).dot(&dir))
     }
 
     /// Robust Gauss–Newton (IRLS with Huber weights) over the curvature vector and
