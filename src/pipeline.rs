@@ -50,6 +50,10 @@ const START_PHIS: usize = 6;
 /// A triangulated start whose mean robust cost is below that of a residual this large
 /// (px) is used directly.
 const GOOD_START_PX: f64 = 1.5;
+/// Width outliers: neighbours on either side, and the departure (px, or fraction).
+const ODD_WIDTH_WINDOW: usize = 12;
+const ODD_WIDTH_PX: f64 = 0.7;
+const ODD_WIDTH_FRACTION: f64 = 0.03;
 /// Looks at the ends along the fitted axis (again while the length moves by more than
 /// this, mm).
 const END_LOOKS: usize = 3;
@@ -801,15 +805,18 @@ impl Pipeline {
                     .copied()
                     .unwrap_or(1.0)
                     .max(1e-9);
+                let odd = odd_width_stations(&c.widths_px);
                 let edges = c
                     .points
                     .iter()
                     .zip(&c.edges)
-                    .filter(|(p, _)| {
-                        c.tip
-                            .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
+                    .zip(&odd)
+                    .filter(|((p, _), odd)| {
+                        !**odd
+                            && c.tip
+                                .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
                     })
-                    .flat_map(|(_, e)| {
+                    .flat_map(|((_, e), _)| {
                         e.iter()
                             .map(|x| {
                                 (
@@ -1016,6 +1023,25 @@ impl Pipeline {
         );
         Some((q, rms, t * cov_x * t.transpose(), n))
     }
+}
+
+/// Stations whose width departs from the running median of their neighbours' (a
+/// tube's width changes slowly): clutter touching the tube, or a limb lost against a
+/// background as bright as itself, put one of their edges elsewhere.
+fn odd_width_stations(widths: &[f64]) -> Vec<bool> {
+    let n = widths.len();
+    let mut window: Vec<f64> = Vec::with_capacity(2 * ODD_WIDTH_WINDOW + 1);
+    (0..n)
+        .map(|i| {
+            window.clear();
+            window.extend_from_slice(
+                &widths[i.saturating_sub(ODD_WIDTH_WINDOW)..(i + ODD_WIDTH_WINDOW + 1).min(n)],
+            );
+            window.sort_by(f64::total_cmp);
+            let med = window[window.len() / 2];
+            (widths[i] - med).abs() > ODD_WIDTH_PX.max(ODD_WIDTH_FRACTION * med)
+        })
+        .collect()
 }
 
 /// Huber cost of one residual.
