@@ -60,7 +60,11 @@ const END_LOOKS: usize = 3;
 const END_LOOK_AGAIN_MM: f64 = 1.0;
 /// Two views' tips agree when their implied lengths are this close (mm).
 const TIP_AGREE_MM: f64 = 2.0;
-const NEAR_RIM_VOTE: f64 = 0.8;
+const NEAR_RIM_VOTE: f64 = 0.9;
+/// A reading's vote falls off as a Gaussian of this width (mm) around it.
+const TIP_VOTE_MM: f64 = 0.6;
+/// Below this support from either view (a full vote is 1) the views disagree.
+const DISAGREE_SUPPORT: f64 = 0.3;
 /// A near-rim and a far-rim reading this close (mm) are one face's two rims.
 const BOTH_RIMS_MM: f64 = 1.0;
 /// A near-rim reading's vote (a far rim's is 1): the far rim is the usual end.
@@ -648,28 +652,53 @@ impl Pipeline {
         let all: Vec<(usize, (Vector2<f64>, bool, f64, usize))> = (0..2)
             .flat_map(|side| hyps[side].iter().map(move |h| (side, *h)))
             .collect();
-        let score = |l: f64| -> f64 {
-            (0..2)
-                .map(|side| {
-                    // Each view counts its best reading, plus any second reading of
-                    // another candidate (both rims seen).
-                    let mut v: Vec<f64> = hyps[side]
-                        .iter()
-                        .map(|h| weight(h) * (1.0 - (h.2 - l).abs() / TIP_AGREE_MM).max(0.0))
-                        .collect();
-                    v.sort_by(|a, b| b.total_cmp(a));
-                    v.first().copied().unwrap_or(0.0) + 0.5 * v.get(1).copied().unwrap_or(0.0)
-                })
-                .sum()
+        // One view's support for length change `l`: its best reading, plus half the
+        // best reading of another candidate (both rims seen).
+        let support = |side: usize, l: f64| -> f64 {
+            let vote = |h: &(Vector2<f64>, bool, f64, usize)| {
+                weight(h) * (-0.5 * ((h.2 - l) / TIP_VOTE_MM).powi(2)).exp()
+            };
+            let Some(first) = hyps[side].iter().max_by(|a, b| vote(a).total_cmp(&vote(b))) else {
+                return 0.0;
+            };
+            let second = hyps[side]
+                .iter()
+                .filter(|h| h.3 != first.3)
+                .map(vote)
+                .fold(0.0, f64::max);
+            vote(first) + 0.5 * second
         };
-        let mut best = (f64::MIN, 0.0);
-        for (_, h) in &all {
-            let sc = score(h.2);
-            if sc > best.0 + 1e-9 {
-                best = (sc, h.2);
+        // Lengths voted on: every reading, and the midpoint of every pair across views.
+        let mut trials: Vec<f64> = all.iter().map(|(_, h)| h.2).collect();
+        for a in &hyps[0] {
+            for b in &hyps[1] {
+                trials.push(0.5 * (a.2 + b.2));
             }
         }
-        let target = best.1;
+        let mut best = (f64::MIN, 0.0);
+        for l in trials {
+            let sc = support(0, l) + support(1, l);
+            if sc > best.0 + 1e-9 {
+                best = (sc, l);
+            }
+        }
+        let mut target = best.1;
+        // Both views found ends but no length has both behind it: an end is far more
+        // often lost early (a dim or clutter-masked tip) than found beyond the tube
+        // (a bar of clutter continuing it is cut off by the narrow-span test), so the
+        // longer view's own first reading stands and the other view's tip goes.
+        if !hyps[0].is_empty()
+            && !hyps[1].is_empty()
+            && support(0, target).min(support(1, target)) < DISAGREE_SUPPORT
+        {
+            let own = |side: usize| {
+                hyps[side]
+                    .iter()
+                    .max_by(|a, b| weight(a).total_cmp(&weight(b)))
+                    .map_or(f64::MIN, |h| h.2)
+            };
+            target = own(0).max(own(1));
+        }
         for side in 0..2 {
             let pick = hyps[side]
                 .iter()
@@ -692,14 +721,7 @@ impl Pipeline {
                             self.implied_length_change(q, side, &t, false)
                                 .is_some_and(|dl| (dl - target).abs() <= TIP_AGREE_MM)
                         });
-                    let tie = !hyps[side].is_empty() && score(target) < 1.0 + 1e-9;
-                    if tie {
-                        // Nothing agrees anywhere: keep this view's first candidate.
-                        if let Some(h) = hyps[side].first() {
-                            measures[side].tip = Some(h.0);
-                            measures[side].tip_near = h.1;
-                        }
-                    } else if !agrees {
+                    if !agrees {
                         measures[side].tip = None;
                         measures[side].tip_near = false;
                     }
