@@ -820,6 +820,7 @@ impl Pipeline {
                     .edges
                     .iter()
                     .flat_map(|e| [e[0].gradient, e[1].gradient])
+                    .filter(|g| *g > 0.0)
                     .collect();
                 g.sort_by(f64::total_cmp);
                 let g90 = g
@@ -840,6 +841,7 @@ impl Pipeline {
                     })
                     .flat_map(|((_, e), _)| {
                         e.iter()
+                            .filter(|x| x.gradient > 0.0)
                             .map(|x| {
                                 (
                                     x.px,

@@ -13,6 +13,12 @@ const PROFILE_LINES: [f64; 3] = [-1.0, 0.0, 1.0];
 /// An edge needs at least this gradient (grey levels per px after smoothing): well
 /// above sensor noise (σ ≈ 2 gives ≈ 0.7 here), well below a real tube edge (≥ 20).
 pub const MIN_EDGE_GRADIENT: f64 = 5.0;
+/// One-edge stations: at most this many in a row, the edge within this fraction of
+/// the width of where it is predicted.
+const MAX_SINGLE_RUN: usize = 40;
+const SINGLE_EDGE_TOL_WIDTHS: f64 = 0.15;
+/// Each edge of a pair within this fraction of the width of its predicted place.
+const PAIR_EDGE_TOL_WIDTHS: f64 = 0.15;
 /// Accepted width relative to the running width: a tube changes width slowly.
 const WIDTH_RANGE: (f64, f64) = (0.6, 1.5);
 
@@ -226,7 +232,8 @@ fn derivative(p: &[f64]) -> Vec<f64> {
 #[derive(Debug, Clone, Copy)]
 pub struct Edge {
     pub px: Vector2<f64>,
-    /// Gradient magnitude at the edge (grey levels per px): its localisation weight.
+    /// Gradient magnitude at the edge (grey levels per px): its localisation weight;
+    /// 0 for an edge not found (a one-edge station), whose position is a guess.
     pub gradient: f64,
     pub side: f64,
 }
@@ -281,6 +288,8 @@ pub fn trace(
     let mut misses = 0;
     let mut last_bg = f64::NAN;
     let mut contrasts: Vec<f64> = Vec::new();
+    let mut singles_run = 0usize;
+    let mut single_flags: Vec<bool> = Vec::new();
     for _ in 0..max_stations {
         let across = Vector2::new(-along.y, along.x);
         // Edges sit at ±w/2; ±0.85 w leaves room for the prediction to be off by a third of the width.
@@ -299,14 +308,79 @@ pub fn trace(
             nearest_extremum(&d, mid - half_w, true).zip(nearest_extremum(&d, mid + half_w, false));
         let ok = found.and_then(|((a, ga), (b, gb))| {
             let w = (b - a) * PROFILE_STEP_PX;
+            // Once the trace is under way, each edge near where it is predicted: an
+            // edge of clutter beside the tube would otherwise widen it step by step.
+            let tol = PAIR_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
+            let placed = points.len() < 3
+                || ((a - (mid - half_w)).abs() <= tol && (b - (mid + half_w)).abs() <= tol);
             let good = ga >= MIN_EDGE_GRADIENT
                 && gb >= MIN_EDGE_GRADIENT
+                && placed
                 && w >= WIDTH_RANGE.0 * width
                 && w <= WIDTH_RANGE.1 * width;
             good.then_some((a, b, w, ga, gb))
         });
+        // No pair: one edge where predicted still places the station (the other
+        // lost against clutter as bright as the tube, or reversed by it), the
+        // centre half the running width inside it.
+        let single = if ok.is_none() && !points.is_empty() && singles_run < MAX_SINGLE_RUN {
+            let tol = SINGLE_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
+            let a = nearest_extremum(&d, mid - half_w, true)
+                .filter(|(a, g)| *g >= MIN_EDGE_GRADIENT && (a - (mid - half_w)).abs() <= tol);
+            let b = nearest_extremum(&d, mid + half_w, false)
+                .filter(|(b, g)| *g >= MIN_EDGE_GRADIENT && (b - (mid + half_w)).abs() <= tol);
+            match (a, b) {
+                (Some(a), Some(b)) => {
+                    // Both there but not a tube's width apart: the one nearer its place.
+                    if (a.0 - (mid - half_w)).abs() <= (b.0 - (mid + half_w)).abs() {
+                        Some((a, -1.0))
+                    } else {
+                        Some((b, 1.0))
+                    }
+                }
+                (Some(a), None) => Some((a, -1.0)),
+                (None, Some(b)) => Some((b, 1.0)),
+                (None, None) => None,
+            }
+        } else {
+            None
+        };
+        if let Some(((t, g), side)) = single {
+            misses = 0;
+            singles_run += 1;
+            let at = -half + t * PROFILE_STEP_PX;
+            let centre = pos + across * (at - side * width / 2.0);
+            let found = Edge {
+                px: pos + across * at,
+                gradient: g,
+                side,
+            };
+            let lost = Edge {
+                px: centre + across * (-side * width / 2.0),
+                gradient: 0.0,
+                side: -side,
+            };
+            points.push(centre);
+            edges.push(if side < 0.0 {
+                [found, lost]
+            } else {
+                [lost, found]
+            });
+            widths.push(width);
+            single_flags.push(true);
+            if points.len() >= 4 {
+                let k = points.len();
+                if let Some(nd) = (centre - points[k - 4]).try_normalize(1e-9) {
+                    along = nd;
+                }
+            }
+            pos = centre + along * step_px;
+            continue;
+        }
         match ok {
             Some((a, b, w, ga, gb)) => {
+                singles_run = 0;
+                single_flags.push(false);
                 misses = 0;
                 let c = -half + (a + b) / 2.0 * PROFILE_STEP_PX;
                 let centre = pos + across * c;
@@ -355,6 +429,14 @@ pub fn trace(
                 break;
             }
         }
+    }
+    // The trace ends on a station with both edges: one-edge stations after the last
+    // of those may follow clutter beyond the tip.
+    while single_flags.last() == Some(&true) {
+        single_flags.pop();
+        points.pop();
+        edges.pop();
+        widths.pop();
     }
     if points.len() < 3 {
         return Err(TraceFailure::NoCatheter);
