@@ -18,7 +18,7 @@ pub const MIN_EDGE_GRADIENT: f64 = 5.0;
 const MAX_SINGLE_RUN: usize = 40;
 const SINGLE_EDGE_TOL_WIDTHS: f64 = 0.15;
 /// Each edge of a pair within this fraction of the width of its predicted place.
-const PAIR_EDGE_TOL_WIDTHS: f64 = 0.15;
+const PAIR_EDGE_TOL_WIDTHS: f64 = 0.22;
 /// Accepted width relative to the running width: a tube changes width slowly.
 const WIDTH_RANGE: (f64, f64) = (0.6, 1.5);
 
