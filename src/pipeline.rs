@@ -190,6 +190,9 @@ pub enum PipelineError {
     Rig(String),
 }
 
+/// A refined fit: configuration, robust RMS (px), covariance of (θ, ϕ, Lc), residuals.
+type Refined = (Configuration, f64, Matrix3<f64>, usize);
+
 /// One view's measurements for the fit: weighted tube edges and the tip edge.
 #[derive(Debug, Clone)]
 pub struct ViewMeasure {
@@ -291,6 +294,7 @@ impl Pipeline {
         // tip can sit off the axis (a dark limb), and off-axis lines meet a face-on end
         // face early. Looked at again when the length moved: the search reaches only
         // so far beyond the predicted end.
+        let mut looks: Vec<(Option<Refined>, Vec<ViewMeasure>)> = Vec::new();
         for _ in 0..END_LOOKS {
             let Some((q, ..)) = &refined else { break };
             let q = *q;
@@ -302,8 +306,22 @@ impl Pipeline {
                 .as_ref()
                 .is_some_and(|(n, ..)| (n.length_mm - q.length_mm).abs() > END_LOOK_AGAIN_MM);
             refined = next;
+            looks.push((refined, measures.clone()));
             if !moved {
                 break;
+            }
+        }
+        // The looks can alternate between both views' ends and one view's alone (the
+        // length then ill-determined along that view's rays): keep the look whose
+        // length is best determined.
+        if looks.len() > 1 {
+            let var = |r: &Option<Refined>| r.as_ref().map_or(f64::MAX, |x| x.2[(2, 2)]);
+            if let Some(best) = looks
+                .into_iter()
+                .min_by(|a, b| var(&a.0).total_cmp(&var(&b.0)))
+            {
+                refined = best.0;
+                measures = best.1;
             }
         }
         // A tip that touches clutter (a bright bar continuing the tube) is found too far
@@ -975,11 +993,7 @@ impl Pipeline {
     /// Robust Gauss–Newton (IRLS with Huber weights) over the curvature vector and
     /// length. Returns the configuration, robust RMS (px), covariance of (θ, ϕ, Lc)
     /// and the number of residuals.
-    fn refine(
-        &self,
-        q0: Configuration,
-        measures: &[ViewMeasure],
-    ) -> Option<(Configuration, f64, Matrix3<f64>, usize)> {
+    fn refine(&self, q0: Configuration, measures: &[ViewMeasure]) -> Option<Refined> {
         let mut x = Vector3::new(
             q0.theta_rad * q0.phi_rad.cos(),
             q0.theta_rad * q0.phi_rad.sin(),
