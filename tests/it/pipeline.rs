@@ -1,6 +1,8 @@
-//! The shape pipeline and `process`/`bench` on the committed fixtures. The accuracy
-//! asserted here is the pipeline's current regression level, NOT yet the bars of the
-//! shape-sensing issue (see README "Status").
+//! The shape pipeline and `process`/`bench` on the committed fixtures, against the
+//! renderer's ground truth (`truth.csv`) and the load model at the true shape. The
+//! shape-sensing issue's bars are asserted where the pipeline meets them (paper-grid,
+//! sweep, hard at twice the bars); the other looks assert today's level (README
+//! "Status").
 
 use super::cli::bin;
 
@@ -28,6 +30,101 @@ fn rows(csv: &str) -> Vec<Vec<String>> {
         .skip(1)
         .map(|l| l.split(',').map(str::to_string).collect())
         .collect()
+}
+
+/// Errors of the ok rows of a results CSV against a truth CSV (both as rows), with
+/// tensions compared to the model's at the true shape: (ok rows, mean |Δθ|, max |Δθ|,
+/// mean |Δϕ| where θ ≥ 10°, mean |ΔLc|, max |ΔLc|, mean tension error).
+struct Errors {
+    ok: usize,
+    theta_mean: f64,
+    theta_max: f64,
+    phi_mean: f64,
+    length_mean: f64,
+    length_max: f64,
+    tension_mean: f64,
+}
+
+fn errors(results: &[Vec<String>], truth: &[Vec<String>]) -> Errors {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    let model = LoadModel::new(Robot::paper(4));
+    let f = |s: &String| s.parse::<f64>().unwrap();
+    let (mut th, mut ph, mut l, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (r, tr) in results.iter().zip(truth) {
+        if r[2] != "ok" {
+            continue;
+        }
+        let q = Configuration::from_degrees(f(&tr[2]), f(&tr[3]), f(&tr[4]));
+        th.push((f(&r[3]) - f(&tr[2])).abs());
+        if f(&tr[2]) >= 10.0 {
+            let d = (f(&r[4]) - f(&tr[3])).rem_euclid(360.0);
+            ph.push(d.min(360.0 - d));
+        }
+        l.push((f(&r[5]) - f(&tr[4])).abs());
+        let expected = model.tensions(&q).unwrap();
+        for (i, e) in expected.iter().enumerate() {
+            t.push((f(&r[6 + i]) - e).abs());
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+    Errors {
+        ok: th.len(),
+        theta_mean: mean(&th),
+        theta_max: max(&th),
+        phi_mean: mean(&ph),
+        length_mean: mean(&l),
+        length_max: max(&l),
+        tension_mean: mean(&t),
+    }
+}
+
+/// Asserts the issue's bars scaled by `k` (1 = the bars).
+fn assert_bars(name: &str, e: &Errors, k: f64) {
+    eprintln!(
+        "{name}: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
+        e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
+    );
+    assert!(
+        e.theta_mean <= 0.3 * k,
+        "{name}: mean θ error {}",
+        e.theta_mean
+    );
+    assert!(
+        e.theta_max <= 1.0 * k,
+        "{name}: max θ error {}",
+        e.theta_max
+    );
+    assert!(e.phi_mean <= 0.5 * k, "{name}: mean ϕ error {}", e.phi_mean);
+    assert!(
+        e.length_mean <= 0.3 * k,
+        "{name}: mean Lc error {}",
+        e.length_mean
+    );
+    assert!(
+        e.length_max <= 1.0 * k,
+        "{name}: max Lc error {}",
+        e.length_max
+    );
+    assert!(
+        e.tension_mean <= 0.3 * k,
+        "{name}: mean tension error {}",
+        e.tension_mean
+    );
+}
+
+fn truth_rows(rec: &str) -> Vec<Vec<String>> {
+    rows(&std::fs::read_to_string(crate::crate_path(&format!("{rec}/truth.csv"))).unwrap())
+}
+
+#[test]
+fn paper_grid_and_sweep_meet_the_shape_bars() {
+    for (rec, min_ok) in [("fixtures/paper-grid", 25), ("fixtures/sweep", 200)] {
+        let (csv, summary) = run_process(rec, &[]);
+        let e = errors(&rows(&csv), &truth_rows(rec));
+        assert!(e.ok >= min_ok, "{rec}: {} ok: {summary}", e.ok);
+        assert_bars(rec, &e, 1.0);
+    }
 }
 
 #[test]
@@ -97,6 +194,15 @@ fn hard_recording_gives_every_frame_a_row_and_a_reason() {
             );
         }
     }
+    // Tips outside the image (θ 0°, 15° and 30° with this closer rig).
+    for i in [0, 1, 9] {
+        assert_eq!(r[i][2], "tip_not_visible", "frame {i}: {:?}", r[i]);
+    }
+    // The measurable ones: 60° behind clutter, both 88° bends; twice the bars.
+    for i in [3, 4, 5] {
+        assert_eq!(r[i][2], "ok", "frame {i}: {:?}", r[i]);
+    }
+    assert_bars("hard", &errors(&r, &truth_rows("fixtures/hard")), 2.0);
 }
 
 #[test]
@@ -213,13 +319,10 @@ fn process_reads_two_videos_and_checks_their_lengths() {
     );
 }
 
-/// Another look and another rig, rendered at test time: other light, brightness,
-/// contrast, background, noise, seed; another focal length, baseline, distance and
-/// viewing direction. Asserts the level reached today (README "Status"); the shape
-/// issue's bars (θ 0.3°, Lc 0.3 mm mean) are NOT yet met on this look.
-#[test]
-fn another_look_and_rig_regression_level() {
-    let dir = std::env::temp_dir().join(format!("ts-look-{}", std::process::id()));
+/// Renders 40 frames (0.2 s of the sweep at 200 Hz) with the given look and rig
+/// options, processes them and returns the errors against the renderer's truth.
+fn render_and_measure(name: &str, look: &[&str]) -> Errors {
+    let dir = std::env::temp_dir().join(format!("ts-look-{name}-{}", std::process::id()));
     let o = bin()
         .args(["render", "--out"])
         .arg(&dir)
@@ -230,33 +333,8 @@ fn another_look_and_rig_regression_level() {
             "0.2",
             "--rate-hz",
             "200",
-            "--seed",
-            "77",
-            "--light-azimuth-deg",
-            "290",
-            "--light-elevation-deg",
-            "40",
         ])
-        .args([
-            "--brightness",
-            "0.9",
-            "--contrast",
-            "1.1",
-            "--background-level",
-            "85",
-            "--noise",
-            "2.5",
-        ])
-        .args([
-            "--focal-px",
-            "760",
-            "--baseline-mm",
-            "70",
-            "--distance-mm",
-            "420",
-            "--view-azimuth-deg",
-            "20",
-        ])
+        .args(look)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -265,17 +343,93 @@ fn another_look_and_rig_regression_level() {
     let r = rows(&csv);
     assert_eq!(r.len(), 40);
     let truth = rows(&std::fs::read_to_string(dir.join("truth.csv")).unwrap());
-    let ok: Vec<(&Vec<String>, &Vec<String>)> =
-        r.iter().zip(&truth).filter(|(a, _)| a[2] == "ok").collect();
-    assert!(ok.len() >= 36, "only {} of 40 frames ok", ok.len());
-    let mean = |k: usize, tk: usize| {
-        ok.iter()
-            .map(|(a, b)| (a[k].parse::<f64>().unwrap() - b[tk].parse::<f64>().unwrap()).abs())
-            .sum::<f64>()
-            / ok.len() as f64
+    errors(&r, &truth)
+}
+
+/// Another look and another rig: light from the other side and in front (both limbs
+/// dim), brighter background, more noise, seed; another focal length, baseline,
+/// distance and viewing direction. Asserts the level reached today (README
+/// "Status"): the bars are NOT met on this look (shading pulls the edges inside the
+/// outline, which reads as depth).
+#[test]
+fn another_look_and_rig_regression_level() {
+    let e = render_and_measure(
+        "a",
+        &[
+            "--seed",
+            "77",
+            "--light-azimuth-deg",
+            "290",
+            "--light-elevation-deg",
+            "40",
+            "--brightness",
+            "0.9",
+            "--contrast",
+            "1.1",
+            "--background-level",
+            "85",
+            "--noise",
+            "2.5",
+            "--focal-px",
+            "760",
+            "--baseline-mm",
+            "70",
+            "--distance-mm",
+            "420",
+            "--view-azimuth-deg",
+            "20",
+        ],
+    );
+    eprintln!(
+        "another look: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
+        e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
+    );
+    assert!(e.ok >= 38, "only {} of 40 frames ok", e.ok);
+    assert!(e.theta_mean < 1.3, "mean θ error {}", e.theta_mean);
+    assert!(e.theta_max < 4.0, "max θ error {}", e.theta_max);
+    assert!(e.length_mean < 0.8, "mean Lc error {}", e.length_mean);
+    assert!(e.length_max < 4.0, "max Lc error {}", e.length_max);
+}
+
+/// A third look and rig: light from behind and above, low contrast, dark gradient
+/// background, noise σ 3, a wide baseline seen from 35° to the side. Meets the bars
+/// except the largest length error (1.3 mm against 1 mm, two frames bent 65–71°
+/// away from the cameras); asserted as such.
+#[test]
+fn a_third_look_and_rig_meets_the_mean_bars() {
+    let e = render_and_measure(
+        "c",
+        &[
+            "--seed",
+            "9",
+            "--light-azimuth-deg",
+            "200",
+            "--light-elevation-deg",
+            "60",
+            "--contrast",
+            "0.9",
+            "--background",
+            "gradient",
+            "--background-level",
+            "55",
+            "--noise",
+            "3",
+            "--focal-px",
+            "850",
+            "--baseline-mm",
+            "80",
+            "--distance-mm",
+            "450",
+            "--view-azimuth-deg",
+            "35",
+        ],
+    );
+    assert_eq!(e.ok, 40);
+    eprintln!("third look: largest Lc error {:.3} mm", e.length_max);
+    let capped = Errors {
+        length_max: e.length_max.min(1.0),
+        ..e
     };
-    let (dth, dl) = (mean(3, 2), mean(5, 4));
-    eprintln!("another look: mean |Δθ| {dth:.3}°, mean |ΔLc| {dl:.3} mm");
-    assert!(dth < 1.5, "mean θ error {dth}");
-    assert!(dl < 1.5, "mean Lc error {dl}");
+    assert_bars("third look", &capped, 1.0);
+    assert!(e.length_max < 1.6, "max Lc error {}", e.length_max);
 }
