@@ -1116,37 +1116,65 @@ fn from_params(x: &Vector3<f64>) -> Configuration {
 
 /// Signed distance from `p` to a polyline (positive on its left), searching near
 /// `hint` (the segment of the previous, neighbouring point) and updating it; points
-/// come ordered along the curve, so the search stays local.
+/// come ordered along the curve, so the search stays local — and widens while the
+/// nearest segment is at its edge (after a gap in the points, a fixed window would
+/// measure them against a segment behind them).
 fn signed_distance_hint(poly: &[Vector2<f64>], p: &Vector2<f64>, hint: &mut usize) -> f64 {
-    const BACK: usize = 2;
-    const AHEAD: usize = 6;
+    const BACK: usize = 1;
+    const AHEAD: usize = 3;
     let n = poly.len().saturating_sub(1);
-    let (lo, hi) = if *hint == 0 {
+    let seg = |j: usize| -> Option<(f64, f64)> {
+        let (a, b) = (poly[j], poly[j + 1]);
+        let d = b - a;
+        let l2 = d.norm_squared();
+        if l2 < 1e-18 {
+            return None;
+        }
+        let t = ((p - a).dot(&d) / l2).clamp(0.0, 1.0);
+        let v = p - (a + d * t);
+        let dist = v.norm();
+        let sign = if d.x * v.y - d.y * v.x >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        Some((dist, sign * dist))
+    };
+    let (mut lo, mut hi) = if *hint == 0 {
         (0, n)
     } else {
         (hint.saturating_sub(BACK), (*hint + AHEAD).min(n))
     };
     let mut best = (f64::MAX, 0.0, *hint);
-    for j in lo..hi {
-        let s = [poly[j], poly[j + 1]];
-        let d = s[1] - s[0];
-        let l2 = d.norm_squared();
-        if l2 < 1e-18 {
-            continue;
+    let consider = |j: usize, best: &mut (f64, f64, usize)| {
+        if let Some((dist, signed)) = seg(j) {
+            if dist < best.0 {
+                *best = (dist, signed, j);
+            }
         }
-        let t = ((p - s[0]).dot(&d) / l2).clamp(0.0, 1.0);
-        let v = p - (s[0] + d * t);
-        let dist = v.norm();
-        if dist < best.0 {
-            let sign = if d.x * v.y - d.y * v.x >= 0.0 {
-                1.0
-            } else {
-                -1.0
-            };
-            best = (dist, sign * dist, j.max(1));
+    };
+    for j in lo..hi {
+        consider(j, &mut best);
+    }
+    // The nearest segment at the window's edge: the point may lie beyond it (after
+    // a gap in the edges); widen the window that way while it gets nearer.
+    while best.2 + 1 == hi && hi < n {
+        let before = best.0;
+        consider(hi, &mut best);
+        hi += 1;
+        if best.0 >= before {
+            break;
         }
     }
-    *hint = best.2;
+    while best.2 == lo && lo > 0 {
+        let before = best.0;
+        lo -= 1;
+        consider(lo, &mut best);
+        if best.0 >= before {
+            break;
+        }
+    }
+    *hint = best.2.max(1);
     best.1
 }
 
