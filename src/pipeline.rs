@@ -32,6 +32,8 @@ const HUBER_PX: f64 = 0.3;
 /// measurement of length along the axis.
 const TIP_WEIGHT: f64 = 8.0;
 const GN_ITERATIONS: usize = 12;
+/// Gauss–Newton steps with a freshly computed Jacobian before it is held.
+const FRESH_JACOBIAN_STEPS: usize = 2;
 /// Steps below these (rad of curvature vector, mm) end the iterations: 0.0006° and
 /// 0.1 µm, far below what the images resolve.
 const GN_STOP: (f64, f64) = (1e-5, 1e-4);
@@ -1004,20 +1006,27 @@ impl Pipeline {
         let steps = [1e-6, 1e-6, 1e-4];
         let mut jtj = Matrix3::zeros();
         let mut rms = f64::MAX;
-        for _ in 0..GN_ITERATIONS {
+        let mut jac: Vec<Vector3<f64>> = Vec::new();
+        for it in 0..GN_ITERATIONS {
             if !self.residuals(&x, measures, &mut r) || r.len() < 6 {
                 return None;
             }
             let w: Vec<f64> = r.iter().map(|v| robust_weight(*v)).collect();
-            let mut jac = vec![Vector3::zeros(); r.len()];
-            for k in 0..3 {
-                let mut xp = x;
-                xp[k] += steps[k];
-                if !self.residuals(&xp, measures, &mut rp) || rp.len() != r.len() {
-                    return None;
-                }
-                for i in 0..r.len() {
-                    jac[i][k] = (rp[i] - r[i]) / steps[k];
+            // The Jacobian (forward differences, three more evaluations) is fresh for
+            // the first steps and every third after: near the solution the residuals
+            // are close to linear and a held Jacobian converges as well, for a
+            // quarter of the cost per step.
+            if it < FRESH_JACOBIAN_STEPS || it % 3 == 0 || jac.len() != r.len() {
+                jac = vec![Vector3::zeros(); r.len()];
+                for k in 0..3 {
+                    let mut xp = x;
+                    xp[k] += steps[k];
+                    if !self.residuals(&xp, measures, &mut rp) || rp.len() != r.len() {
+                        return None;
+                    }
+                    for i in 0..r.len() {
+                        jac[i][k] = (rp[i] - r[i]) / steps[k];
+                    }
                 }
             }
             jtj = Matrix3::zeros();
