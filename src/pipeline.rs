@@ -192,6 +192,16 @@ pub enum PipelineError {
     Rig(String),
 }
 
+/// One reading of an end candidate: where, as which rim, the length change it
+/// implies (mm) and the candidate's rank in its view's search.
+#[derive(Debug, Clone, Copy)]
+struct EndReading {
+    px: Vector2<f64>,
+    near: bool,
+    dl_mm: f64,
+    rank: usize,
+}
+
 /// A refined fit: configuration, robust RMS (px), covariance of (θ, ϕ, Lc), residuals.
 type Refined = (Configuration, f64, Matrix3<f64>, usize);
 
@@ -601,11 +611,11 @@ impl Pipeline {
 
     /// Picks each view's end among the candidates found along the fitted axis, read
     /// either as the far rim of the end face (where the outline ends) or, where that
-    /// view sees the face from the front, as its near rim (the body–face boundary): the
-    /// reading whose implied lengths agree best between the views wins. A view with no
-    /// candidate, or whose tip disagrees with the other's by more than
-    /// [`TIP_AGREE_MM`] while the other's candidate is the first found, loses its tip.
-    /// Returns whether any tip changed.
+    /// view sees the face from the front, as its near rim (the body–face boundary).
+    /// The readings vote for the length change they imply; each view then takes its
+    /// reading within [`TIP_AGREE_MM`] of the winner, or loses its tip. When no length
+    /// has both views behind it, the longer view's end stands. Returns whether any
+    /// tip changed.
     fn choose_ends(
         &self,
         views: &[(&[u8], usize, usize); 2],
@@ -613,8 +623,7 @@ impl Pipeline {
         q: &Configuration,
         measures: &mut [ViewMeasure],
     ) -> bool {
-        // (tip, near rim?, implied length change mm, rank)
-        let mut hyps: [Vec<(Vector2<f64>, bool, f64, usize)>; 2] = [Vec::new(), Vec::new()];
+        let mut hyps: [Vec<EndReading>; 2] = [Vec::new(), Vec::new()];
         for (side, (data, w, h)) in views.iter().enumerate() {
             let g = GreyView {
                 data,
@@ -635,8 +644,13 @@ impl Pipeline {
                     if near && !face_seen {
                         continue;
                     }
-                    if let Some(dl) = self.implied_length_change(q, side, c, near) {
-                        hyps[side].push((*c, near, dl, rank));
+                    if let Some(dl_mm) = self.implied_length_change(q, side, c, near) {
+                        hyps[side].push(EndReading {
+                            px: *c,
+                            near,
+                            dl_mm,
+                            rank,
+                        });
                     }
                 }
             }
@@ -649,15 +663,18 @@ impl Pipeline {
         for h in hyps.iter_mut() {
             let mut near_only: Vec<usize> = Vec::new();
             let mut far_only: Vec<usize> = Vec::new();
-            for a in h.iter().filter(|a| a.1) {
-                for b in h.iter().filter(|b| !b.1 && b.3 != a.3) {
-                    if (a.2 - b.2).abs() <= BOTH_RIMS_MM {
-                        near_only.push(a.3);
-                        far_only.push(b.3);
+            for a in h.iter().filter(|a| a.near) {
+                for b in h.iter().filter(|b| !b.near && b.rank != a.rank) {
+                    if (a.dl_mm - b.dl_mm).abs() <= BOTH_RIMS_MM {
+                        near_only.push(a.rank);
+                        far_only.push(b.rank);
                     }
                 }
             }
-            h.retain(|c| !((near_only.contains(&c.3) && !c.1) || (far_only.contains(&c.3) && c.1)));
+            h.retain(|c| {
+                !((near_only.contains(&c.rank) && !c.near)
+                    || (far_only.contains(&c.rank) && c.near))
+            });
         }
         if hyps[0].is_empty() && hyps[1].is_empty() {
             return false;
@@ -666,33 +683,28 @@ impl Pipeline {
         // a little less, later candidates a little less again: where the face is seen
         // its two rims both vote for the true length, while the near rim misread as
         // the far one gets only the misreadings of the other view.
-        let weight = |h: &(Vector2<f64>, bool, f64, usize)| {
-            (if h.1 { NEAR_RIM_VOTE } else { 1.0 }) - 0.05 * h.3 as f64
-        };
-        let all: Vec<(usize, (Vector2<f64>, bool, f64, usize))> = (0..2)
-            .flat_map(|side| hyps[side].iter().map(move |h| (side, *h)))
-            .collect();
+        let weight =
+            |h: &EndReading| (if h.near { NEAR_RIM_VOTE } else { 1.0 }) - 0.05 * h.rank as f64;
         // One view's support for length change `l`: its best reading, plus half the
         // best reading of another candidate (both rims seen).
         let support = |side: usize, l: f64| -> f64 {
-            let vote = |h: &(Vector2<f64>, bool, f64, usize)| {
-                weight(h) * (-0.5 * ((h.2 - l) / TIP_VOTE_MM).powi(2)).exp()
-            };
+            let vote =
+                |h: &EndReading| weight(h) * (-0.5 * ((h.dl_mm - l) / TIP_VOTE_MM).powi(2)).exp();
             let Some(first) = hyps[side].iter().max_by(|a, b| vote(a).total_cmp(&vote(b))) else {
                 return 0.0;
             };
             let second = hyps[side]
                 .iter()
-                .filter(|h| h.3 != first.3)
+                .filter(|h| h.rank != first.rank)
                 .map(vote)
                 .fold(0.0, f64::max);
             vote(first) + 0.5 * second
         };
         // Lengths voted on: every reading, and the midpoint of every pair across views.
-        let mut trials: Vec<f64> = all.iter().map(|(_, h)| h.2).collect();
+        let mut trials: Vec<f64> = hyps.iter().flatten().map(|h| h.dl_mm).collect();
         for a in &hyps[0] {
             for b in &hyps[1] {
-                trials.push(0.5 * (a.2 + b.2));
+                trials.push(0.5 * (a.dl_mm + b.dl_mm));
             }
         }
         let mut best = (f64::MIN, 0.0);
@@ -715,23 +727,23 @@ impl Pipeline {
                 hyps[side]
                     .iter()
                     .max_by(|a, b| weight(a).total_cmp(&weight(b)))
-                    .map_or(f64::MIN, |h| h.2)
+                    .map_or(f64::MIN, |h| h.dl_mm)
             };
             target = own(0).max(own(1));
         }
         for side in 0..2 {
             let pick = hyps[side]
                 .iter()
-                .filter(|h| (h.2 - target).abs() <= TIP_AGREE_MM)
+                .filter(|h| (h.dl_mm - target).abs() <= TIP_AGREE_MM)
                 .min_by(|x, y| {
-                    let cx = (x.2 - target).abs() + (1.0 - weight(x));
-                    let cy = (y.2 - target).abs() + (1.0 - weight(y));
+                    let cx = (x.dl_mm - target).abs() + (1.0 - weight(x));
+                    let cy = (y.dl_mm - target).abs() + (1.0 - weight(y));
                     cx.total_cmp(&cy)
                 });
             match pick {
                 Some(h) => {
-                    measures[side].tip = Some(h.0);
-                    measures[side].tip_near = h.1;
+                    measures[side].tip = Some(h.px);
+                    measures[side].tip_near = h.near;
                 }
                 None => {
                     // This view's end disagrees with the chosen length: a traced tip

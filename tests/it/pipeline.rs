@@ -85,32 +85,20 @@ fn assert_bars(name: &str, e: &Errors, k: f64) {
         "{name}: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
         e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
     );
-    assert!(
-        e.theta_mean <= 0.3 * k,
-        "{name}: mean θ error {}",
-        e.theta_mean
-    );
-    assert!(
-        e.theta_max <= 1.0 * k,
-        "{name}: max θ error {}",
-        e.theta_max
-    );
-    assert!(e.phi_mean <= 0.5 * k, "{name}: mean ϕ error {}", e.phi_mean);
-    assert!(
-        e.length_mean <= 0.3 * k,
-        "{name}: mean Lc error {}",
-        e.length_mean
-    );
-    assert!(
-        e.length_max <= 1.0 * k,
-        "{name}: max Lc error {}",
-        e.length_max
-    );
-    assert!(
-        e.tension_mean <= 0.3 * k,
-        "{name}: mean tension error {}",
-        e.tension_mean
-    );
+    for (what, got, bar) in [
+        ("mean θ error (°)", e.theta_mean, 0.3),
+        ("max θ error (°)", e.theta_max, 1.0),
+        ("mean ϕ error (°)", e.phi_mean, 0.5),
+        ("mean Lc error (mm)", e.length_mean, 0.3),
+        ("max Lc error (mm)", e.length_max, 1.0),
+        ("mean tension error (N)", e.tension_mean, 0.3),
+    ] {
+        assert!(
+            got <= bar * k,
+            "{name}: {what} {got:.3} above {:.3}",
+            bar * k
+        );
+    }
 }
 
 fn truth_rows(rec: &str) -> Vec<Vec<String>> {
