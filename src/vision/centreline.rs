@@ -289,7 +289,6 @@ pub fn trace(
     let mut last_bg = f64::NAN;
     let mut contrasts: Vec<f64> = Vec::new();
     let mut singles_run = 0usize;
-    let mut single_flags: Vec<bool> = Vec::new();
     for _ in 0..max_stations {
         let across = Vector2::new(-along.y, along.x);
         // Edges sit at ±w/2; ±0.85 w leaves room for the prediction to be off by a third of the width.
@@ -304,9 +303,11 @@ pub fn trace(
         // Rising edge before the centre, falling edge after it (bright tube): the
         // significant local extremum nearest to where the edge is predicted, so that
         // a shading ramp inside a side-lit tube is not taken for its edge.
-        let found =
-            nearest_extremum(&d, mid - half_w, true).zip(nearest_extremum(&d, mid + half_w, false));
-        let ok = found.and_then(|((a, ga), (b, gb))| {
+        let (near_a, near_b) = (
+            nearest_extremum(&d, mid - half_w, true),
+            nearest_extremum(&d, mid + half_w, false),
+        );
+        let ok = near_a.zip(near_b).and_then(|((a, ga), (b, gb))| {
             let w = (b - a) * PROFILE_STEP_PX;
             // Once the trace is under way, each edge near where it is predicted: an
             // edge of clutter beside the tube would otherwise widen it step by step.
@@ -325,9 +326,9 @@ pub fn trace(
         // centre half the running width inside it.
         let single = if ok.is_none() && !points.is_empty() && singles_run < MAX_SINGLE_RUN {
             let tol = SINGLE_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
-            let a = nearest_extremum(&d, mid - half_w, true)
+            let a = near_a
                 .filter(|(a, g)| *g >= MIN_EDGE_GRADIENT && (a - (mid - half_w)).abs() <= tol);
-            let b = nearest_extremum(&d, mid + half_w, false)
+            let b = near_b
                 .filter(|(b, g)| *g >= MIN_EDGE_GRADIENT && (b - (mid + half_w)).abs() <= tol);
             match (a, b) {
                 (Some(a), Some(b)) => {
@@ -367,20 +368,13 @@ pub fn trace(
                 [lost, found]
             });
             widths.push(width);
-            single_flags.push(true);
-            if points.len() >= 4 {
-                let k = points.len();
-                if let Some(nd) = (centre - points[k - 4]).try_normalize(1e-9) {
-                    along = nd;
-                }
-            }
+            along = heading(&points, along);
             pos = centre + along * step_px;
             continue;
         }
         match ok {
             Some((a, b, w, ga, gb)) => {
                 singles_run = 0;
-                single_flags.push(false);
                 misses = 0;
                 let c = -half + (a + b) / 2.0 * PROFILE_STEP_PX;
                 let centre = pos + across * c;
@@ -408,14 +402,7 @@ pub fn trace(
                 widths.push(w);
 
                 width = 0.8 * width + 0.2 * w;
-                if points.len() >= 4 {
-                    let k = points.len();
-                    let back = points[k - 4];
-                    let nd = (centre - back).normalize();
-                    if nd.iter().all(|v| v.is_finite()) {
-                        along = nd;
-                    }
-                }
+                along = heading(&points, along);
                 pos = centre + along * step_px;
             }
             None => {
@@ -432,8 +419,10 @@ pub fn trace(
     }
     // The trace ends on a station with both edges: one-edge stations after the last
     // of those may follow clutter beyond the tip.
-    while single_flags.last() == Some(&true) {
-        single_flags.pop();
+    while edges
+        .last()
+        .is_some_and(|e| e[0].gradient == 0.0 || e[1].gradient == 0.0)
+    {
         points.pop();
         edges.pop();
         widths.pop();
@@ -474,6 +463,18 @@ pub fn trace(
         background_grey: last_bg,
         width_px: width,
     })
+}
+
+/// The trace's direction: from the centre three stations back to the newest one
+/// (steadier than the last step), or `along` while there are too few.
+fn heading(points: &[Vector2<f64>], along: Vector2<f64>) -> Vector2<f64> {
+    let k = points.len();
+    if k < 4 {
+        return along;
+    }
+    (points[k - 1] - points[k - 4])
+        .try_normalize(1e-9)
+        .unwrap_or(along)
 }
 
 /// Width of the span that differs from the background, across the axis at `c`
