@@ -141,6 +141,8 @@ pub struct Estimate {
     pub rms_3d_mm: Option<f64>,
     pub points_used: usize,
     pub triangulated: usize,
+    /// Whether each view's end entered the final fit: with one alone the length is
+    /// fixed along that view's rays only (see `length_sd_mm`).
     pub tip_seen: [bool; 2],
     /// Image centrelines (px), for overlays.
     #[serde(skip)]
@@ -372,7 +374,7 @@ impl Pipeline {
         }
         let mut e = Estimate::failed(Status::Ok);
         e.centrelines = centrelines;
-        e.tip_seen = tip_seen;
+        e.tip_seen = [measures[0].tip.is_some(), measures[1].tip.is_some()];
         e.points_used = used;
         e.triangulated = pts.len();
         e.rms_px = Some(rms_px);
