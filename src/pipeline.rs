@@ -943,10 +943,7 @@ impl Pipeline {
         Some(out)
     }
 
-    /// Measured minus predicted end of the tube along the projected tip direction (px).
-    /// The predicted end is the rim point of the end face farthest along that
-    /// direction: the outline of a tube's image ends there whether the face is seen
-    /// face-on, edge-on or from behind.
+    /// [`Self::tip_residual_pose`] through the rig's own pose of view `side`.
     fn tip_residual_px(
         &self,
         q: &Configuration,

@@ -31,12 +31,7 @@ fn tensions_json_is_the_api_object() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let t: Vec<f64> = v["tensions_n"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect();
+    let t = crate::f64s(&v["tensions_n"]);
     let want = [7.1802, 5.4675, -0.9245, 0.7882];
     for (g, w) in t.iter().zip(want) {
         assert!((g - w).abs() < 1e-3, "{t:?}");

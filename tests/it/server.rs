@@ -38,6 +38,18 @@ fn rt() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
+/// Fields every streamed or latest frame carries (INTERFACES.md).
+const FRAME_FIELDS: [&str; 8] = [
+    "frame",
+    "time_s",
+    "captured_unix_ms",
+    "status",
+    "theta_deg",
+    "phi_deg",
+    "length_mm",
+    "tensions_n",
+];
+
 #[test]
 fn http_endpoints_and_errors() {
     rt().block_on(async {
@@ -63,12 +75,7 @@ fn http_endpoints_and_errors() {
             .unwrap();
         assert_eq!(r.status(), 200);
         let v: serde_json::Value = r.json().await.unwrap();
-        let t: Vec<f64> = v["tensions_n"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x.as_f64().unwrap())
-            .collect();
+        let t = crate::f64s(&v["tensions_n"]);
         for (g, w) in t.iter().zip([7.1802, 5.4675, -0.9245, 0.7882]) {
             assert!((g - w).abs() < 1e-3);
         }
@@ -122,16 +129,7 @@ fn http_endpoints_and_errors() {
             }
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        for f in [
-            "frame",
-            "time_s",
-            "captured_unix_ms",
-            "status",
-            "theta_deg",
-            "phi_deg",
-            "length_mm",
-            "tensions_n",
-        ] {
+        for f in FRAME_FIELDS {
             assert!(latest.get(f).is_some(), "latest lacks {f}: {latest}");
         }
 
@@ -268,16 +266,7 @@ fn websocket_stream_rates_fields_and_clean_close() {
             "full-rate client got {}",
             a.len()
         );
-        for f in [
-            "frame",
-            "time_s",
-            "captured_unix_ms",
-            "status",
-            "theta_deg",
-            "phi_deg",
-            "length_mm",
-            "tensions_n",
-        ] {
+        for f in FRAME_FIELDS {
             assert!(a[10].get(f).is_some(), "message lacks {f}");
         }
         assert!(a[10]["captured_unix_ms"].is_f64());
