@@ -63,8 +63,11 @@ const END_LOOK_AGAIN_MM: f64 = 1.0;
 /// Two views' tips agree when their implied lengths are this close (mm).
 const TIP_AGREE_MM: f64 = 2.0;
 const NEAR_RIM_VOTE: f64 = 0.9;
-/// A reading's vote falls off as a Gaussian of this width (mm) around it.
-const TIP_VOTE_MM: f64 = 0.6;
+/// A reading's vote falls off as a Gaussian around it, of this width (mm) plus a
+/// fraction of the length change it implies (read off a model that far from it,
+/// the linearised change is that much less certain).
+const TIP_VOTE_MM: f64 = 0.4;
+const TIP_VOTE_PER_MM: f64 = 0.2;
 /// Below this support from either view (a full vote is 1) the views disagree.
 const DISAGREE_SUPPORT: f64 = 0.3;
 /// A near-rim and a far-rim reading this close (mm) are one face's two rims.
@@ -260,6 +263,29 @@ impl Pipeline {
 
     /// Runs on two grey images (row-major bytes).
     pub fn process(&self, left: (&[u8], usize, usize), right: (&[u8], usize, usize)) -> Estimate {
+        self.run(left, right, None)
+    }
+
+    /// [`Self::process`], and for an `ok` frame what its final fit used: the tube
+    /// edges and the ends chosen among the candidates (not the traced ones, which
+    /// clutter touching the tip can carry too far) — for the base registration.
+    pub fn process_measured(
+        &self,
+        left: (&[u8], usize, usize),
+        right: (&[u8], usize, usize),
+    ) -> (Estimate, Option<Vec<ViewMeasure>>) {
+        let mut kept = Vec::new();
+        let e = self.run(left, right, Some(&mut kept));
+        let m = (e.status == Status::Ok).then_some(kept);
+        (e, m)
+    }
+
+    fn run(
+        &self,
+        left: (&[u8], usize, usize),
+        right: (&[u8], usize, usize),
+        kept: Option<&mut Vec<ViewMeasure>>,
+    ) -> Estimate {
         let t0 = Instant::now();
         let views = [left, right];
         if left.1 != right.1
@@ -326,14 +352,17 @@ impl Pipeline {
             }
         }
         // The looks can alternate between both views' ends and one view's alone (the
-        // length then ill-determined along that view's rays): keep the look whose
-        // length is best determined.
+        // length then ill-determined along that view's rays): keep a look with both
+        // views' ends if there is one (two rays fix the tip; a one-view fit through a
+        // wrong end can still report a small variance), then the best-determined.
         if looks.len() > 1 {
             let var = |r: &Option<Refined>| r.as_ref().map_or(f64::MAX, |x| x.2[(2, 2)]);
-            if let Some(best) = looks
-                .into_iter()
-                .min_by(|a, b| var(&a.0).total_cmp(&var(&b.0)))
-            {
+            let tips = |m: &[ViewMeasure]| m.iter().filter(|v| v.tip.is_some()).count();
+            if let Some(best) = looks.into_iter().min_by(|a, b| {
+                tips(&b.1)
+                    .cmp(&tips(&a.1))
+                    .then(var(&a.0).total_cmp(&var(&b.0)))
+            }) {
                 refined = best.0;
                 measures = best.1;
             }
@@ -371,6 +400,9 @@ impl Pipeline {
             e.rms_px = Some(rms_px);
             e.centrelines = centrelines;
             return timed(e, t0);
+        }
+        if let Some(k) = kept {
+            k.clone_from(&measures);
         }
         let mut e = Estimate::failed(Status::Ok);
         e.centrelines = centrelines;
@@ -626,6 +658,7 @@ impl Pipeline {
         measures: &mut [ViewMeasure],
     ) -> bool {
         let mut hyps: [Vec<EndReading>; 2] = [Vec::new(), Vec::new()];
+        let l0 = self.model.robot().length_mm;
         for (side, (data, w, h)) in views.iter().enumerate() {
             let g = GreyView {
                 data,
@@ -646,7 +679,16 @@ impl Pipeline {
                     if near && !face_seen {
                         continue;
                     }
-                    if let Some(dl_mm) = self.implied_length_change(q, side, c, near) {
+                    // A reading that implies a length the body cannot have is no end
+                    // (clutter continuing the tube beyond it, typically).
+                    let possible = |dl: &f64| {
+                        let l = q.length_mm + dl;
+                        l >= PLAUSIBLE_LENGTH.0 * l0 && l <= PLAUSIBLE_LENGTH.1 * l0
+                    };
+                    if let Some(dl_mm) = self
+                        .implied_length_change(q, side, c, near)
+                        .filter(possible)
+                    {
                         hyps[side].push(EndReading {
                             px: *c,
                             near,
@@ -690,8 +732,10 @@ impl Pipeline {
         // One view's support for length change `l`: its best reading, plus half the
         // best reading of another candidate (both rims seen).
         let support = |side: usize, l: f64| -> f64 {
-            let vote =
-                |h: &EndReading| weight(h) * (-0.5 * ((h.dl_mm - l) / TIP_VOTE_MM).powi(2)).exp();
+            let vote = |h: &EndReading| {
+                let width = TIP_VOTE_MM + TIP_VOTE_PER_MM * h.dl_mm.abs();
+                weight(h) * (-0.5 * ((h.dl_mm - l) / width).powi(2)).exp()
+            };
             let Some(first) = hyps[side].iter().max_by(|a, b| vote(a).total_cmp(&vote(b))) else {
                 return 0.0;
             };

@@ -98,8 +98,9 @@ fn measure(
     for f in rec.frames.iter().take(max_frames) {
         let Ok((l, r)) = read_pair(f) else { continue };
         let (lv, rv) = ((&l.0[..], l.1, l.2), (&r.0[..], r.1, r.2));
-        if let Some(m) = pipe.measure_pair(lv, rv) {
-            let e = pipe.process(lv, rv);
+        // An `ok` frame brings the ends its fit chose; another its traced ones.
+        let (e, fitted) = pipe.process_measured(lv, rv);
+        if let Some(m) = fitted.or_else(|| pipe.measure_pair(lv, rv)) {
             if e.status == Status::Ok {
                 qs.push(Configuration::from_degrees(
                     e.theta_deg.unwrap_or(0.0),
@@ -120,7 +121,24 @@ fn measure(
 
 /// Registers the base frame; the rig's current base frame is the starting guess.
 /// `bent` pairs each bent recording with the tendon (1-based) pulled in it.
+///
+/// Twice: the ends of each frame are chosen by a fit through the guessed base, and
+/// a guess millimetres off can make the wrong candidate look right (a clutter bar
+/// continuing a tip); the second pass chooses them again through the first result.
 pub fn register_base(
+    rig: &Rig,
+    robot: &Robot,
+    rest: &Recording,
+    bent: &[(&Recording, usize)],
+    max_frames: usize,
+) -> Result<Registration, RegisterError> {
+    let first = register_once(rig, robot, rest, bent, max_frames)?;
+    let mut refined = rig.clone();
+    refined.left_from_base = Some(first.left_from_base);
+    register_once(&refined, robot, rest, bent, max_frames)
+}
+
+fn register_once(
     rig: &Rig,
     robot: &Robot,
     rest: &Recording,
