@@ -2,6 +2,7 @@
 
 mod calibrate;
 mod cli;
+mod edges;
 mod model;
 mod pipeline;
 mod register;

@@ -337,8 +337,8 @@ fn render_and_measure(name: &str, look: &[&str]) -> Errors {
 /// Another look and another rig: light from the other side and in front (both limbs
 /// dim), brighter background, more noise, seed; another focal length, baseline,
 /// distance and viewing direction. Asserts the level reached today (README
-/// "Status"): the bars are NOT met on this look (shading pulls the edges inside the
-/// outline, which reads as depth).
+/// "Status"): the θ bars are NOT met on this look (what is left of the shading's
+/// pull on the edges reads as depth; two frames have one view's tip in clutter).
 #[test]
 fn another_look_and_rig_regression_level() {
     let e = render_and_measure(
@@ -372,17 +372,23 @@ fn another_look_and_rig_regression_level() {
         "another look: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
         e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
     );
-    assert!(e.ok >= 38, "only {} of 40 frames ok", e.ok);
-    assert!(e.theta_mean < 1.3, "mean θ error {}", e.theta_mean);
-    assert!(e.theta_max < 4.0, "max θ error {}", e.theta_max);
-    assert!(e.length_mean < 0.8, "mean Lc error {}", e.length_mean);
-    assert!(e.length_max < 4.0, "max Lc error {}", e.length_max);
+    assert_eq!(e.ok, 40);
+    assert!(e.theta_mean < 0.55, "mean θ error {}", e.theta_mean);
+    assert!(e.theta_max < 3.0, "max θ error {}", e.theta_max);
+    assert!(e.phi_mean < 0.5, "mean ϕ error {}", e.phi_mean);
+    assert!(e.length_mean < 0.35, "mean Lc error {}", e.length_mean);
+    assert!(e.length_max < 3.0, "max Lc error {}", e.length_max);
+    assert!(
+        e.tension_mean < 0.35,
+        "mean tension error {}",
+        e.tension_mean
+    );
 }
 
 /// A third look and rig: light from behind and above, low contrast, dark gradient
 /// background, noise σ 3, a wide baseline seen from 35° to the side. Meets the bars
-/// except the largest length error (1.3 mm against 1 mm, two frames bent 65–71°
-/// away from the cameras); asserted as such.
+/// except, by a hair, the largest length error (1.004 mm against 1 mm, a frame bent
+/// 65° away from both cameras); asserted as such.
 #[test]
 fn a_third_look_and_rig_meets_the_mean_bars() {
     let e = render_and_measure(
@@ -419,5 +425,5 @@ fn a_third_look_and_rig_meets_the_mean_bars() {
         ..e
     };
     assert_bars("third look", &capped, 1.0);
-    assert!(e.length_max < 1.6, "max Lc error {}", e.length_max);
+    assert!(e.length_max < 1.25, "max Lc error {}", e.length_max);
 }
