@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::model::{LoadModel, Robot};
 use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
-use tendonscope::source::recording::{read_pair, Recording};
+use tendonscope::source::recording::{read_pair_as, Recording};
 use tendonscope::source::video::VideoPair;
 use tendonscope::vision::centreline::Polarity;
+use tendonscope::vision::colour::{GreyFrom, Rgb};
 use tendonscope::vision::Rig;
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy)]
@@ -16,6 +17,27 @@ pub enum PolarityArg {
     /// Catheter brighter than its background (default).
     Bright,
     Dark,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+pub enum ChannelArg {
+    Red,
+    Green,
+    Blue,
+}
+
+/// `R,G,B` (0–255 each) as a colour.
+fn parse_rgb(s: &str) -> Result<[u8; 3], String> {
+    let v: Vec<&str> = s.split(',').map(str::trim).collect();
+    let bad = || format!("--colour wants R,G,B with each 0–255 (e.g. 40,90,200), got {s:?}");
+    if v.len() != 3 {
+        return Err(bad());
+    }
+    let mut out = [0u8; 3];
+    for (o, x) in out.iter_mut().zip(&v) {
+        *o = x.parse().map_err(|_| bad())?;
+    }
+    Ok(out)
 }
 
 #[derive(clap::Args, Debug)]
@@ -42,6 +64,25 @@ pub struct Args {
     plot: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = PolarityArg::Bright)]
     polarity: PolarityArg,
+    /// Trace one colour channel instead of the luminance (images decoded in colour).
+    #[arg(long, value_enum, conflicts_with = "colour")]
+    channel: Option<ChannelArg>,
+    /// Trace closeness to the catheter's colour `R,G,B` (255 minus the RGB distance):
+    /// for a catheter that differs from its background in hue, not brightness.
+    #[arg(long, value_parser = parse_rgb)]
+    colour: Option<[u8; 3]>,
+}
+
+impl Args {
+    fn grey_from(&self) -> GreyFrom {
+        match (self.channel, self.colour) {
+            (Some(ChannelArg::Red), _) => GreyFrom::Channel(Rgb::Red),
+            (Some(ChannelArg::Green), _) => GreyFrom::Channel(Rgb::Green),
+            (Some(ChannelArg::Blue), _) => GreyFrom::Channel(Rgb::Blue),
+            (None, Some(c)) => GreyFrom::Near(c),
+            (None, None) => GreyFrom::Luminance,
+        }
+    }
 }
 
 /// Rig and robot: flags, then the recording's own files, then calib/.
@@ -80,7 +121,7 @@ pub fn header(n: usize) -> String {
     for i in 1..=n {
         h.push_str(&format!(",no_slack_tension_{i}_n"));
     }
-    h.push_str(",theta_sd_deg,phi_sd_deg,length_sd_mm,rms_px,points_used,total_ms");
+    h.push_str(",theta_sd_deg,phi_sd_deg,length_sd_mm,rms_px,points_used,total_ms,tip_views");
     h
 }
 
@@ -116,6 +157,12 @@ pub fn csv_row(frame: usize, t: f64, e: &Estimate, n: usize) -> String {
         },
         e.timings.total_us / 1e3
     ));
+    // How many views' ends the length rests on (1: along that view's rays only).
+    if ok {
+        s.push_str(&format!(",{}", e.tip_seen.iter().filter(|t| **t).count()));
+    } else {
+        s.push(',');
+    }
     s
 }
 
@@ -144,6 +191,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut rows: Vec<(usize, f64, Estimate)> = Vec::new();
     if let (Some(lv), Some(rv)) = (&a.left_video, &a.right_video) {
         let mut video = VideoPair::open(lv, rv)?;
+        video.grey_from = a.grey_from();
         let bar = super::render::progress(video.frames.max(0) as u64);
         loop {
             let batch: Vec<_> = std::iter::from_fn(|| video.next_pair())
@@ -167,12 +215,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         bar.finish_and_clear();
     } else if let Some(rec) = &rec {
+        let how = a.grey_from();
         let bar = super::render::progress(rec.frames.len() as u64);
         rows = rec
             .frames
             .par_iter()
             .map(|f| {
-                let e = match read_pair(f) {
+                let e = match read_pair_as(f, how) {
                     Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
                     Err(s) => Estimate::failed(s),
                 };

@@ -3,6 +3,7 @@
 
 use crate::model::Configuration;
 use crate::pipeline::Status;
+use crate::vision::colour::{to_grey, GreyFrom};
 use opencv::core::Mat;
 use opencv::imgcodecs;
 use opencv::prelude::*;
@@ -176,15 +177,29 @@ pub type Grey = (Vec<u8>, usize, usize);
 
 /// Reads one image as grey, or the status that explains why it cannot be used.
 pub fn read_grey(path: Option<&Path>) -> Result<Grey, Status> {
+    read_grey_as(path, GreyFrom::Luminance)
+}
+
+/// [`read_grey`], the grey image made from the colour one as `how` says.
+pub fn read_grey_as(path: Option<&Path>, how: GreyFrom) -> Result<Grey, Status> {
     let Some(path) = path else {
         return Err(Status::MissingImage);
     };
     if !path.exists() {
         return Err(Status::MissingImage);
     }
-    let m = imgcodecs::imread(&path.display().to_string(), imgcodecs::IMREAD_GRAYSCALE)
+    let flags = if how.needs_colour() {
+        imgcodecs::IMREAD_COLOR
+    } else {
+        imgcodecs::IMREAD_GRAYSCALE
+    };
+    let m = imgcodecs::imread(&path.display().to_string(), flags)
         .map_err(|_| Status::UnreadableImage)?;
-    mat_to_grey(&m).ok_or(Status::UnreadableImage)
+    if m.empty() {
+        return Err(Status::UnreadableImage);
+    }
+    let g = to_grey(&m, how).map_err(|_| Status::UnreadableImage)?;
+    mat_to_grey(&g).ok_or(Status::UnreadableImage)
 }
 
 /// Bytes of a grey `Mat` (copied when not continuous).
@@ -206,7 +221,12 @@ pub fn mat_to_grey(m: &Mat) -> Option<Grey> {
 
 /// Reads both images of a frame.
 pub fn read_pair(f: &FrameEntry) -> Result<(Grey, Grey), Status> {
-    let l = read_grey(Some(&f.left))?;
-    let r = read_grey(f.right.as_deref())?;
+    read_pair_as(f, GreyFrom::Luminance)
+}
+
+/// [`read_pair`] with the grey images made as `how` says.
+pub fn read_pair_as(f: &FrameEntry, how: GreyFrom) -> Result<(Grey, Grey), Status> {
+    let l = read_grey_as(Some(&f.left), how)?;
+    let r = read_grey_as(f.right.as_deref(), how)?;
     Ok((l, r))
 }

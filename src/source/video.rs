@@ -2,8 +2,8 @@
 
 use super::recording::{mat_to_grey, Grey};
 use crate::pipeline::Status;
+use crate::vision::colour::{to_grey, GreyFrom};
 use opencv::core::Mat;
-use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{VideoCapture, CAP_ANY, CAP_PROP_FPS, CAP_PROP_FRAME_COUNT};
 use std::path::Path;
@@ -30,6 +30,8 @@ pub struct VideoPair {
     pub frames: i64,
     pub fps: f64,
     next: i64,
+    /// How each decoded (colour) frame becomes grey.
+    pub grey_from: GreyFrom,
 }
 
 fn open(p: &Path) -> Result<(VideoCapture, i64, f64), VideoError> {
@@ -72,6 +74,7 @@ impl VideoPair {
             frames: ln,
             fps,
             next: 0,
+            grey_from: GreyFrom::Luminance,
         })
     }
 
@@ -86,14 +89,8 @@ impl VideoPair {
         }
         let i = self.next;
         self.next += 1;
-        let grey = |m: &Mat| -> Option<Grey> {
-            if m.channels() == 1 {
-                return mat_to_grey(m);
-            }
-            let mut g = Mat::default();
-            imgproc::cvt_color_def(m, &mut g, imgproc::COLOR_BGR2GRAY).ok()?;
-            mat_to_grey(&g)
-        };
+        let how = self.grey_from;
+        let grey = |m: &Mat| -> Option<Grey> { mat_to_grey(&to_grey(m, how).ok()?) };
         let pair = if !la || !lb {
             Err(Status::MissingImage)
         } else {

@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod camera;
 pub mod centreline;
+pub mod colour;
 pub mod cvt;
 pub mod rig;
 pub mod stereo;

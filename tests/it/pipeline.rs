@@ -138,6 +138,12 @@ fn results_csv_has_the_fixed_columns() {
     assert_eq!(r.len(), 25);
     let ok = r.iter().filter(|x| x[2] == "ok").count();
     assert!(ok >= 24, "only {ok} of 25 frames ok: {summary}");
+    // Every tip of the grid is in plain view of both cameras.
+    assert_eq!(header.last(), Some(&"tip_views"));
+    for x in r.iter().filter(|x| x[2] == "ok") {
+        assert_eq!(x.len(), header.len());
+        assert_eq!(x.last().map(String::as_str), Some("2"), "frame {}", x[0]);
+    }
     assert!(summary.contains("errors against truth.csv"));
     // Regression level against the truth (independent: the renderer's configurations).
     let truth =
@@ -426,4 +432,58 @@ fn a_third_look_and_rig_meets_the_mean_bars() {
     };
     assert_bars("third look", &capped, 1.0);
     assert!(e.length_max < 1.25, "max Lc error {}", e.length_max);
+}
+
+/// A catheter that differs from its background in hue, not brightness: the grid
+/// re-coloured so that blue carries the grey level, green its inverse (in luminance
+/// the catheter is now darker than its background). `--channel blue` must give the
+/// grey recording's numbers exactly; `--colour` at the catheter's colour must meet
+/// the bars.
+#[test]
+fn a_catheter_seen_by_its_colour() {
+    use opencv::core::{Mat, Vector};
+    use opencv::prelude::*;
+    use opencv::{core, imgcodecs};
+    let src = crate::crate_path("fixtures/paper-grid");
+    let dir = std::env::temp_dir().join(format!("ts-colour-{}", std::process::id()));
+    for sub in ["left", "right"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            let g = imgcodecs::imread(p.to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+            let mut inv = Mat::default();
+            core::bitwise_not_def(&g, &mut inv).unwrap();
+            let half = Mat::new_rows_cols_with_default(g.rows(), g.cols(), core::CV_8U, 128.into())
+                .unwrap();
+            let planes: Vector<Mat> = vec![g, inv, half].into_iter().collect();
+            let mut bgr = Mat::default();
+            core::merge(&planes, &mut bgr).unwrap();
+            let out = dir.join(sub).join(p.file_name().unwrap());
+            imgcodecs::imwrite_def(out.to_str().unwrap(), &bgr).unwrap();
+        }
+    }
+    for f in ["truth.csv", "timestamps.csv", "rig.yaml", "robot.yaml"] {
+        if src.join(f).exists() {
+            std::fs::copy(src.join(f), dir.join(f)).unwrap();
+        }
+    }
+    let rec = dir.to_str().unwrap();
+    let (grey, _) = run_process("fixtures/paper-grid", &[]);
+    let (blue, _) = run_process(rec, &["--channel", "blue"]);
+    let shape = |csv: &str| -> Vec<Vec<String>> {
+        rows(csv).into_iter().map(|r| r[..6].to_vec()).collect()
+    };
+    assert_eq!(shape(&grey), shape(&blue));
+    // The catheter's grey level ≈ 215 under full light: (R, G, B) = (128, 40, 215).
+    let (near, _) = run_process(rec, &["--colour", "128,40,215"]);
+    let e = errors(&rows(&near), &truth_rows("fixtures/paper-grid"));
+    assert_eq!(e.ok, 25);
+    assert_bars("paper-grid by colour", &e, 1.0);
+    // A malformed colour names the flag.
+    let o = bin()
+        .args(["process", rec, "--out", "/dev/null", "--colour", "12,3"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--colour wants R,G,B"));
 }
