@@ -27,7 +27,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         &rec,
         a.rig.clone(),
         a.robot.clone(),
-        super::process::PolarityArg::Bright,
+        tendonscope::vision::centreline::Polarity::Bright,
     )?;
     let frames: Vec<_> = rec
         .frames

@@ -8,6 +8,7 @@ use std::process::ExitCode;
 mod bench;
 mod calibrate;
 mod design;
+mod image;
 mod loadtest;
 mod plot;
 mod process;

@@ -9,36 +9,7 @@ use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
 use tendonscope::source::recording::{read_pair_as, Recording};
 use tendonscope::source::video::VideoPair;
 use tendonscope::vision::centreline::Polarity;
-use tendonscope::vision::colour::{GreyFrom, Rgb};
 use tendonscope::vision::Rig;
-
-#[derive(clap::ValueEnum, Debug, Clone, Copy)]
-pub enum PolarityArg {
-    /// Catheter brighter than its background (default).
-    Bright,
-    Dark,
-}
-
-#[derive(clap::ValueEnum, Debug, Clone, Copy)]
-pub enum ChannelArg {
-    Red,
-    Green,
-    Blue,
-}
-
-/// `R,G,B` (0–255 each) as a colour.
-fn parse_rgb(s: &str) -> Result<[u8; 3], String> {
-    let v: Vec<&str> = s.split(',').map(str::trim).collect();
-    let bad = || format!("--colour wants R,G,B with each 0–255 (e.g. 40,90,200), got {s:?}");
-    if v.len() != 3 {
-        return Err(bad());
-    }
-    let mut out = [0u8; 3];
-    for (o, x) in out.iter_mut().zip(&v) {
-        *o = x.parse().map_err(|_| bad())?;
-    }
-    Ok(out)
-}
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -62,27 +33,8 @@ pub struct Args {
     /// Plot θ, ϕ, Lc and the tensions over time into this PNG/SVG.
     #[arg(long)]
     plot: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = PolarityArg::Bright)]
-    polarity: PolarityArg,
-    /// Trace one colour channel instead of the luminance (images decoded in colour).
-    #[arg(long, value_enum, conflicts_with = "colour")]
-    channel: Option<ChannelArg>,
-    /// Trace closeness to the catheter's colour `R,G,B` (255 minus the RGB distance):
-    /// for a catheter that differs from its background in hue, not brightness.
-    #[arg(long, value_parser = parse_rgb)]
-    colour: Option<[u8; 3]>,
-}
-
-impl Args {
-    fn grey_from(&self) -> GreyFrom {
-        match (self.channel, self.colour) {
-            (Some(ChannelArg::Red), _) => GreyFrom::Channel(Rgb::Red),
-            (Some(ChannelArg::Green), _) => GreyFrom::Channel(Rgb::Green),
-            (Some(ChannelArg::Blue), _) => GreyFrom::Channel(Rgb::Blue),
-            (None, Some(c)) => GreyFrom::Near(c),
-            (None, None) => GreyFrom::Luminance,
-        }
-    }
+    #[command(flatten)]
+    image: super::image::ImageArgs,
 }
 
 /// Rig and robot: flags, then the recording's own files, then calib/.
@@ -90,7 +42,7 @@ pub fn setup(
     rec: &Recording,
     rig: Option<PathBuf>,
     robot: Option<PathBuf>,
-    polarity: PolarityArg,
+    polarity: Polarity,
 ) -> Result<Pipeline> {
     let rig_path = rig
         .or_else(|| rec.rig_path())
@@ -100,12 +52,7 @@ pub fn setup(
         .unwrap_or_else(|| super::default_calib("robot.yaml"));
     let rig = Rig::load(&rig_path)?;
     let robot = Robot::from_file(&robot_path)?;
-    let options = PipelineOptions {
-        polarity: match polarity {
-            PolarityArg::Bright => Polarity::Bright,
-            PolarityArg::Dark => Polarity::Dark,
-        },
-    };
+    let options = PipelineOptions { polarity };
     Ok(Pipeline::new(rig, LoadModel::new(robot), options)
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))?)
 }
@@ -182,8 +129,8 @@ const VIDEO_BATCH: usize = 64;
 pub fn run(a: Args) -> Result<ExitCode> {
     let rec = a.rec.as_ref().map(Recording::open).transpose()?;
     let pipe = match &rec {
-        Some(r) => setup(r, a.rig.clone(), a.robot.clone(), a.polarity)?,
-        None => setup_files(a.rig.clone(), a.robot.clone(), a.polarity)?,
+        Some(r) => setup(r, a.rig.clone(), a.robot.clone(), a.image.polarity())?,
+        None => setup_files(a.rig.clone(), a.robot.clone(), a.image.polarity())?,
     };
     let n = pipe.model().tendons();
     let start = std::time::Instant::now();
@@ -191,7 +138,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut rows: Vec<(usize, f64, Estimate)> = Vec::new();
     if let (Some(lv), Some(rv)) = (&a.left_video, &a.right_video) {
         let mut video = VideoPair::open(lv, rv)?;
-        video.grey_from = a.grey_from();
+        video.grey_from = a.image.grey_from();
         let bar = super::render::progress(video.frames.max(0) as u64);
         loop {
             let batch: Vec<_> = std::iter::from_fn(|| video.next_pair())
@@ -215,7 +162,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         bar.finish_and_clear();
     } else if let Some(rec) = &rec {
-        let how = a.grey_from();
+        let how = a.image.grey_from();
         let bar = super::render::progress(rec.frames.len() as u64);
         rows = rec
             .frames
@@ -282,17 +229,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
 fn setup_files(
     rig: Option<PathBuf>,
     robot: Option<PathBuf>,
-    polarity: PolarityArg,
+    polarity: Polarity,
 ) -> Result<Pipeline> {
     let rig_path = rig.unwrap_or_else(|| super::default_calib("rig.yaml"));
     let rig = Rig::load(&rig_path)?;
     let robot = Robot::from_file(robot.unwrap_or_else(|| super::default_calib("robot.yaml")))?;
-    let options = PipelineOptions {
-        polarity: match polarity {
-            PolarityArg::Bright => Polarity::Bright,
-            PolarityArg::Dark => Polarity::Dark,
-        },
-    };
+    let options = PipelineOptions { polarity };
     Pipeline::new(rig, LoadModel::new(robot), options)
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))
 }

@@ -25,6 +25,8 @@ pub struct Args {
     /// Play a recording once instead of looping.
     #[arg(long)]
     no_loop: bool,
+    #[command(flatten)]
+    image: super::image::ImageArgs,
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -32,7 +34,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
         .source
         .clone()
         .unwrap_or_else(|| super::bundled("fixtures/sweep").display().to_string());
+    let how = a.image.grey_from();
     let (source, rig_default, robot_default, name) = if spec == "synthetic" {
+        if how.needs_colour() {
+            anyhow::bail!("the synthetic twin renders grey images: --channel and --colour need a colour source");
+        }
         let rig = a
             .rig
             .clone()
@@ -54,7 +60,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let mut it = devs.splitn(2, ',');
         let l = it.next().unwrap_or("0");
         let r = it.next();
-        let src = Source::cameras(l, r).context("cannot start the cameras")?;
+        let src = Source::cameras(l, r, how).context("cannot start the cameras")?;
         (
             src,
             super::default_calib("rig.yaml"),
@@ -74,7 +80,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             rec.frames.len()
         );
         (
-            Source::replay(&rec, !a.no_loop),
+            Source::replay_as(&rec, !a.no_loop, how),
             rig,
             robot,
             format!("recording {spec}"),
@@ -82,8 +88,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let rig = Rig::load(a.rig.clone().unwrap_or(rig_default))?;
     let robot = Robot::from_file(a.robot.clone().unwrap_or(robot_default))?;
-    let pipeline = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let options = PipelineOptions {
+        polarity: a.image.polarity(),
+    };
+    let pipeline =
+        Pipeline::new(rig, LoadModel::new(robot), options).map_err(|e| anyhow::anyhow!("{e}"))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;

@@ -2,14 +2,14 @@
 //! (looping), the synthetic twin rendering a trajectory on the fly, and live cameras
 //! through OpenCV's VideoCapture (two devices, or one side-by-side device).
 
-use super::recording::{mat_to_grey, read_pair, Grey, Recording};
+use super::recording::{mat_to_grey, read_pair_as, Grey, Recording};
 use crate::model::Robot;
 use crate::pipeline::Status;
 use crate::twin::trajectory::Frame;
 use crate::twin::{Appearance, StereoRenderer};
+use crate::vision::colour::{to_grey, GreyFrom};
 use crate::vision::Rig;
 use opencv::core::{Mat, Rect};
-use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{VideoCapture, CAP_ANY};
 use std::sync::Arc;
@@ -54,16 +54,12 @@ pub enum Source {
         left: VideoCapture,
         right: Option<VideoCapture>,
         start: std::time::Instant,
+        grey_from: GreyFrom,
     },
 }
 
-fn grey_of(m: &Mat) -> Option<Grey> {
-    if m.channels() == 1 {
-        return mat_to_grey(m);
-    }
-    let mut g = Mat::default();
-    imgproc::cvt_color_def(m, &mut g, imgproc::COLOR_BGR2GRAY).ok()?;
-    mat_to_grey(&g)
+fn grey_of(m: &Mat, how: GreyFrom) -> Option<Grey> {
+    mat_to_grey(&to_grey(m, how).ok()?)
 }
 
 fn open_camera(device: &str) -> Result<VideoCapture, SourceError> {
@@ -87,10 +83,15 @@ fn open_camera(device: &str) -> Result<VideoCapture, SourceError> {
 impl Source {
     /// Decodes a recording into memory for replay.
     pub fn replay(rec: &Recording, looping: bool) -> Self {
+        Self::replay_as(rec, looping, GreyFrom::Luminance)
+    }
+
+    /// [`Self::replay`], the grey images made as `how` says.
+    pub fn replay_as(rec: &Recording, looping: bool, how: GreyFrom) -> Self {
         let frames: Vec<_> = rec
             .frames
             .iter()
-            .map(|f| (f.time_s, read_pair(f).map(Arc::new)))
+            .map(|f| (f.time_s, read_pair_as(f, how).map(Arc::new)))
             .collect();
         let dt = if frames.len() > 1 {
             (frames[frames.len() - 1].0 - frames[0].0) / (frames.len() - 1) as f64
@@ -131,13 +132,14 @@ impl Source {
 
     /// `left` and `right` are device indices or paths/URLs; `right = None` means one
     /// side-by-side device whose left half is the left view.
-    pub fn cameras(left: &str, right: Option<&str>) -> Result<Self, SourceError> {
+    pub fn cameras(left: &str, right: Option<&str>, how: GreyFrom) -> Result<Self, SourceError> {
         let l = open_camera(left)?;
         let r = right.map(open_camera).transpose()?;
         Ok(Source::Cameras {
             left: l,
             right: r,
             start: std::time::Instant::now(),
+            grey_from: how,
         })
     }
 
@@ -187,14 +189,25 @@ impl Source {
                 let pair = renderer
                     .render(q.as_ref(), *next as u64 + *lap * trajectory.len() as u64)
                     .ok()
-                    .and_then(|[a, b]| Some((grey_of(&a)?, grey_of(&b)?)))
+                    .and_then(|[a, b]| {
+                        Some((
+                            grey_of(&a, GreyFrom::Luminance)?,
+                            grey_of(&b, GreyFrom::Luminance)?,
+                        ))
+                    })
                     .ok_or(Status::UnreadableImage);
                 Some(SourceFrame {
                     time_s: t + *lap as f64 * *period_s,
                     pair: pair.map(Arc::new),
                 })
             }
-            Source::Cameras { left, right, start } => {
+            Source::Cameras {
+                left,
+                right,
+                start,
+                grey_from,
+            } => {
+                let how = *grey_from;
                 let mut a = Mat::default();
                 let ok = left.read(&mut a).unwrap_or(false);
                 let time_s = start.elapsed().as_secs_f64();
@@ -210,7 +223,9 @@ impl Source {
                         if !r.read(&mut b).unwrap_or(false) || b.empty() {
                             Err(Status::MissingImage)
                         } else {
-                            grey_of(&a).zip(grey_of(&b)).ok_or(Status::UnreadableImage)
+                            grey_of(&a, how)
+                                .zip(grey_of(&b, how))
+                                .ok_or(Status::UnreadableImage)
                         }
                     }
                     None => {
@@ -222,9 +237,9 @@ impl Source {
                             ))
                         });
                         match halves {
-                            Ok((l, r)) => {
-                                grey_of(&l).zip(grey_of(&r)).ok_or(Status::UnreadableImage)
-                            }
+                            Ok((l, r)) => grey_of(&l, how)
+                                .zip(grey_of(&r, how))
+                                .ok_or(Status::UnreadableImage),
                             Err(_) => Err(Status::UnreadableImage),
                         }
                     }
