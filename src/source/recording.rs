@@ -195,8 +195,8 @@ pub fn read_grey_as(path: Option<&Path>, how: GreyFrom) -> Result<Grey, Status> 
     };
     let m = imgcodecs::imread(&path.display().to_string(), flags)
         .map_err(|_| Status::UnreadableImage)?;
-    if m.empty() {
-        return Err(Status::UnreadableImage);
+    if !how.needs_colour() {
+        return mat_to_grey(&m).ok_or(Status::UnreadableImage);
     }
     let g = to_grey(&m, how).map_err(|_| Status::UnreadableImage)?;
     mat_to_grey(&g).ok_or(Status::UnreadableImage)

@@ -1,8 +1,10 @@
 //! An ordered, sub-pixel centreline of a tube in one image, traced from the projected
 //! base point: perpendicular intensity profiles, edges at the gradient extrema
-//! (sub-pixel, parabolic), centre = midpoint of the two edges — so that a one-sided
-//! light shifts neither the centre nor the width the way a threshold would. The tip
-//! is found as its own edge along the axis (the end face), not as a skeleton end.
+//! (sub-pixel, parabolic) moved to the outline — the outermost extremum of a rise
+//! (a dim limb) and corrected for the shading ramp behind it ([`tube_edge`]) —,
+//! centre = midpoint of the two edges, so that a one-sided light shifts neither the
+//! centre nor the width the way a threshold would. The tip is found as its own edge
+//! along the axis (the end face), not as a skeleton end.
 
 use nalgebra::Vector2;
 
@@ -192,11 +194,11 @@ fn edge_threshold(d: &[f64], sign: f64) -> f64 {
 }
 
 /// From the extremum at index `i` (gradient `g` per px) outwards while the gradient
-/// stays above [`OUTER_WALK_FRACTION`] of it, no further than sample `limit`: the
-/// outermost local extremum passed that is at least [`OUTER_MIN_FRACTION`] as strong
-/// (clutter as bright as the tube touching it continues the rise beyond `limit`). Where the light leaves a limb
-/// dim, the step onto the tube is small and the ramp behind it steep; the outline
-/// is the step. Returns (sub-pixel position in samples, gradient per px).
+/// stays above [`OUTER_WALK_FRACTION`] of it, no further than sample `limit` (clutter
+/// as bright as the tube touching it continues the rise beyond): the outermost local
+/// extremum passed that is at least [`OUTER_MIN_FRACTION`] as strong. Where the light
+/// leaves a limb dim, the step onto the tube is small and the ramp behind it steep;
+/// the outline is the step. Returns (sub-pixel position in samples, gradient per px).
 fn outermost_of_rise(d: &[f64], i: usize, g: f64, maximum: bool, limit: f64) -> (f64, f64) {
     let sign = if maximum { 1.0 } else { -1.0 };
     let n = d.len();
@@ -304,14 +306,7 @@ fn end_edge(p: &[f64], back: f64, bg: f64) -> Option<f64> {
     if bv / PROFILE_STEP_PX < TIP_MIN_GRADIENT {
         return None;
     }
-    let (a, b, c) = (d[bi - 1].abs(), bv, d[bi + 1].abs());
-    let den = a - 2.0 * b + c;
-    let off = if den.abs() > 1e-12 {
-        (0.5 * (a - c) / den).clamp(-0.5, 0.5)
-    } else {
-        0.0
-    };
-    Some(bi as f64 + off)
+    Some(bi as f64 + parabola_offset(d[bi - 1].abs(), bv, d[bi + 1].abs()))
 }
 
 fn derivative(p: &[f64]) -> Vec<f64> {
