@@ -79,6 +79,11 @@ const BOTH_RIMS_MM: f64 = 1.0;
 const PLAUSIBLE_LENGTH: (f64, f64) = (0.8, 1.03);
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
+/// Edge (and tip) bias allowed for in the reported uncertainty (px): what the edge
+/// model leaves of shading's pull on the outline (0.05–0.3 px on the twin's looks).
+/// At 0.1 px, 2-SD intervals hold 90–100 % of the θ and Lc errors on all six
+/// rendered recordings (without it: 15–63 %).
+const EDGE_BIAS_PX: f64 = 0.1;
 /// Below this θ the bending plane ϕ is reported as undefined.
 pub const PHI_UNDEFINED_BELOW_DEG: f64 = 1.0;
 
@@ -207,8 +212,10 @@ struct EndReading {
     rank: usize,
 }
 
-/// A refined fit: configuration, robust RMS (px), covariance of (θ, ϕ, Lc), residuals.
-type Refined = (Configuration, f64, Matrix3<f64>, usize);
+/// A refined fit: configuration, robust RMS (px), covariance of (θ, ϕ, Lc) from the
+/// residuals' scatter, residuals, and the covariance an edge bias of
+/// [`EDGE_BIAS_PX`] would add.
+type Refined = (Configuration, f64, Matrix3<f64>, usize, Matrix3<f64>);
 
 /// One view's measurements for the fit: weighted tube edges and the tip edge.
 #[derive(Debug, Clone)]
@@ -390,7 +397,7 @@ impl Pipeline {
             }
         }
         let t_fit = t0.elapsed();
-        let Some((q, rms_px, cov, used)) = refined else {
+        let Some((q, rms_px, scatter, used, sys)) = refined else {
             let mut e = Estimate::failed(Status::FitFailed);
             e.centrelines = centrelines;
             return timed(e, t0);
@@ -404,6 +411,7 @@ impl Pipeline {
         if let Some(k) = kept {
             k.clone_from(&measures);
         }
+        let cov = scatter + sys;
         let mut e = Estimate::failed(Status::Ok);
         e.centrelines = centrelines;
         e.tip_seen = [measures[0].tip.is_some(), measures[1].tip.is_some()];
@@ -1108,7 +1116,33 @@ impl Pipeline {
         let w: Vec<f64> = r.iter().map(|v| robust_weight(*v)).collect();
         let s2 = r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / (n as f64 - 3.0).max(1.0);
         rms = rms.min((s2 * (n as f64 - 3.0).max(1.0) / n as f64).sqrt());
-        let cov_x = jtj.try_inverse()? * s2;
+        let inv = jtj.try_inverse()?;
+        let cov_x = inv * s2;
+        // Systematic: the scatter of thousands of edges averages away, a bias common
+        // to one view's edges (what shading leaves of the outline: inwards, or to one
+        // side) or to its tip does not. Each such pattern of size EDGE_BIAS_PX moves
+        // the solution by (JᵀWJ)⁻¹ JᵀW Δr; their spreads add.
+        let mut sys = Matrix3::zeros();
+        let mut at = 0;
+        for m in measures {
+            let (mut inwards, mut sideways) = (Vector3::zeros(), Vector3::zeros());
+            for (k, (_, side_sign, sw)) in m.edges.iter().enumerate() {
+                let i = at + k;
+                let towards_axis = if *side_sign < 0.0 { 1.0 } else { -1.0 };
+                inwards += jac[i] * (w[i] * towards_axis * sw * EDGE_BIAS_PX);
+                sideways += jac[i] * (w[i] * sw * EDGE_BIAS_PX);
+            }
+            at += m.edges.len();
+            let mut patterns = vec![inwards, sideways];
+            if m.tip.is_some() {
+                patterns.push(jac[at] * (w[at] * TIP_WEIGHT.sqrt() * EDGE_BIAS_PX));
+                at += 1;
+            }
+            for g in patterns {
+                let dx = inv * g;
+                sys += dx * dx.transpose();
+            }
+        }
         let q = from_params(&x);
         // (θ, ϕ, Lc) from (kx, ky, Lc): θ = |k|, ϕ = atan2(ky, kx).
         let th = q.theta_rad.max(1e-9);
@@ -1123,7 +1157,13 @@ impl Pipeline {
             0.0,
             1.0,
         );
-        Some((q, rms, t * cov_x * t.transpose(), n))
+        Some((
+            q,
+            rms,
+            t * cov_x * t.transpose(),
+            n,
+            t * sys * t.transpose(),
+        ))
     }
 }
 

@@ -43,6 +43,9 @@ struct Errors {
     length_mean: f64,
     length_max: f64,
     tension_mean: f64,
+    /// Fractions of the ok frames whose θ and Lc errors lie within 2 reported SDs.
+    theta_covered: f64,
+    length_covered: f64,
 }
 
 fn errors(results: &[Vec<String>], truth: &[Vec<String>]) -> Errors {
@@ -50,10 +53,14 @@ fn errors(results: &[Vec<String>], truth: &[Vec<String>]) -> Errors {
     let model = LoadModel::new(Robot::paper(4));
     let f = |s: &String| s.parse::<f64>().unwrap();
     let (mut th, mut ph, mut l, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut th_in, mut l_in) = (0usize, 0usize);
     for (r, tr) in results.iter().zip(truth) {
         if r[2] != "ok" {
             continue;
         }
+        // theta_sd_deg and length_sd_mm follow the 3 × 4 tension columns.
+        th_in += usize::from((f(&r[3]) - f(&tr[2])).abs() <= 2.0 * f(&r[18]));
+        l_in += usize::from((f(&r[5]) - f(&tr[4])).abs() <= 2.0 * f(&r[20]));
         let q = Configuration::from_degrees(f(&tr[2]), f(&tr[3]), f(&tr[4]));
         th.push((f(&r[3]) - f(&tr[2])).abs());
         if f(&tr[2]) >= 10.0 {
@@ -76,7 +83,28 @@ fn errors(results: &[Vec<String>], truth: &[Vec<String>]) -> Errors {
         length_mean: mean(&l),
         length_max: max(&l),
         tension_mean: mean(&t),
+        theta_covered: th_in as f64 / th.len().max(1) as f64,
+        length_covered: l_in as f64 / th.len().max(1) as f64,
     }
+}
+
+/// The reported SDs are honest: at least 85 % of the θ and of the Lc errors within
+/// two of them (a normal error would put 95 % there).
+fn assert_covered(name: &str, e: &Errors) {
+    eprintln!(
+        "{name}: θ within 2 SD {:.2}, Lc within 2 SD {:.2}",
+        e.theta_covered, e.length_covered
+    );
+    assert!(
+        e.theta_covered >= 0.85,
+        "{name}: θ within 2 SD {:.2}",
+        e.theta_covered
+    );
+    assert!(
+        e.length_covered >= 0.85,
+        "{name}: Lc within 2 SD {:.2}",
+        e.length_covered
+    );
 }
 
 /// Asserts the bars scaled by `k` (1 = the bars).
@@ -112,6 +140,7 @@ fn paper_grid_and_sweep_meet_the_shape_bars() {
         let e = errors(&rows(&csv), &truth_rows(rec));
         assert!(e.ok >= min_ok, "{rec}: {} ok: {summary}", e.ok);
         assert_bars(rec, &e, 1.0);
+        assert_covered(rec, &e);
     }
 }
 
@@ -389,6 +418,8 @@ fn another_look_and_rig_regression_level() {
         "mean tension error {}",
         e.tension_mean
     );
+    // Where the bars are missed, the SDs say so.
+    assert_covered("another look", &e);
 }
 
 /// A third look and rig: light from behind and above, low contrast, dark gradient
@@ -431,6 +462,7 @@ fn a_third_look_and_rig_meets_the_mean_bars() {
         ..e
     };
     assert_bars("third look", &capped, 1.0);
+    assert_covered("third look", &e);
     assert!(e.length_max < 1.25, "max Lc error {}", e.length_max);
 }
 
