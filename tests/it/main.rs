@@ -23,3 +23,42 @@ pub fn f64s(v: &serde_json::Value) -> Vec<f64> {
         .map(|x| x.as_f64().unwrap())
         .collect()
 }
+
+/// The paper-grid recording re-coloured, once per test run: blue carries the grey
+/// level, green its inverse, red a constant 128 — in luminance the catheter is now
+/// darker than its background; by colour it is (128, 40, 215) against (128, 185, 70).
+pub fn recoloured_grid() -> std::path::PathBuf {
+    use opencv::core::{Mat, Vector};
+    use opencv::prelude::*;
+    use opencv::{core, imgcodecs};
+    static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let src = crate_path("fixtures/paper-grid");
+        let dir = std::env::temp_dir().join(format!("ts-colour-{}", std::process::id()));
+        for sub in ["left", "right"] {
+            std::fs::create_dir_all(dir.join(sub)).unwrap();
+            for e in std::fs::read_dir(src.join(sub)).unwrap() {
+                let p = e.unwrap().path();
+                let g =
+                    imgcodecs::imread(p.to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+                let mut inv = Mat::default();
+                core::bitwise_not_def(&g, &mut inv).unwrap();
+                let half =
+                    Mat::new_rows_cols_with_default(g.rows(), g.cols(), core::CV_8U, 128.into())
+                        .unwrap();
+                let planes: Vector<Mat> = vec![g, inv, half].into_iter().collect();
+                let mut bgr = Mat::default();
+                core::merge(&planes, &mut bgr).unwrap();
+                let out = dir.join(sub).join(p.file_name().unwrap());
+                imgcodecs::imwrite_def(out.to_str().unwrap(), &bgr).unwrap();
+            }
+        }
+        for f in ["truth.csv", "timestamps.csv", "rig.yaml", "robot.yaml"] {
+            if src.join(f).exists() {
+                std::fs::copy(src.join(f), dir.join(f)).unwrap();
+            }
+        }
+        dir
+    })
+    .clone()
+}

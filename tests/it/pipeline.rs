@@ -466,39 +466,12 @@ fn a_third_look_and_rig_meets_the_mean_bars() {
     assert!(e.length_max < 1.25, "max Lc error {}", e.length_max);
 }
 
-/// A catheter that differs from its background in hue, not brightness: the grid
-/// re-coloured so that blue carries the grey level, green its inverse (in luminance
-/// the catheter is now darker than its background). `--channel blue` must give the
-/// grey recording's numbers exactly; `--colour` at the catheter's colour must meet
-/// the bars.
+/// A catheter that differs from its background in hue, not brightness
+/// ([`crate::recoloured_grid`]). `--channel blue` must give the grey recording's
+/// numbers exactly; `--colour` at the catheter's colour must meet the bars.
 #[test]
 fn a_catheter_seen_by_its_colour() {
-    use opencv::core::{Mat, Vector};
-    use opencv::prelude::*;
-    use opencv::{core, imgcodecs};
-    let src = crate::crate_path("fixtures/paper-grid");
-    let dir = std::env::temp_dir().join(format!("ts-colour-{}", std::process::id()));
-    for sub in ["left", "right"] {
-        std::fs::create_dir_all(dir.join(sub)).unwrap();
-        for e in std::fs::read_dir(src.join(sub)).unwrap() {
-            let p = e.unwrap().path();
-            let g = imgcodecs::imread(p.to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
-            let mut inv = Mat::default();
-            core::bitwise_not_def(&g, &mut inv).unwrap();
-            let half = Mat::new_rows_cols_with_default(g.rows(), g.cols(), core::CV_8U, 128.into())
-                .unwrap();
-            let planes: Vector<Mat> = vec![g, inv, half].into_iter().collect();
-            let mut bgr = Mat::default();
-            core::merge(&planes, &mut bgr).unwrap();
-            let out = dir.join(sub).join(p.file_name().unwrap());
-            imgcodecs::imwrite_def(out.to_str().unwrap(), &bgr).unwrap();
-        }
-    }
-    for f in ["truth.csv", "timestamps.csv", "rig.yaml", "robot.yaml"] {
-        if src.join(f).exists() {
-            std::fs::copy(src.join(f), dir.join(f)).unwrap();
-        }
-    }
+    let dir = crate::recoloured_grid();
     let rec = dir.to_str().unwrap();
     let (grey, _) = run_process("fixtures/paper-grid", &[]);
     let (blue, _) = run_process(rec, &["--channel", "blue"]);

@@ -229,6 +229,61 @@ fn unreachable_configuration_is_422() {
     });
 }
 
+/// The service on a catheter seen by its colour ([`crate::recoloured_grid`]): with
+/// the colour source every latest estimate is `ok` and within 1° and 1 mm of the
+/// truth of its frame; the same recording read by luminance finds no catheter.
+#[test]
+fn the_service_sees_a_catheter_by_its_colour() {
+    use tendonscope::vision::colour::GreyFrom;
+    let dir = crate::recoloured_grid();
+    let rec = Recording::open(&dir).unwrap();
+    let truth = std::fs::read_to_string(dir.join("truth.csv")).unwrap();
+    let truth: Vec<Vec<f64>> = truth
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let latest = |how: GreyFrom| {
+        let rig = Rig::load(dir.join("rig.yaml")).unwrap();
+        let robot = Robot::from_file(dir.join("robot.yaml")).unwrap();
+        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+        let source = Source::replay_as(&rec, true, how);
+        rt().block_on(async {
+            let s = start(pipe, source, "test".into(), "127.0.0.1:0".parse().unwrap())
+                .await
+                .unwrap();
+            let c = reqwest::Client::new();
+            let mut seen = Vec::new();
+            for _ in 0..20 {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                let v: serde_json::Value = serde_json::from_str(
+                    &get_text(&c, format!("http://{}/api/v1/estimate/latest", s.addr)).await,
+                )
+                .unwrap();
+                if v["frame"].is_u64() {
+                    seen.push(v);
+                }
+            }
+            s.shutdown().await.unwrap();
+            seen
+        })
+    };
+    let by_colour = latest(GreyFrom::Near([128, 40, 215]));
+    assert!(by_colour.len() >= 10, "only {} estimates", by_colour.len());
+    for v in &by_colour {
+        assert_eq!(v["status"], "ok", "{v}");
+        let t = &truth[v["frame"].as_u64().unwrap() as usize % truth.len()];
+        let th = v["theta_deg"].as_f64().unwrap();
+        let l = v["length_mm"].as_f64().unwrap();
+        assert!(
+            (th - t[2]).abs() < 1.0 && (l - t[4]).abs() < 1.0,
+            "{v} against {t:?}"
+        );
+    }
+    let by_luminance = latest(GreyFrom::Luminance);
+    assert!(by_luminance.iter().all(|v| v["status"] != "ok"));
+}
+
 type Ws =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
