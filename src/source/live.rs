@@ -2,12 +2,12 @@
 //! (looping), the synthetic twin rendering a trajectory on the fly, and live cameras
 //! through OpenCV's VideoCapture (two devices, or one side-by-side device).
 
-use super::recording::{mat_to_grey, read_pair_as, Grey, Recording};
+use super::recording::{grey_from_mat, read_pair_as, Grey, Recording};
 use crate::model::Robot;
 use crate::pipeline::Status;
 use crate::twin::trajectory::Frame;
 use crate::twin::{Appearance, StereoRenderer};
-use crate::vision::colour::{to_grey, GreyFrom};
+use crate::vision::colour::GreyFrom;
 use crate::vision::Rig;
 use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
@@ -56,10 +56,6 @@ pub enum Source {
         start: std::time::Instant,
         grey_from: GreyFrom,
     },
-}
-
-fn grey_of(m: &Mat, how: GreyFrom) -> Option<Grey> {
-    mat_to_grey(&to_grey(m, how).ok()?)
 }
 
 fn open_camera(device: &str) -> Result<VideoCapture, SourceError> {
@@ -191,8 +187,8 @@ impl Source {
                     .ok()
                     .and_then(|[a, b]| {
                         Some((
-                            grey_of(&a, GreyFrom::Luminance)?,
-                            grey_of(&b, GreyFrom::Luminance)?,
+                            grey_from_mat(&a, GreyFrom::Luminance)?,
+                            grey_from_mat(&b, GreyFrom::Luminance)?,
                         ))
                     })
                     .ok_or(Status::UnreadableImage);
@@ -223,8 +219,8 @@ impl Source {
                         if !r.read(&mut b).unwrap_or(false) || b.empty() {
                             Err(Status::MissingImage)
                         } else {
-                            grey_of(&a, how)
-                                .zip(grey_of(&b, how))
+                            grey_from_mat(&a, how)
+                                .zip(grey_from_mat(&b, how))
                                 .ok_or(Status::UnreadableImage)
                         }
                     }
@@ -237,8 +233,8 @@ impl Source {
                             ))
                         });
                         match halves {
-                            Ok((l, r)) => grey_of(&l, how)
-                                .zip(grey_of(&r, how))
+                            Ok((l, r)) => grey_from_mat(&l, how)
+                                .zip(grey_from_mat(&r, how))
                                 .ok_or(Status::UnreadableImage),
                             Err(_) => Err(Status::UnreadableImage),
                         }

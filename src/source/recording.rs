@@ -195,11 +195,16 @@ pub fn read_grey_as(path: Option<&Path>, how: GreyFrom) -> Result<Grey, Status> 
     };
     let m = imgcodecs::imread(&path.display().to_string(), flags)
         .map_err(|_| Status::UnreadableImage)?;
-    if !how.needs_colour() {
-        return mat_to_grey(&m).ok_or(Status::UnreadableImage);
+    grey_from_mat(&m, how).ok_or(Status::UnreadableImage)
+}
+
+/// The grey image of a decoded frame (grey or BGR) made as `how` says; a grey frame
+/// read by luminance is taken as it is (no conversion, one copy).
+pub fn grey_from_mat(m: &Mat, how: GreyFrom) -> Option<Grey> {
+    if how == GreyFrom::Luminance && m.channels() == 1 {
+        return mat_to_grey(m);
     }
-    let g = to_grey(&m, how).map_err(|_| Status::UnreadableImage)?;
-    mat_to_grey(&g).ok_or(Status::UnreadableImage)
+    mat_to_grey(&to_grey(m, how).ok()?)
 }
 
 /// Bytes of a grey `Mat` (copied when not continuous).

@@ -1,8 +1,8 @@
 //! A stereo recording stored as two video files, read with OpenCV's VideoCapture.
 
-use super::recording::{mat_to_grey, Grey};
+use super::recording::{grey_from_mat, Grey};
 use crate::pipeline::Status;
-use crate::vision::colour::{to_grey, GreyFrom};
+use crate::vision::colour::GreyFrom;
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{VideoCapture, CAP_ANY, CAP_PROP_FPS, CAP_PROP_FRAME_COUNT};
@@ -90,7 +90,7 @@ impl VideoPair {
         let i = self.next;
         self.next += 1;
         let how = self.grey_from;
-        let grey = |m: &Mat| -> Option<Grey> { mat_to_grey(&to_grey(m, how).ok()?) };
+        let grey = |m: &Mat| grey_from_mat(m, how);
         let pair = if !la || !lb {
             Err(Status::MissingImage)
         } else {
