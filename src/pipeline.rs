@@ -1122,6 +1122,9 @@ impl Pipeline {
         // to one view's edges (what shading leaves of the outline: inwards, or to one
         // side) or to its tip does not. Each such pattern of size EDGE_BIAS_PX moves
         // the solution by (JᵀWJ)⁻¹ JᵀW Δr; their spreads add.
+        if jac.len() != n {
+            return None;
+        }
         let mut sys = Matrix3::zeros();
         let mut at = 0;
         for m in measures {
@@ -1133,12 +1136,11 @@ impl Pipeline {
                 sideways += jac[i] * (w[i] * sw * EDGE_BIAS_PX);
             }
             at += m.edges.len();
-            let mut patterns = vec![inwards, sideways];
-            if m.tip.is_some() {
-                patterns.push(jac[at] * (w[at] * TIP_WEIGHT.sqrt() * EDGE_BIAS_PX));
+            let tip = m.tip.map(|_| {
                 at += 1;
-            }
-            for g in patterns {
+                jac[at - 1] * (w[at - 1] * TIP_WEIGHT.sqrt() * EDGE_BIAS_PX)
+            });
+            for g in [Some(inwards), Some(sideways), tip].into_iter().flatten() {
                 let dx = inv * g;
                 sys += dx * dx.transpose();
             }
