@@ -667,6 +667,12 @@ impl Pipeline {
     ) -> bool {
         let mut hyps: [Vec<EndReading>; 2] = [Vec::new(), Vec::new()];
         let l0 = self.model.robot().length_mm;
+        // A reading that implies a length the body cannot have is no end (clutter
+        // continuing the tube beyond it, typically).
+        let possible = |dl: &f64| {
+            let l = q.length_mm + dl;
+            l >= PLAUSIBLE_LENGTH.0 * l0 && l <= PLAUSIBLE_LENGTH.1 * l0
+        };
         for (side, (data, w, h)) in views.iter().enumerate() {
             let g = GreyView {
                 data,
@@ -687,12 +693,6 @@ impl Pipeline {
                     if near && !face_seen {
                         continue;
                     }
-                    // A reading that implies a length the body cannot have is no end
-                    // (clutter continuing the tube beyond it, typically).
-                    let possible = |dl: &f64| {
-                        let l = q.length_mm + dl;
-                        l >= PLAUSIBLE_LENGTH.0 * l0 && l <= PLAUSIBLE_LENGTH.1 * l0
-                    };
                     if let Some(dl_mm) = self
                         .implied_length_change(q, side, c, near)
                         .filter(possible)

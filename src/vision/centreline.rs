@@ -150,13 +150,14 @@ fn parabola_offset(a: f64, b: f64, c: f64) -> f64 {
 /// the outermost extremum of the rise it belongs to (a shading ramp inside a
 /// side-lit tube peaks inside its dim limb), then [`shading_corrected`].
 fn tube_edge(d: &[f64], predicted: f64, reach: f64, maximum: bool) -> Option<(f64, f64)> {
-    let (i, g) = nearest_extremum(d, predicted, maximum)?;
+    let thr = edge_threshold(d, if maximum { 1.0 } else { -1.0 });
+    let (i, g) = nearest_extremum(d, predicted, maximum, thr)?;
     let limit = if maximum {
         predicted - reach
     } else {
         predicted + reach
     };
-    let (pos, g) = outermost_of_rise(d, i, g, maximum, limit);
+    let (pos, g) = outermost_of_rise(d, i, g, maximum, limit, thr);
     let sigma = SHADING_SIGMA_PX / PROFILE_STEP_PX;
     Some((
         shading_corrected(d, pos, g * PROFILE_STEP_PX, maximum, sigma),
@@ -165,15 +166,14 @@ fn tube_edge(d: &[f64], predicted: f64, reach: f64, maximum: bool) -> Option<(f6
 }
 
 /// Among local extrema of `d` (maxima, or minima when `!maximum`) at least
-/// [`MIN_EDGE_GRADIENT`] strong and at least a quarter of the strongest, the one
-/// nearest to sample position `predicted`: (its sample index, gradient per px).
-fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool) -> Option<(usize, f64)> {
+/// `thr` ([`edge_threshold`]) strong, the one nearest to sample position
+/// `predicted`: (its sample index, gradient per px).
+fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool, thr: f64) -> Option<(usize, f64)> {
     let sign = if maximum { 1.0 } else { -1.0 };
     let n = d.len();
     if n < 5 {
         return None;
     }
-    let thr = edge_threshold(d, sign);
     let mut best: Option<(usize, f64, f64)> = None;
     for i in 1..n - 1 {
         let v = sign * d[i];
@@ -187,7 +187,8 @@ fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool) -> Option<(usize, 
     best.map(|(i, _, g)| (i, g))
 }
 
-/// Smallest derivative (per sample) that counts as an edge in `d`.
+/// Smallest derivative (per sample) that counts as an edge in `d`: at least
+/// [`MIN_EDGE_GRADIENT`] and a quarter of the strongest.
 fn edge_threshold(d: &[f64], sign: f64) -> f64 {
     let strongest = d.iter().map(|v| sign * v).fold(f64::MIN, f64::max) / PROFILE_STEP_PX;
     MIN_EDGE_GRADIENT.max(0.25 * strongest) * PROFILE_STEP_PX
@@ -199,11 +200,18 @@ fn edge_threshold(d: &[f64], sign: f64) -> f64 {
 /// extremum passed that is at least [`OUTER_MIN_FRACTION`] as strong. Where the light
 /// leaves a limb dim, the step onto the tube is small and the ramp behind it steep;
 /// the outline is the step. Returns (sub-pixel position in samples, gradient per px).
-fn outermost_of_rise(d: &[f64], i: usize, g: f64, maximum: bool, limit: f64) -> (f64, f64) {
+fn outermost_of_rise(
+    d: &[f64],
+    i: usize,
+    g: f64,
+    maximum: bool,
+    limit: f64,
+    thr: f64,
+) -> (f64, f64) {
     let sign = if maximum { 1.0 } else { -1.0 };
     let n = d.len();
     let keep = (OUTER_WALK_FRACTION * g).max(0.5 * MIN_EDGE_GRADIENT) * PROFILE_STEP_PX;
-    let strong = edge_threshold(d, sign).max(OUTER_MIN_FRACTION * g * PROFILE_STEP_PX);
+    let strong = thr.max(OUTER_MIN_FRACTION * g * PROFILE_STEP_PX);
     let peak_at =
         |k: usize| k as f64 + parabola_offset(sign * d[k - 1], sign * d[k], sign * d[k + 1]);
     let mut out = (peak_at(i), g);
