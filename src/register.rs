@@ -3,7 +3,12 @@
 //! it alone — one or more such recordings. All are fitted at once with the pipeline's
 //! image model: the base pose (6 DoF), the rest length and each bent shape (θ, Lc,
 //! with ϕ that of the pulled tendon) minimise the silhouette-edge and tip residuals
-//! of every frame in both views. The rest recording fixes the axis. A bend seen
+//! of every frame in both views. The rest recording fixes the axis and, its length
+//! held at the robot's `L0` (the base frame is where that unloaded length begins),
+//! the base point along it: the tip seen at rest is `L0` from the base, and
+//! whatever bias the tip reading has at rest is taken up by the base, not left to
+//! every later length. (Free, the rest length traded with the base point along the
+//! axis against the bends' weak curvature cue: 0.3 mm off in every later length.) A bend seen
 //! sideways (across the cameras' view) fixes the base point along the axis well and
 //! the rotation about it poorly (that needs depth); a bend towards or away from the
 //! cameras does the opposite — so two recordings, tendon 1 and a tendon a quarter
@@ -22,6 +27,8 @@ const ITERATIONS: usize = 25;
 const HUBER_PX: f64 = 0.3;
 /// Parameters before the per-bend ones: rotation vector, translation, rest length.
 const COMMON: usize = 7;
+/// Index of the rest length among the parameters.
+const REST_LENGTH: usize = 6;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RegisterError {
@@ -125,17 +132,31 @@ fn measure(
 /// Twice: the ends of each frame are chosen by a fit through the guessed base, and
 /// a guess millimetres off can make the wrong candidate look right (a clutter bar
 /// continuing a tip); the second pass chooses them again through the first result.
+///
+/// `rest_length`: [`RestLength::Known`] (the robot's `L0`, the default of the CLI)
+/// or [`RestLength::Fitted`] when the mount's edge is not where `L0` begins.
 pub fn register_base(
     rig: &Rig,
     robot: &Robot,
     rest: &Recording,
     bent: &[(&Recording, usize)],
     max_frames: usize,
+    rest_length: RestLength,
 ) -> Result<Registration, RegisterError> {
-    let first = register_once(rig, robot, rest, bent, max_frames)?;
+    let first = register_once(rig, robot, rest, bent, max_frames, rest_length)?;
     let mut refined = rig.clone();
     refined.left_from_base = Some(first.left_from_base);
-    register_once(&refined, robot, rest, bent, max_frames)
+    register_once(&refined, robot, rest, bent, max_frames, rest_length)
+}
+
+/// The catheter's centreline length at rest during registration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RestLength {
+    /// The robot file's `length_mm`: the base lies `L0` behind the tip seen at rest.
+    Known,
+    /// A free parameter of the fit (the base point along the axis then rests on the
+    /// bends' curvature alone).
+    Fitted,
 }
 
 fn register_once(
@@ -144,6 +165,7 @@ fn register_once(
     rest: &Recording,
     bent: &[(&Recording, usize)],
     max_frames: usize,
+    rest_length: RestLength,
 ) -> Result<Registration, RegisterError> {
     let guess = rig
         .left_from_base
@@ -199,11 +221,16 @@ fn register_once(
         0.0,
         0.0,
         0.0,
-        median(
-            rest_q.iter().map(|q| q.length_mm).collect(),
-            robot.length_mm,
-        ),
+        match rest_length {
+            RestLength::Known => robot.length_mm,
+            RestLength::Fitted => median(
+                rest_q.iter().map(|q| q.length_mm).collect(),
+                robot.length_mm,
+            ),
+        },
     ];
+    // A held parameter keeps a zero Jacobian column and a zero step.
+    let held = |k: usize| k == REST_LENGTH && rest_length == RestLength::Known;
     for (_, _, _, q, theta0) in &bends {
         init.push(*theta0);
         init.push(median(
@@ -222,7 +249,7 @@ fn register_once(
         let q_rest = Configuration {
             theta_rad: 0.0,
             phi_rad: 0.0,
-            length_mm: v[6],
+            length_mm: v[REST_LENGTH],
         };
         for m in &rest_m {
             if !pipe.residuals_for_base(&base, &q_rest, m, &mut buf) {
@@ -267,7 +294,7 @@ fn register_once(
     for _ in 0..ITERATIONS {
         let (r, _) = residuals(&v).ok_or_else(left_images)?;
         let mut jac = DMatrix::<f64>::zeros(r.len(), np);
-        for k in 0..np {
+        for k in (0..np).filter(|k| !held(*k)) {
             let mut vp = v.clone();
             vp[k] += step(k);
             let (rp, _) = residuals(&vp).ok_or_else(left_images)?;
@@ -287,10 +314,13 @@ fn register_once(
         jtj = jac.transpose() * &jw;
         let jtr = jw.transpose() * DVector::from_vec(r.clone());
         let damped = &jtj + DMatrix::from_diagonal(&jtj.diagonal().map(|d| d * 1e-4 + 1e-9));
-        let delta = damped
+        let mut delta = damped
             .lu()
             .solve(&jtr)
             .ok_or_else(|| RegisterError::Input("registration is singular".into()))?;
+        for k in (0..np).filter(|k| held(*k)) {
+            delta[k] = 0.0;
+        }
         v -= &delta;
         if delta.iter().take(3).all(|d| d.abs() < 1e-7)
             && delta.iter().skip(3).all(|d| d.abs() < 1e-5)
@@ -302,6 +332,9 @@ fn register_once(
     let rms = |s: &[f64]| (s.iter().map(|x| x * x).sum::<f64>() / s.len().max(1) as f64).sqrt();
     let s2 =
         r.iter().map(|x| x * x * weight(*x)).sum::<f64>() / (r.len() as f64 - np as f64).max(1.0);
+    for k in (0..np).filter(|k| held(*k)) {
+        jtj[(k, k)] = 1.0;
+    }
     let cov = jtj
         .clone()
         .try_inverse()
@@ -351,7 +384,7 @@ fn register_once(
         axes: [[x.x, x.y, x.z], [y.x, y.y, y.z], [z.x, z.y, z.z]],
         rest_frames: rest_m.len(),
         rest_rms_px: rms(&r[..ends[0]]),
-        rest_length_mm: v[6],
+        rest_length_mm: v[REST_LENGTH],
         bent: reports,
         base_point_sd_mm: (cov[(3, 3)] + cov[(4, 4)] + cov[(5, 5)]).max(0.0).sqrt(),
         axes_sd_deg: (cov[(0, 0)] + cov[(1, 1)] + cov[(2, 2)])

@@ -3,7 +3,7 @@ use nalgebra::{Matrix3, Vector3};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::model::Robot;
-use tendonscope::register::register_base;
+use tendonscope::register::{register_base, RestLength};
 use tendonscope::source::recording::Recording;
 use tendonscope::vision::rig::Pose;
 use tendonscope::vision::Rig;
@@ -38,6 +38,10 @@ pub struct Args {
     frames: usize,
     #[arg(long)]
     json: bool,
+    /// Fit the rest length instead of holding it at the robot's `length_mm` (when the
+    /// mount's edge, where the base frame starts, is not where that length begins).
+    #[arg(long)]
+    fit_rest_length: bool,
 }
 
 fn vec3(s: &str, what: &str) -> Result<Vector3<f64>> {
@@ -89,7 +93,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
         bents.push((Recording::open(&path)?, tendon));
     }
     let refs: Vec<(&Recording, usize)> = bents.iter().map(|(r, k)| (r, *k)).collect();
-    let reg = register_base(&rig, &robot, &rest, &refs, a.frames)?;
+    let rest_length = if a.fit_rest_length {
+        RestLength::Fitted
+    } else {
+        RestLength::Known
+    };
+    let reg = register_base(&rig, &robot, &rest, &refs, a.frames, rest_length)?;
     if let Some(old) = rig.left_from_base {
         let d = (reg.left_from_base.t_mm - old.t_mm).norm();
         let ang = ((old.r.transpose() * reg.left_from_base.r).trace() - 1.0).clamp(-2.0, 2.0) / 2.0;
@@ -110,8 +119,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
             b[0], b[1], b[2], reg.base_point_sd_mm, reg.axes_sd_deg
         );
         println!(
-            "rest: {} frames, RMS {:.3} px, length {:.2} mm",
-            reg.rest_frames, reg.rest_rms_px, reg.rest_length_mm
+            "rest: {} frames, RMS {:.3} px, length {:.2} mm{}",
+            reg.rest_frames,
+            reg.rest_rms_px,
+            reg.rest_length_mm,
+            if a.fit_rest_length { "" } else { " (held)" }
         );
         for b in &reg.bent {
             println!(

@@ -2,7 +2,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 use tendonscope::model::{Configuration, LoadModel, Robot};
-use tendonscope::register::register_base;
+use tendonscope::register::{register_base, RestLength};
 use tendonscope::source::recording::Recording;
 use tendonscope::twin::recording::{write_recording, ImageFormat};
 use tendonscope::twin::{Appearance, StereoRenderer};
@@ -70,7 +70,15 @@ fn registers_the_rendered_base_frame() {
         r: t.r * turn.matrix(),
         t_mm: t.t_mm + Vector3::new(1.2, -1.0, 1.2),
     });
-    let reg = register_base(&guess, &robot, &rest, &[(&bent, 1), (&bent2, 2)], 10).unwrap();
+    let reg = register_base(
+        &guess,
+        &robot,
+        &rest,
+        &[(&bent, 1), (&bent2, 2)],
+        10,
+        RestLength::Known,
+    )
+    .unwrap();
     let got = reg.left_from_base;
     let dt = (got.t_mm - t.t_mm).norm();
     let ang = |a: Vector3<f64>, b: Vector3<f64>| a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees();
@@ -98,14 +106,16 @@ fn register_refuses_an_unbent_recording() {
         Configuration::from_degrees(0.0, 0.0, 160.0),
         33,
     );
-    let e = register_base(&truth, &robot, &rest, &[(&rest, 1)], 3)
+    let e = register_base(&truth, &robot, &rest, &[(&rest, 1)], 3, RestLength::Known)
         .unwrap_err()
         .to_string();
     assert!(e.contains("bent"), "{e}");
     let mut none = truth.clone();
     none.left_from_base = None;
-    assert!(register_base(&none, &robot, &rest, &[(&rest, 1)], 3)
-        .unwrap_err()
-        .to_string()
-        .contains("base frame"));
+    assert!(
+        register_base(&none, &robot, &rest, &[(&rest, 1)], 3, RestLength::Known)
+            .unwrap_err()
+            .to_string()
+            .contains("base frame")
+    );
 }
