@@ -1,8 +1,8 @@
 //! The shape pipeline and `process`/`bench` on the committed fixtures, against the
 //! renderer's ground truth (`truth.csv`) and the load model at the true shape. The
 //! shape-sensing issue's bars are asserted where the pipeline meets them (paper-grid,
-//! sweep, hard at twice the bars); the other looks assert today's level (README
-//! "Status").
+//! sweep, hard at twice the bars, the second look with its base registered); the
+//! other looks assert today's level (README "Status").
 
 use super::cli::bin;
 
@@ -343,8 +343,8 @@ fn process_reads_two_videos_and_checks_their_lengths() {
 }
 
 /// Renders 40 frames (0.2 s of the sweep at 200 Hz) with the given look and rig
-/// options, processes them and returns the errors against the renderer's truth.
-fn render_and_measure(name: &str, look: &[&str]) -> Errors {
+/// options into a fresh directory.
+fn render_look(name: &str, look: &[&str]) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("ts-look-{name}-{}", std::process::id()));
     let o = bin()
         .args(["render", "--out"])
@@ -361,6 +361,11 @@ fn render_and_measure(name: &str, look: &[&str]) -> Errors {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    dir
+}
+
+/// Processes a rendered look and returns the errors against the renderer's truth.
+fn measure_look(dir: &std::path::Path) -> Errors {
     let (csv, summary) = run_process(dir.to_str().unwrap(), &[]);
     eprintln!("{summary}");
     let r = rows(&csv);
@@ -369,42 +374,101 @@ fn render_and_measure(name: &str, look: &[&str]) -> Errors {
     errors(&r, &truth)
 }
 
+/// What a user of a new rig does before measuring: record the catheter at rest and
+/// bent 40° by tendon 1 and by tendon 2 alone (3 frames each, same look and rig),
+/// and register the base with `register-base` from a rough guess (base point
+/// 1.2 mm / 1 mm / 1.2 mm off, axis 1.4° off, rotation about it unknown). Writes the
+/// registered frame into the look's `rig.yaml`, in place of the renderer's truth.
+fn register_look(dir: &std::path::Path, look: &[&str]) {
+    let shapes = [
+        (
+            "rest",
+            "theta_deg,phi_deg,length_mm\n0,0,160\n0,0,160\n0,0,160\n",
+        ),
+        ("bent1", "theta_deg,phi_deg\n40,0\n40,0\n40,0\n"),
+        ("bent2", "theta_deg,phi_deg\n40,90\n40,90\n40,90\n"),
+    ];
+    for (name, configs) in shapes {
+        let csv = dir.with_extension(format!("{name}.csv"));
+        std::fs::write(&csv, configs).unwrap();
+        let o = bin()
+            .args(["render", "--out"])
+            .arg(dir.with_extension(name))
+            .arg("--configs")
+            .arg(&csv)
+            .args(look)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let truth = tendonscope::vision::Rig::load(dir.join("rig.yaml")).unwrap();
+    let t = truth.left_from_base.unwrap().t_mm;
+    let arg = |e: &str| dir.with_extension(e).to_str().unwrap().to_string();
+    let o = bin()
+        .args(["register-base", "--rig"])
+        .arg(dir.join("rig.yaml"))
+        .args(["--rest", &arg("rest"), "--bent", &arg("bent1")])
+        .args(["--bent", &format!("{}:2", arg("bent2")), "--frames", "3"])
+        .args([
+            "--guess-base-mm",
+            &format!("{},{},{}", t.x + 1.2, t.y - 1.0, t.z + 1.2),
+            "--guess-axis",
+            "0.02,1,0.015",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let reg = tendonscope::vision::Rig::load(dir.join("rig.yaml")).unwrap();
+    let moved = (reg.left_from_base.unwrap().t_mm - t).norm();
+    eprintln!(
+        "registered base {moved:.3} mm from the renderer's\n{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(moved < 1.0, "registered base {moved} mm from the truth");
+}
+
 /// Another look and another rig: light from the other side and in front (both limbs
 /// dim), brighter background, more noise, seed; another focal length, baseline,
-/// distance and viewing direction. Asserts the level reached today (README
-/// "Status"): the θ bars are NOT met on this look (what is left of the shading's
-/// pull on the edges reads as depth; two frames have one view's tip in clutter).
+/// distance and viewing direction.
+const OTHER_LOOK: [&str; 22] = [
+    "--seed",
+    "77",
+    "--light-azimuth-deg",
+    "290",
+    "--light-elevation-deg",
+    "40",
+    "--brightness",
+    "0.9",
+    "--contrast",
+    "1.1",
+    "--background-level",
+    "85",
+    "--noise",
+    "2.5",
+    "--focal-px",
+    "760",
+    "--baseline-mm",
+    "70",
+    "--distance-mm",
+    "420",
+    "--view-azimuth-deg",
+    "20",
+];
+
+/// The other look through the renderer's own base frame, then through one
+/// registered from the look's own rest and bent recordings. Asserts the level
+/// reached (README "Status"): through the true base the θ bars are NOT met (a
+/// 0.2 px difference between the two views' edge bias reads as depth); registered,
+/// as a user would, that bias is taken up by the base and the mean bars are met,
+/// but two frames bent ~60° away from the cameras stay 2.3° / 2.4 mm off (their
+/// tips read 0.35 px apart along the axis in opposite senses, which that geometry
+/// turns into depth). Where the bars are missed, the SDs say so.
 #[test]
 fn another_look_and_rig_regression_level() {
-    let e = render_and_measure(
-        "a",
-        &[
-            "--seed",
-            "77",
-            "--light-azimuth-deg",
-            "290",
-            "--light-elevation-deg",
-            "40",
-            "--brightness",
-            "0.9",
-            "--contrast",
-            "1.1",
-            "--background-level",
-            "85",
-            "--noise",
-            "2.5",
-            "--focal-px",
-            "760",
-            "--baseline-mm",
-            "70",
-            "--distance-mm",
-            "420",
-            "--view-azimuth-deg",
-            "20",
-        ],
-    );
+    let dir = render_look("a", &OTHER_LOOK);
+    let e = measure_look(&dir);
     eprintln!(
-        "another look: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
+        "another look, true base: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
         e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
     );
     assert_eq!(e.ok, 40);
@@ -418,8 +482,63 @@ fn another_look_and_rig_regression_level() {
         "mean tension error {}",
         e.tension_mean
     );
-    // Where the bars are missed, the SDs say so.
     assert_covered("another look", &e);
+    register_look(&dir, &OTHER_LOOK);
+    let e = measure_look(&dir);
+    assert_eq!(e.ok, 40);
+    eprintln!(
+        "another look, registered base: largest errors θ {:.3}°, Lc {:.3} mm",
+        e.theta_max, e.length_max
+    );
+    let capped = Errors {
+        theta_max: e.theta_max.min(1.0),
+        length_max: e.length_max.min(1.0),
+        ..e
+    };
+    assert_bars("another look, registered base", &capped, 1.0);
+    assert!(e.theta_max < 3.0, "max θ error {}", e.theta_max);
+    assert!(e.length_max < 3.0, "max Lc error {}", e.length_max);
+    assert_covered("another look, registered base", &e);
+}
+
+/// A second look and rig, on clutter: light from the front-left and low, a brighter
+/// catheter, the edges blurred 1 px, a 50 mm baseline at 380 mm seen from −15°.
+/// With the base registered from its own rest and bent recordings (the workflow of
+/// a new rig) it meets every bar; through the renderer's true base it does not (its
+/// edges sit ≈ 0.15 px outside the outline, more in one view than the other:
+/// θ 0.44° mean, Lc 1.1 mm max — README "Status").
+#[test]
+fn a_second_look_and_rig_with_its_base_registered_meets_the_bars() {
+    let look = [
+        "--seed",
+        "5",
+        "--light-azimuth-deg",
+        "120",
+        "--light-elevation-deg",
+        "30",
+        "--brightness",
+        "1.1",
+        "--background-level",
+        "60",
+        "--noise",
+        "2",
+        "--blur-px",
+        "1.0",
+        "--focal-px",
+        "700",
+        "--baseline-mm",
+        "50",
+        "--distance-mm",
+        "380",
+        "--view-azimuth-deg",
+        "-15",
+    ];
+    let dir = render_look("b", &look);
+    register_look(&dir, &look);
+    let e = measure_look(&dir);
+    assert_eq!(e.ok, 40);
+    assert_bars("second look, registered base", &e, 1.0);
+    assert_covered("second look, registered base", &e);
 }
 
 /// A third look and rig: light from behind and above, low contrast, dark gradient
@@ -428,7 +547,7 @@ fn another_look_and_rig_regression_level() {
 /// 65° away from both cameras); asserted as such.
 #[test]
 fn a_third_look_and_rig_meets_the_mean_bars() {
-    let e = render_and_measure(
+    let dir = render_look(
         "c",
         &[
             "--seed",
@@ -455,6 +574,7 @@ fn a_third_look_and_rig_meets_the_mean_bars() {
             "35",
         ],
     );
+    let e = measure_look(&dir);
     assert_eq!(e.ok, 40);
     eprintln!("third look: largest Lc error {:.3} mm", e.length_max);
     let capped = Errors {
