@@ -6,7 +6,7 @@
 use crate::fit::fit_arc;
 use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
 use crate::vision::centreline::{
-    end_candidates, trace, Centreline, GreyView, Polarity, TraceFailure,
+    end_candidates, end_gradient, trace, Centreline, GreyView, Polarity, TraceFailure,
 };
 use crate::vision::rig::{Pose, Rig};
 use crate::vision::stereo::{match_epipolar, normalise, triangulate};
@@ -28,8 +28,9 @@ const MODEL_SAMPLES: usize = 40;
 /// ~0.1 px of the model; an edge pushed by clutter or a dim limb is down-weighted.
 /// (A redescending Cauchy loss gave better medians but local minima: 30° ϕ outliers.)
 const HUBER_PX: f64 = 0.3;
-/// Weight of each tip coordinate relative to one centre point: the tip is the only
-/// measurement of length along the axis.
+/// Weight of a tip as sharp as the view's sharp edges, relative to one edge: the tip
+/// is the only measurement of length along the axis. A dimmer end counts for less,
+/// (its gradient / the edges')², see [`ViewMeasure::tip_sw`].
 const TIP_WEIGHT: f64 = 8.0;
 const GN_ITERATIONS: usize = 12;
 /// Gauss–Newton steps with a freshly computed Jacobian before it is held.
@@ -226,6 +227,12 @@ pub struct ViewMeasure {
     /// The tip measured is the near rim of an end face seen from its front (the
     /// body–face boundary), not the far rim where the outline ends.
     tip_near: bool,
+    /// √ of the tip's weight relative to [`TIP_WEIGHT`]: (end gradient / G)² as for
+    /// the edges — a dim end barely above the background is found where noise puts
+    /// it, and in views that see the tip end-on such a misreading becomes depth.
+    tip_sw: f64,
+    /// G: the view's 90th-percentile edge gradient (grey/px).
+    g90: f64,
 }
 
 /// Edge weights are (gradient / G)², G the 90th-percentile gradient of the view: an
@@ -391,6 +398,7 @@ impl Pipeline {
                 if bad > TIP_OUTLIER_PX && bad > TIP_OUTLIER_RATIO * other.abs() {
                     measures[worst].tip = None;
                     measures[worst].tip_near = false;
+                    measures[worst].tip_sw = 1.0;
                     let q = *q;
                     refined = self.refine(q, &measures).or(refined);
                 }
@@ -591,7 +599,7 @@ impl Pipeline {
                 let Some(r) = self.tip_residual_pose(&q, side, &pose, &t, m.tip_near) else {
                     return false;
                 };
-                out.push(r * TIP_WEIGHT.sqrt());
+                out.push(r * TIP_WEIGHT.sqrt() * m.tip_sw);
             }
         }
         true
@@ -798,6 +806,8 @@ impl Pipeline {
                 Some(h) => {
                     measures[side].tip = Some(h.px);
                     measures[side].tip_near = h.near;
+                    measures[side].tip_sw =
+                        self.tip_strength(views[side], q, side, h.px, measures[side].g90);
                 }
                 None => {
                     // This view's end disagrees with the chosen length: a traced tip
@@ -810,6 +820,7 @@ impl Pipeline {
                     if !agrees {
                         measures[side].tip = None;
                         measures[side].tip_near = false;
+                        measures[side].tip_sw = 1.0;
                     }
                 }
             }
@@ -818,6 +829,38 @@ impl Pipeline {
             .iter()
             .zip(&before)
             .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1)
+    }
+
+    /// √ weight of an end found at `px` in view `side`: its gradient along the
+    /// projected axis of `q`, over the view's edge gradient `g90`, squared and
+    /// clamped as an edge's.
+    fn tip_strength(
+        &self,
+        view: (&[u8], usize, usize),
+        q: &Configuration,
+        side: usize,
+        px: Vector2<f64>,
+        g90: f64,
+    ) -> f64 {
+        let g = GreyView {
+            data: view.0,
+            w: view.1,
+            h: view.2,
+            polarity: self.options.polarity,
+        };
+        let dir = self
+            .rig
+            .cam_from_base(side)
+            .ok()
+            .and_then(|pose| self.tip_geometry(q, side, &pose))
+            .map(|(_, dir, _)| dir);
+        match dir.and_then(|d| end_gradient(&g, px, d)) {
+            Some(grad) => (grad / g90.max(1e-9))
+                .powi(2)
+                .clamp(EDGE_WEIGHT_FLOOR, 1.0)
+                .sqrt(),
+            None => 1.0,
+        }
     }
 
     /// Along-axis distance (px) between the far and near rims of the end face in view
@@ -945,6 +988,8 @@ impl Pipeline {
                     edges,
                     tip: c.tip,
                     tip_near: false,
+                    tip_sw: 1.0,
+                    g90,
                 }
             })
             .collect()
@@ -971,6 +1016,8 @@ impl Pipeline {
                     },
                     tip: None,
                     tip_near: false,
+                    tip_sw: 1.0,
+                    g90: measures[k].g90,
                 })
                 .collect();
             let mut r = Vec::new();
@@ -1136,6 +1183,8 @@ impl Pipeline {
                 sideways += jac[i] * (w[i] * sw * EDGE_BIAS_PX);
             }
             at += m.edges.len();
+            // A shading bias moves an end by b σ²/a: the dimmer the end, the further
+            // (in px, 1/tip_sw times an edge's), though it counts for less.
             let tip = m.tip.map(|_| {
                 at += 1;
                 jac[at - 1] * (w[at - 1] * TIP_WEIGHT.sqrt() * EDGE_BIAS_PX)

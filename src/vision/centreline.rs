@@ -314,7 +314,36 @@ fn end_edge(p: &[f64], back: f64, bg: f64) -> Option<f64> {
     if bv / PROFILE_STEP_PX < TIP_MIN_GRADIENT {
         return None;
     }
-    Some(bi as f64 + parabola_offset(d[bi - 1].abs(), bv, d[bi + 1].abs()))
+    let pos = bi as f64 + parabola_offset(d[bi - 1].abs(), bv, d[bi + 1].abs());
+    // A tube brighter than the background falls into it at the end: the shading
+    // behind that step pulls its gradient peak inwards as at the tube's edges.
+    if d[bi] < 0.0 {
+        return Some(shading_corrected(
+            &d,
+            pos,
+            bv,
+            false,
+            SHADING_SIGMA_PX / PROFILE_STEP_PX,
+        ));
+    }
+    Some(pos)
+}
+
+/// The strongest gradient (grey/px) across an end found at `at`, along the axis
+/// direction `along`: within 1 px of it on a profile from 3 px inside to 3 px beyond.
+pub fn end_gradient(img: &GreyView, at: Vector2<f64>, along: Vector2<f64>) -> Option<f64> {
+    const HALF_PX: f64 = 3.0;
+    let n = (2.0 * HALF_PX / PROFILE_STEP_PX) as usize + 1;
+    let prof: Vec<f64> = (0..n)
+        .map(|k| img.sample(at + along * (k as f64 * PROFILE_STEP_PX - HALF_PX)))
+        .collect::<Option<_>>()?;
+    let d = derivative(&smooth(&prof));
+    let mid = n / 2;
+    let reach = (1.0 / PROFILE_STEP_PX) as usize;
+    d[mid - reach..=mid + reach]
+        .iter()
+        .map(|v| v.abs() / PROFILE_STEP_PX)
+        .reduce(f64::max)
 }
 
 fn derivative(p: &[f64]) -> Vec<f64> {
