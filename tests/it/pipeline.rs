@@ -551,8 +551,9 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     assert_covered("second look, registered base", &e);
 }
 
-/// A third look and rig: light from behind and above, low contrast, dark gradient
-/// background, noise σ 3, a wide baseline seen from 35° to the side. Meets every
+/// A third look and rig: light from behind and above, a dimmer catheter at low
+/// contrast, dark gradient background, noise σ 3, seed 9, a wide baseline seen from
+/// 35° to the side. Meets every
 /// bar, through the renderer's true base and through one registered from the
 /// look's own rest and bent recordings.
 #[test]
@@ -560,6 +561,8 @@ fn a_third_look_and_rig_meets_the_bars() {
     let look = [
         "--seed",
         "9",
+        "--brightness",
+        "0.9",
         "--light-azimuth-deg",
         "200",
         "--light-elevation-deg",
