@@ -853,7 +853,7 @@ impl Pipeline {
             .cam_from_base(side)
             .ok()
             .and_then(|pose| self.tip_geometry(q, side, &pose))
-            .map(|(_, dir, _)| dir);
+            .map(|(_, dir, ..)| dir);
         match dir.and_then(|d| end_gradient(&g, px, d)) {
             Some(grad) => (grad / g90.max(1e-9))
                 .powi(2)
@@ -872,8 +872,8 @@ impl Pipeline {
         if tipf.tangent.dot(&(cam_centre - tipf.point_mm)) <= 0.0 {
             return None;
         }
-        let (_, _, reach) = self.tip_geometry(q, side, &pose)?;
-        Some(2.0 * reach)
+        let (_, _, beyond, before) = self.tip_geometry(q, side, &pose)?;
+        Some(beyond + before)
     }
 
     /// Physically possible for this robot: bends up to 180°, lengths within what the
@@ -1055,13 +1055,14 @@ impl Pipeline {
     }
 
     /// Projected tip centre, the projected axis direction there (unit) and how far
-    /// (px) the end face's rim reaches beyond the centre along it.
+    /// (px) the end face's rim reaches beyond the centre along it and before it (the
+    /// two differ under perspective: the rim's nearer half is imaged larger).
     fn tip_geometry(
         &self,
         q: &Configuration,
         side: usize,
         pose: &Pose,
-    ) -> Option<(Vector2<f64>, Vector2<f64>, f64)> {
+    ) -> Option<(Vector2<f64>, Vector2<f64>, f64, f64)> {
         let cam = self.rig.camera(side);
         let tipf = arc_frame(q, q.length_mm);
         let tip_px = cam.project(&pose.apply(&tipf.point_mm))?;
@@ -1071,15 +1072,17 @@ impl Pipeline {
         )))?;
         let dir = (tip_px - before).try_normalize(1e-12)?;
         let r_mm = self.model.robot().outer_radius_mm;
-        let mut best_d = 0.0f64;
+        let (mut beyond, mut before) = (0.0f64, 0.0f64);
         for k in 0..RIM_SAMPLES {
             let a = k as f64 / RIM_SAMPLES as f64 * std::f64::consts::TAU;
             let rim = tipf.point_mm + (tipf.normal * a.cos() + tipf.binormal * a.sin()) * r_mm;
             if let Some(px) = cam.project(&pose.apply(&rim)) {
-                best_d = best_d.max((px - tip_px).dot(&dir));
+                let d = (px - tip_px).dot(&dir);
+                beyond = beyond.max(d);
+                before = before.max(-d);
             }
         }
-        Some((tip_px, dir, best_d))
+        Some((tip_px, dir, beyond, before))
     }
 
     /// Measured minus predicted end along the projected tip direction (px): the far
@@ -1093,11 +1096,11 @@ impl Pipeline {
         measured: &Vector2<f64>,
         near: bool,
     ) -> Option<f64> {
-        let (tip_px, dir, reach) = self.tip_geometry(q, side, pose)?;
+        let (tip_px, dir, beyond, before) = self.tip_geometry(q, side, pose)?;
         let predicted = if near {
-            tip_px - dir * reach
+            tip_px - dir * before
         } else {
-            tip_px + dir * reach
+            tip_px + dir * beyond
         };
         Some((measured - predicted).dot(&dir))
     }

@@ -460,7 +460,7 @@ const OTHER_LOOK: [&str; 22] = [
 /// reached (README "Status"): through the true base the θ bars are NOT met (a
 /// 0.2 px difference between the two views' edge bias reads as depth); registered,
 /// as a user would, that bias is taken up by the base and the mean bars are met,
-/// the largest errors just above the bars (1.02°, 1.03 mm: a frame bent 65° away
+/// the largest errors just above the bars (1.01°, 1.02 mm: a frame bent 65° away
 /// from the cameras, whose tips are seen end-on and dim). Where the bars are
 /// missed, the SDs say so.
 #[test]
@@ -504,7 +504,7 @@ fn another_look_and_rig_regression_level() {
 /// A second look and rig, on clutter: light from the front-left and low, a brighter
 /// catheter, the edges blurred 1 px, a 50 mm baseline at 380 mm seen from −15°.
 /// With the base registered from its own rest and bent recordings (the workflow of
-/// a new rig) it meets every bar but the largest length error (1.10 mm: a frame
+/// a new rig) it meets every bar but the largest length error (1.006 mm: a frame
 /// bent 65° towards the cameras, both tips read short); through the renderer's true
 /// base it does not (its edges sit ≈ 0.15 px outside the outline, more in one view
 /// than the other: θ 0.45° mean, Lc 1.1 mm max — README "Status").
