@@ -284,6 +284,96 @@ fn the_service_sees_a_catheter_by_its_colour() {
     assert!(by_luminance.iter().all(|v| v["status"] != "ok"));
 }
 
+/// Kills the spawned service when the test ends, passed or not.
+struct KillOnDrop(std::process::Child);
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `tendonscope serve` as a user starts it, the image options on its command line
+/// (the library test above builds its source directly): `--colour` on the
+/// re-coloured grid gives `ok` estimates within 1° / 1 mm of their frames' truth;
+/// `--polarity dark` on it (the catheter is darker in luminance) is accepted too;
+/// a colour option with the grey-only synthetic twin is refused, naming the flags.
+#[test]
+fn serve_takes_the_image_options_from_its_command_line() {
+    use std::io::{BufRead, BufReader};
+    let dir = crate::recoloured_grid();
+    let truth: Vec<Vec<f64>> = std::fs::read_to_string(dir.join("truth.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let start_cli = |extra: &[&str]| {
+        let mut child = crate::cli::bin()
+            .args(["serve", "--source"])
+            .arg(&dir)
+            .args(["--bind", "127.0.0.1:0"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let addr = line
+            .split("http://")
+            .nth(1)
+            .and_then(|r| r.split('/').next())
+            .unwrap_or_else(|| panic!("no address in {line:?}"))
+            .to_string();
+        (KillOnDrop(child), addr)
+    };
+    for extra in [&["--colour", "128,40,215"][..], &["--polarity", "dark"][..]] {
+        let (_child, addr) = start_cli(extra);
+        let seen = rt().block_on(async {
+            let c = reqwest::Client::new();
+            let mut seen = Vec::new();
+            for _ in 0..30 {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                let v: serde_json::Value = serde_json::from_str(
+                    &get_text(&c, format!("http://{addr}/api/v1/estimate/latest")).await,
+                )
+                .unwrap();
+                if v["frame"].is_u64() {
+                    seen.push(v);
+                }
+            }
+            seen
+        });
+        assert!(seen.len() >= 10, "{extra:?}: only {} estimates", seen.len());
+        let ok: Vec<_> = seen.iter().filter(|v| v["status"] == "ok").collect();
+        assert!(
+            ok.len() * 10 >= seen.len() * 9,
+            "{extra:?}: {} of {} ok",
+            ok.len(),
+            seen.len()
+        );
+        for v in ok {
+            let t = &truth[v["frame"].as_u64().unwrap() as usize % truth.len()];
+            let th = v["theta_deg"].as_f64().unwrap();
+            let l = v["length_mm"].as_f64().unwrap();
+            assert!(
+                (th - t[2]).abs() < 1.0 && (l - t[4]).abs() < 1.0,
+                "{extra:?}: {v} against {t:?}"
+            );
+        }
+    }
+    let o = crate::cli::bin()
+        .args(["serve", "--source", "synthetic", "--colour", "1,2,3"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--colour"), "{err}");
+}
+
 type Ws =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
