@@ -6,7 +6,7 @@
 use crate::fit::fit_arc;
 use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
 use crate::vision::centreline::{
-    end_candidates, end_gradient, trace, Centreline, GreyView, Polarity, TraceFailure,
+    end_candidates, end_gradient, trace, Centreline, Edge, GreyView, Polarity, TraceFailure,
 };
 use crate::vision::rig::{Pose, Rig};
 use crate::vision::stereo::{match_epipolar, normalise, triangulate};
@@ -211,6 +211,9 @@ struct EndReading {
     near: bool,
     dl_mm: f64,
     rank: usize,
+    /// Found past the trace's one-edge stations: counts only where the other view
+    /// agrees (clutter continuing a tube also ends somewhere).
+    beyond: bool,
 }
 
 /// A refined fit: configuration, robust RMS (px), covariance of (θ, ϕ, Lc) from the
@@ -696,6 +699,15 @@ impl Pipeline {
                 lines[side].background_grey,
             );
             let face_seen = self.face_rim_gap_px(q, side).is_some_and(|d| d > 1.0);
+            // The end the trace found past its one-edge stations, beyond the reach of
+            // a search along this fit's axis (the fit stopped where the edge pairs
+            // did): a candidate for the views to agree on.
+            let searched = cands.len();
+            let w = lines[side].width_px;
+            let beyond = lines[side]
+                .tip_beyond
+                .filter(|t| cands.iter().all(|c| (c - t).norm() > 0.5 * w));
+            let cands: Vec<Vector2<f64>> = cands.into_iter().chain(beyond).collect();
             for (rank, c) in cands.iter().enumerate() {
                 for near in [false, true] {
                     if near && !face_seen {
@@ -710,6 +722,7 @@ impl Pipeline {
                             near,
                             dl_mm,
                             rank,
+                            beyond: rank >= searched,
                         });
                     }
                 }
@@ -788,6 +801,7 @@ impl Pipeline {
             let own = |side: usize| {
                 hyps[side]
                     .iter()
+                    .filter(|h| !h.beyond)
                     .max_by(|a, b| weight(a).total_cmp(&weight(b)))
                     .map_or(f64::MIN, |h| h.dl_mm)
             };
@@ -806,6 +820,13 @@ impl Pipeline {
                 Some(h) => {
                     measures[side].tip = Some(h.px);
                     measures[side].tip_near = h.near;
+                    // Edges up to a far rim chosen before the traced end (the trace
+                    // ran on along clutter); a near rim lies before the face's centre,
+                    // up to which the body's silhouette runs: edges as traced.
+                    if !h.near {
+                        measures[side].edges =
+                            Self::view_edges(&lines[side], measures[side].g90, Some(h.px), true);
+                    }
                     measures[side].tip_sw =
                         self.tip_strength(views[side], q, side, h.px, measures[side].g90);
                 }
@@ -821,6 +842,23 @@ impl Pipeline {
                         measures[side].tip = None;
                         measures[side].tip_near = false;
                         measures[side].tip_sw = 1.0;
+                        // Without an end of its own, its edges end where the end the
+                        // other view chose projects (a trace can run on along clutter
+                        // continuing the tube until it leaves the image).
+                        let chosen = Configuration {
+                            length_mm: q.length_mm + target,
+                            ..*q
+                        };
+                        let end = self
+                            .rig
+                            .cam_from_base(side)
+                            .ok()
+                            .and_then(|pose| self.tip_geometry(&chosen, side, &pose))
+                            .map(|(t, ..)| t);
+                        if end.is_some() {
+                            measures[side].edges =
+                                Self::view_edges(&lines[side], measures[side].g90, end, false);
+                        }
                     }
                 }
             }
@@ -943,8 +981,6 @@ impl Pipeline {
         lines
             .iter()
             .map(|c| {
-                let w =
-                    c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
                 let mut g: Vec<f64> = c
                     .edges
                     .iter()
@@ -957,40 +993,83 @@ impl Pipeline {
                     .copied()
                     .unwrap_or(1.0)
                     .max(1e-9);
-                let odd = odd_width_stations(&c.widths_px);
-                let edges = c
-                    .points
-                    .iter()
-                    .zip(&c.edges)
-                    .zip(&odd)
-                    .filter(|((p, _), odd)| {
-                        !**odd
-                            && c.tip
-                                .is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
-                    })
-                    .flat_map(|((_, e), _)| {
-                        e.iter()
-                            .filter(|x| x.gradient > 0.0)
-                            .map(|x| {
-                                (
-                                    x.px,
-                                    x.side,
-                                    (x.gradient / g90)
-                                        .powi(2)
-                                        .clamp(EDGE_WEIGHT_FLOOR, 1.0)
-                                        .sqrt(),
-                                )
-                            })
-                            .collect::<Vec<_>>()
-                    })
-                    .collect();
                 ViewMeasure {
-                    edges,
+                    edges: Self::view_edges(c, g90, c.tip, false),
                     tip: c.tip,
                     tip_near: false,
                     tip_sw: 1.0,
                     g90,
                 }
+            })
+            .collect()
+    }
+
+    /// A view's weighted edges for the fit: of the stations up to the end `tip` (the
+    /// one nearest it, among the one-edge stations traced beyond the last paired one
+    /// too when `beyond`: a trace can run on along clutter continuing the tube past
+    /// its end, or along the tube where a limb is lost) and not within
+    /// [`TIP_EXCLUSION_WIDTHS`] of it (the end's outline is not the body's
+    /// silhouette), without stations of odd width.
+    fn view_edges(
+        c: &Centreline,
+        g90: f64,
+        tip: Option<Vector2<f64>>,
+        beyond: bool,
+    ) -> Vec<(Vector2<f64>, f64, f64)> {
+        let extra = if beyond { c.beyond.len() } else { 0 };
+        let points: Vec<Vector2<f64>> = c
+            .points
+            .iter()
+            .copied()
+            .chain(c.beyond.iter().take(extra).map(|b| b.0))
+            .collect();
+        let edges: Vec<[Edge; 2]> = c
+            .edges
+            .iter()
+            .copied()
+            .chain(c.beyond.iter().take(extra).map(|b| b.1))
+            .collect();
+        let widths: Vec<f64> = c
+            .widths_px
+            .iter()
+            .copied()
+            .chain(c.beyond.iter().take(extra).map(|b| b.2))
+            .collect();
+        let w = c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
+        let last = tip
+            .and_then(|t| {
+                points
+                    .iter()
+                    .enumerate()
+                    .min_by(|a, b| (a.1 - t).norm().total_cmp(&(b.1 - t).norm()))
+                    .map(|(k, _)| k)
+            })
+            .unwrap_or(usize::MAX);
+        let odd = odd_width_stations(&widths);
+        points
+            .iter()
+            .zip(&edges)
+            .zip(&odd)
+            .enumerate()
+            .filter(|(k, ((p, _), odd))| {
+                !**odd
+                    && *k <= last
+                    && tip.is_none_or(|t| (*p - t).norm() > TIP_EXCLUSION_WIDTHS * w)
+            })
+            .flat_map(|(_, ((_, e), _))| {
+                e.iter()
+                    .filter(|x| x.gradient > 0.0)
+                    .map(|x| {
+                        (
+                            x.px,
+                            x.side,
+                            (x.gradient / g90)
+                                .powi(2)
+                                .clamp(EDGE_WEIGHT_FLOOR, 1.0)
+                                .sqrt(),
+                        )
+                    })
+                    .collect::<Vec<_>>()
             })
             .collect()
     }

@@ -15,9 +15,15 @@ const PROFILE_LINES: [f64; 3] = [-1.0, 0.0, 1.0];
 /// An edge needs at least this gradient (grey levels per px after smoothing): well
 /// above sensor noise (σ ≈ 2 gives ≈ 0.7 here), well below a real tube edge (≥ 20).
 pub const MIN_EDGE_GRADIENT: f64 = 5.0;
+/// A pair is lopsided when its weaker edge has less than this fraction of the
+/// stronger's gradient and lies more than this fraction of the width (and twice as
+/// far as the stronger) off its predicted place: the stronger edge then places the
+/// station alone.
+const LOPSIDED_GRADIENT: f64 = 0.35;
+const LOPSIDED_OFFSET: f64 = 0.1;
 /// One-edge stations: at most this many in a row, the edge within this fraction of
 /// the width of where it is predicted.
-const MAX_SINGLE_RUN: usize = 40;
+const MAX_SINGLE_RUN: usize = 100;
 const SINGLE_EDGE_TOL_WIDTHS: f64 = 0.15;
 /// Each edge of a pair within this fraction of the width of its predicted place.
 const PAIR_EDGE_TOL_WIDTHS: f64 = 0.22;
@@ -377,6 +383,12 @@ pub struct Centreline {
     pub widths_px: Vec<f64>,
     /// Both tube edges at every station (same order as `points`).
     pub edges: Vec<[Edge; 2]>,
+    /// One-edge stations traced past the last station with both edges (centre, edges
+    /// — the lost one with gradient 0 — and width): clutter continuing the tube, or
+    /// the tube itself where one limb is lost against its background.
+    pub beyond: Vec<(Vector2<f64>, [Edge; 2], f64)>,
+    /// The end found past those stations, if any: a candidate the two views decide.
+    pub tip_beyond: Option<Vector2<f64>>,
     /// The end-face edge on the axis, if seen.
     pub tip: Option<Vector2<f64>>,
     /// Axis direction at the tip (unit, px).
@@ -415,6 +427,9 @@ pub fn trace(
     let mut edges: Vec<[Edge; 2]> = Vec::new();
     let mut width = width_px;
     let mut along = dir.normalize();
+    // The heading after the last station with both edges: the end search from that
+    // station looks along it, not along where one-edge stations turned after it.
+    let mut along_paired = along;
     let mut pos = start;
     let mut left_image = false;
     let mut misses = 0;
@@ -455,10 +470,30 @@ pub fn trace(
                 && w <= WIDTH_RANGE.1 * width;
             good.then_some((a, b, w, ga, gb))
         });
+        // A pair whose weak edge is a fraction of the strong one and lies off its
+        // predicted place while the strong one does not: the weak edge is a shading
+        // ramp or noise beside a limb the light leaves as dark as the background,
+        // and the midpoint would drag the trace off the tube; the strong edge places
+        // the station alone. (Both off alike: the width is still being learnt.)
+        let lopsided = ok.is_some_and(|(a, b, _, ga, gb)| {
+            let off_a = (a - (mid - half_w)).abs() * PROFILE_STEP_PX;
+            let off_b = (b - (mid + half_w)).abs() * PROFILE_STEP_PX;
+            let (weak_off, strong_off) = if ga < gb {
+                (off_a, off_b)
+            } else {
+                (off_b, off_a)
+            };
+            ga.min(gb) < LOPSIDED_GRADIENT * ga.max(gb)
+                && weak_off > LOPSIDED_OFFSET * width
+                && weak_off > 2.0 * strong_off
+        });
+        let ok = if lopsided { None } else { ok };
         // No pair: one edge where predicted still places the station (the other
-        // lost against clutter as bright as the tube, or reversed by it), the
-        // centre half the running width inside it.
-        let single = if ok.is_none() && !points.is_empty() && singles_run < MAX_SINGLE_RUN {
+        // lost against clutter as bright as the tube, or reversed by it, or a limb
+        // the light leaves as dark as the background), the centre half the running
+        // width inside it — from the first station on: there the prediction is the
+        // calibrated base's own projection.
+        let single = if ok.is_none() && singles_run < MAX_SINGLE_RUN {
             let tol = SINGLE_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
             let a = near_a
                 .filter(|(a, g)| *g >= MIN_EDGE_GRADIENT && (a - (mid - half_w)).abs() <= tol);
@@ -466,8 +501,14 @@ pub fn trace(
                 .filter(|(b, g)| *g >= MIN_EDGE_GRADIENT && (b - (mid + half_w)).abs() <= tol);
             match (a, b) {
                 (Some(a), Some(b)) => {
-                    // Both there but not a tube's width apart: the one nearer its place.
-                    if (a.0 - (mid - half_w)).abs() <= (b.0 - (mid + half_w)).abs() {
+                    // Both there but not a tube's width apart: the stronger of a
+                    // lopsided pair, else the one nearer its place.
+                    let a_first = if lopsided {
+                        a.1 >= b.1
+                    } else {
+                        (a.0 - (mid - half_w)).abs() <= (b.0 - (mid + half_w)).abs()
+                    };
+                    if a_first {
                         Some((a, -1.0))
                     } else {
                         Some((b, 1.0))
@@ -540,6 +581,7 @@ pub fn trace(
                 width = (0.8 * width + 0.2 * w)
                     .clamp(width * (1.0 - WIDTH_DRIFT), width * (1.0 + WIDTH_DRIFT));
                 along = heading(&points, along);
+                along_paired = along;
                 pos = centre + along * step_px;
             }
             None => {
@@ -555,15 +597,19 @@ pub fn trace(
         }
     }
     // The trace ends on a station with both edges: one-edge stations after the last
-    // of those may follow clutter beyond the tip.
+    // of those may follow clutter beyond the tip. They are kept aside: a limb the
+    // light leaves as dark as the background also ends in one-edge stations, and
+    // there they are the tube, with its end beyond them.
+    let mut beyond = Vec::new();
     while edges
         .last()
         .is_some_and(|e| e[0].gradient == 0.0 || e[1].gradient == 0.0)
     {
-        points.pop();
-        edges.pop();
-        widths.pop();
+        if let (Some(p), Some(e), Some(w)) = (points.pop(), edges.pop(), widths.pop()) {
+            beyond.push((p, e, w));
+        }
     }
+    beyond.reverse();
     if points.len() < 3 {
         return Err(TraceFailure::NoCatheter);
     }
@@ -581,19 +627,27 @@ pub fn trace(
         let end = contrasts[k.saturating_sub(3)..].iter().sum::<f64>() / k.min(3).max(1) as f64;
         reference > 0.0 && end < FADE_FRACTION * reference
     };
+    let mut tip_beyond = None;
     if !left_image && !faded {
         let back = width * 0.8;
         let reach = width * TIP_REACH_WIDTHS + step_px;
-        match find_end(img, last, along, width, last_bg, back, reach) {
+        match find_end(img, last, along_paired, width, last_bg, back, reach) {
             EndSearch::Found(t) => tip = Some(t),
             EndSearch::OutOfImage => left_image = true,
             EndSearch::NotFound => {}
+        }
+        if let Some((p, ..)) = beyond.last() {
+            if let EndSearch::Found(t) = find_end(img, *p, along, width, last_bg, back, reach) {
+                tip_beyond = Some(t);
+            }
         }
     }
     Ok(Centreline {
         points,
         widths_px: widths,
         edges,
+        beyond,
+        tip_beyond,
         tip,
         tip_dir: along,
         left_image,
