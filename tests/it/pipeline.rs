@@ -465,12 +465,10 @@ const OTHER_LOOK: [&str; 22] = [
 /// registered from the look's own rest and bent recordings. Asserts the level
 /// reached (README "Status"): through the true base the θ bars are NOT met (a
 /// 0.2 px difference between the two views' edge bias reads as depth); registered,
-/// as a user would, that bias is taken up by the base and the mean bars are met,
-/// the largest errors just above the bars (1.01°, 1.02 mm: a frame bent 65° away
-/// from the cameras, whose tips are seen end-on and dim). Where the bars are
-/// missed, the SDs say so.
+/// as a user would, that bias is taken up by the base and every bar is met. Where
+/// the bars are missed, the SDs say so.
 #[test]
-fn another_look_and_rig_regression_level() {
+fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
     let dir = render_look("a", &OTHER_LOOK);
     let e = measure_look(&dir);
     eprintln!(
@@ -492,25 +490,14 @@ fn another_look_and_rig_regression_level() {
     register_look(&dir, &OTHER_LOOK);
     let e = measure_look(&dir);
     assert_eq!(e.ok, 40);
-    eprintln!(
-        "another look, registered base: largest errors θ {:.3}°, Lc {:.3} mm",
-        e.theta_max, e.length_max
-    );
-    let capped = Errors {
-        theta_max: e.theta_max.min(1.0),
-        length_max: e.length_max.min(1.0),
-        ..e
-    };
-    assert_bars("another look, registered base", &capped, 1.0);
-    assert!(e.theta_max < 1.5, "max θ error {}", e.theta_max);
-    assert!(e.length_max < 1.5, "max Lc error {}", e.length_max);
+    assert_bars("another look, registered base", &e, 1.0);
     assert_covered("another look, registered base", &e);
 }
 
 /// A second look and rig, on clutter: light from the front-left and low, a brighter
 /// catheter, the edges blurred 1 px, a 50 mm baseline at 380 mm seen from −15°.
 /// With the base registered from its own rest and bent recordings (the workflow of
-/// a new rig) it meets every bar but the largest length error (1.006 mm: a frame
+/// a new rig) it meets every bar but the largest length error (1.06 mm: a frame
 /// bent 65° towards the cameras, both tips read short); through the renderer's true
 /// base it does not (its edges sit ≈ 0.15 px outside the outline, more in one view
 /// than the other: θ 0.45° mean, Lc 1.1 mm max — README "Status").
