@@ -380,6 +380,14 @@ fn measure_rendered(dir: &std::path::Path, frames: usize) -> Errors {
     errors(&r, &truth)
 }
 
+/// A rendered look: every frame `ok`, the bars met, the SDs honest.
+fn assert_look_meets_the_bars(name: &str, dir: &std::path::Path) {
+    let e = measure_look(dir);
+    assert_eq!(e.ok, 40);
+    assert_bars(name, &e, 1.0);
+    assert_covered(name, &e);
+}
+
 /// What a user of a new rig does before measuring: record the catheter at rest and
 /// bent 40° by tendon 1 and by tendon 2 alone (3 frames each, same look and rig),
 /// and register the base with `register-base` from a rough guess (base point
@@ -488,10 +496,7 @@ fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
     );
     assert_covered("another look", &e);
     register_look(&dir, &OTHER_LOOK);
-    let e = measure_look(&dir);
-    assert_eq!(e.ok, 40);
-    assert_bars("another look, registered base", &e, 1.0);
-    assert_covered("another look, registered base", &e);
+    assert_look_meets_the_bars("another look, registered base", &dir);
 }
 
 /// A second look and rig, on clutter: light from the front-left and low, a brighter
@@ -578,15 +583,9 @@ fn a_third_look_and_rig_meets_the_bars() {
         "35",
     ];
     let dir = render_look("c", &look);
-    let e = measure_look(&dir);
-    assert_eq!(e.ok, 40);
-    assert_bars("third look", &e, 1.0);
-    assert_covered("third look", &e);
+    assert_look_meets_the_bars("third look", &dir);
     register_look(&dir, &look);
-    let e = measure_look(&dir);
-    assert_eq!(e.ok, 40);
-    assert_bars("third look, registered base", &e, 1.0);
-    assert_covered("third look, registered base", &e);
+    assert_look_meets_the_bars("third look, registered base", &dir);
 }
 
 /// A dim catheter: the paper's grid at 45 % of the default contrast (its dim limb

@@ -229,6 +229,28 @@ fn unreachable_configuration_is_422() {
     });
 }
 
+/// A recording's `truth.csv` rows as numbers (frame, time, θ, ϕ, Lc).
+fn truth_of(dir: &std::path::Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(dir.join("truth.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
+/// An estimate within 1° and 1 mm of the truth of its frame (a looping replay
+/// counts frames on past the recording's end).
+fn assert_near_truth(v: &serde_json::Value, truth: &[Vec<f64>], what: &str) {
+    let t = &truth[v["frame"].as_u64().unwrap() as usize % truth.len()];
+    let th = v["theta_deg"].as_f64().unwrap();
+    let l = v["length_mm"].as_f64().unwrap();
+    assert!(
+        (th - t[2]).abs() < 1.0 && (l - t[4]).abs() < 1.0,
+        "{what}: {v} against {t:?}"
+    );
+}
+
 /// The service on a catheter seen by its colour ([`crate::recoloured_grid`]): with
 /// the colour source every latest estimate is `ok` and within 1° and 1 mm of the
 /// truth of its frame; the same recording read by luminance finds no catheter.
@@ -237,12 +259,7 @@ fn the_service_sees_a_catheter_by_its_colour() {
     use tendonscope::vision::colour::GreyFrom;
     let dir = crate::recoloured_grid();
     let rec = Recording::open(&dir).unwrap();
-    let truth = std::fs::read_to_string(dir.join("truth.csv")).unwrap();
-    let truth: Vec<Vec<f64>> = truth
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect();
+    let truth = truth_of(&dir);
     let latest = |how: GreyFrom| {
         let rig = Rig::load(dir.join("rig.yaml")).unwrap();
         let robot = Robot::from_file(dir.join("robot.yaml")).unwrap();
@@ -272,13 +289,7 @@ fn the_service_sees_a_catheter_by_its_colour() {
     assert!(by_colour.len() >= 10, "only {} estimates", by_colour.len());
     for v in &by_colour {
         assert_eq!(v["status"], "ok", "{v}");
-        let t = &truth[v["frame"].as_u64().unwrap() as usize % truth.len()];
-        let th = v["theta_deg"].as_f64().unwrap();
-        let l = v["length_mm"].as_f64().unwrap();
-        assert!(
-            (th - t[2]).abs() < 1.0 && (l - t[4]).abs() < 1.0,
-            "{v} against {t:?}"
-        );
+        assert_near_truth(v, &truth, "by colour");
     }
     let by_luminance = latest(GreyFrom::Luminance);
     assert!(by_luminance.iter().all(|v| v["status"] != "ok"));
@@ -302,12 +313,7 @@ impl Drop for KillOnDrop {
 fn serve_takes_the_image_options_from_its_command_line() {
     use std::io::{BufRead, BufReader};
     let dir = crate::recoloured_grid();
-    let truth: Vec<Vec<f64>> = std::fs::read_to_string(dir.join("truth.csv"))
-        .unwrap()
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect();
+    let truth = truth_of(&dir);
     let start_cli = |extra: &[&str]| {
         let mut child = crate::cli::bin()
             .args(["serve", "--source"])
@@ -356,13 +362,7 @@ fn serve_takes_the_image_options_from_its_command_line() {
             seen.len()
         );
         for v in ok {
-            let t = &truth[v["frame"].as_u64().unwrap() as usize % truth.len()];
-            let th = v["theta_deg"].as_f64().unwrap();
-            let l = v["length_mm"].as_f64().unwrap();
-            assert!(
-                (th - t[2]).abs() < 1.0 && (l - t[4]).abs() < 1.0,
-                "{extra:?}: {v} against {t:?}"
-            );
+            assert_near_truth(v, &truth, &format!("{extra:?}"));
         }
     }
     let o = crate::cli::bin()
