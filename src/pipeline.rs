@@ -80,6 +80,14 @@ const BOTH_RIMS_MM: f64 = 1.0;
 const PLAUSIBLE_LENGTH: (f64, f64) = (0.8, 1.03);
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
+/// A view carries the fit alone when the other has under this share of its edges.
+const CARRYING_SHARE: f64 = 0.5;
+/// The mirrored bend is clearly worse when its robust RMS exceeds the fit's by
+/// this factor; within it, the frame is ambiguous.
+const MIRROR_CLEAR: f64 = 1.15;
+/// ... and only when the two tips lie this far apart (mm): closer, both answers
+/// are about the same shape.
+const MIRROR_APART_MM: f64 = 3.0;
 /// Edge (and tip) bias allowed for in the reported uncertainty (px): what the edge
 /// model leaves of shading's pull on the outline (0.05–0.3 px on the twin's looks).
 /// At 0.1 px, 2-SD intervals hold 90–100 % of the θ and Lc errors on all six
@@ -100,6 +108,9 @@ pub enum Status {
     MissingImage,
     SizeMismatch,
     Unreachable,
+    /// One view carries the fit and the bend mirrored through its image plane fits
+    /// about as well: which of the two it is, the images do not say.
+    Ambiguous,
 }
 
 impl Status {
@@ -114,6 +125,7 @@ impl Status {
             Status::MissingImage => "missing_image",
             Status::SizeMismatch => "size_mismatch",
             Status::Unreachable => "unreachable",
+            Status::Ambiguous => "ambiguous",
         }
     }
 }
@@ -407,6 +419,33 @@ impl Pipeline {
                 }
             }
         }
+        // One view carrying the fit (the other's edges few, or its end lost) leaves
+        // depth along that view's rays to the other's remnant: the bend mirrored
+        // through that view's image plane can fit nearly as well. Fit it; if it does
+        // better it is the answer, if about as well the frame is ambiguous.
+        let mut ambiguous = false;
+        if let Some((q, rms, ..)) = &refined {
+            if let Some(side) = self.carrying_view(&measures) {
+                let mirrored = self.mirrored(q, side);
+                // The refit is the mirror if its tip lies on the other side of that
+                // view's image plane (it may instead fall back to `q`, or to another
+                // length on the same side: not this ambiguity).
+                let depth = |c: &Configuration| self.depth_from_base_mm(c, side);
+                let distinct = |m: &Refined| {
+                    let (a, b) = (depth(q), depth(&m.0));
+                    a * b < 0.0 && (a - b).abs() > MIRROR_APART_MM
+                };
+                let refit = mirrored.and_then(|m| self.refine(m, &measures));
+                if let Some(m) = refit.filter(distinct) {
+                    if m.1 < *rms {
+                        ambiguous = m.1 > *rms / MIRROR_CLEAR;
+                        refined = Some(m);
+                    } else {
+                        ambiguous = m.1 < *rms * MIRROR_CLEAR;
+                    }
+                }
+            }
+        }
         let t_fit = t0.elapsed();
         let Some((q, rms_px, scatter, used, sys)) = refined else {
             let mut e = Estimate::failed(Status::FitFailed);
@@ -415,6 +454,12 @@ impl Pipeline {
         };
         if rms_px > MAX_FIT_RMS_PX || !self.plausible(&q) {
             let mut e = Estimate::failed(Status::FitFailed);
+            e.rms_px = Some(rms_px);
+            e.centrelines = centrelines;
+            return timed(e, t0);
+        }
+        if ambiguous {
+            let mut e = Estimate::failed(Status::Ambiguous);
             e.rms_px = Some(rms_px);
             e.centrelines = centrelines;
             return timed(e, t0);
@@ -867,6 +912,48 @@ impl Pipeline {
             .iter()
             .zip(&before)
             .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1)
+    }
+
+    /// The view that carries the fit alone, if one does: the other has under
+    /// [`CARRYING_SHARE`] of its edges, or the other's end is lost and its edges
+    /// are fewer.
+    fn carrying_view(&self, measures: &[ViewMeasure]) -> Option<usize> {
+        let n = [measures[0].edges.len(), measures[1].edges.len()];
+        let (big, small) = if n[0] >= n[1] { (0, 1) } else { (1, 0) };
+        let few = (n[small] as f64) < CARRYING_SHARE * n[big] as f64;
+        let lost_end = measures[big].tip.is_some() && measures[small].tip.is_none();
+        (few || lost_end).then_some(big)
+    }
+
+    /// How far the tip of `q` lies off the base axis along view `side`'s optical
+    /// axis (mm; + away from the camera; the axis's own component left out, so
+    /// that a bend and its mirror get opposite signs).
+    fn depth_from_base_mm(&self, q: &Configuration, side: usize) -> f64 {
+        self.rig.cam_from_base(side).map_or(0.0, |pose| {
+            let view = pose.r.transpose() * Vector3::z();
+            let tip = arc_point(q, q.length_mm);
+            tip.x * view.x + tip.y * view.y
+        })
+    }
+
+    /// `q` with its bend mirrored through the image plane of view `side` (the
+    /// plane through the base axis across that camera's view direction): the tip
+    /// as far behind that plane as it was in front.
+    fn mirrored(&self, q: &Configuration, side: usize) -> Option<Configuration> {
+        let pose = self.rig.cam_from_base(side).ok()?;
+        // The camera's optical axis in the base frame, in the base's xy-plane.
+        let view = pose.r.transpose() * Vector3::z();
+        if view.x.hypot(view.y) < 0.1 {
+            return None;
+        }
+        let phi_view = view.y.atan2(view.x);
+        let phi =
+            (2.0 * phi_view + std::f64::consts::PI - q.phi_rad).rem_euclid(std::f64::consts::TAU);
+        let m = Configuration { phi_rad: phi, ..*q };
+        // A bend across the view (or hardly a bend) mirrors onto itself: no second
+        // answer to fear.
+        let apart = (arc_point(&m, m.length_mm) - arc_point(q, q.length_mm)).norm();
+        (apart > MIRROR_APART_MM).then_some(m)
     }
 
     /// √ weight of an end found at `px` in view `side`: its gradient along the

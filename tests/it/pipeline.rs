@@ -591,7 +591,8 @@ fn a_third_look_and_rig_meets_the_bars() {
 /// A dim catheter: the paper's grid at 45 % of the default contrast (its dim limb
 /// then as dark as the background over most of the tube, the end face within a few
 /// grey levels of it). Every frame is measured and θ, Lc and the tensions meet the
-/// bars; ϕ misses (0.57° mean against 0.5°: the 10° bends rest on one limb).
+/// bars; ϕ misses (0.57° mean against 0.5°: the 10° bends rest on one limb). At 30 %
+/// (23 of 25 measured, 0.89° / 0.83 mm at most) no frame is confidently wrong.
 #[test]
 fn a_dim_catheter_is_traced_to_its_end() {
     let dir = std::env::temp_dir().join(format!("ts-dim-{}", std::process::id()));
@@ -610,6 +611,25 @@ fn a_dim_catheter_is_traced_to_its_end() {
     };
     assert_bars("dim catheter", &capped, 1.0);
     assert!(e.phi_mean < 0.8, "mean ϕ error {}", e.phi_mean);
+    // At 30 % the dim limb and most of the end are gone: frames get a reason or a
+    // number within the largest errors the bars allow — not a confident wrong one
+    // (one view's trace with the other's mirror solution was 12 mm off).
+    let dir = std::env::temp_dir().join(format!("ts-dimmer-{}", std::process::id()));
+    let o = bin()
+        .args(["render", "--out"])
+        .arg(&dir)
+        .args(["--trajectory", "grid", "--contrast", "0.3"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = measure_rendered(&dir, 25);
+    eprintln!(
+        "dimmer catheter: {} ok; θ {:.3}/{:.3}°, Lc {:.3}/{:.3} mm",
+        e.ok, e.theta_mean, e.theta_max, e.length_mean, e.length_max
+    );
+    assert!(e.ok >= 20, "only {} of 25 measured", e.ok);
+    assert!(e.theta_max <= 1.0, "max θ error {}", e.theta_max);
+    assert!(e.length_max <= 1.0, "max Lc error {}", e.length_max);
 }
 
 /// A catheter that differs from its background in hue, not brightness
