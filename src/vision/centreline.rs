@@ -391,8 +391,6 @@ pub struct Centreline {
     pub tip_beyond: Option<Vector2<f64>>,
     /// The end-face edge on the axis, if seen.
     pub tip: Option<Vector2<f64>>,
-    /// Axis direction at the tip (unit, px).
-    pub tip_dir: Vector2<f64>,
     /// The trace ran into the image border before the tip.
     pub left_image: bool,
     /// Background grey level beside the tube near its end.
@@ -649,7 +647,6 @@ pub fn trace(
         beyond,
         tip_beyond,
         tip,
-        tip_dir: along,
         left_image,
         background_grey: last_bg,
         width_px: width,
