@@ -6,7 +6,7 @@
 use crate::fit::fit_arc;
 use crate::model::{arc_frame, arc_point, Configuration, LoadModel, SlackRule};
 use crate::vision::centreline::{
-    end_candidates, end_gradient, trace, Centreline, Edge, GreyView, Polarity, TraceFailure,
+    end_candidates, end_gradient, trace, Centreline, GreyView, Polarity, TraceFailure,
 };
 use crate::vision::rig::{Pose, Rig};
 use crate::vision::stereo::{match_epipolar, normalise, triangulate};
@@ -1104,18 +1104,13 @@ impl Pipeline {
         beyond: bool,
     ) -> Vec<(Vector2<f64>, f64, f64)> {
         let extra = if beyond { c.beyond.len() } else { 0 };
-        let points: Vec<Vector2<f64>> = c
-            .points
-            .iter()
-            .copied()
-            .chain(c.beyond.iter().take(extra).map(|b| b.0))
-            .collect();
-        let edges: Vec<[Edge; 2]> = c
-            .edges
-            .iter()
-            .copied()
-            .chain(c.beyond.iter().take(extra).map(|b| b.1))
-            .collect();
+        // The stations: the traced ones, then (with `beyond`) those kept aside.
+        let stations = || {
+            c.points
+                .iter()
+                .zip(&c.edges)
+                .chain(c.beyond.iter().take(extra).map(|b| (&b.0, &b.1)))
+        };
         let widths: Vec<f64> = c
             .widths_px
             .iter()
@@ -1125,17 +1120,14 @@ impl Pipeline {
         let w = c.widths_px.iter().rev().take(5).sum::<f64>() / c.widths_px.len().min(5) as f64;
         let last = tip
             .and_then(|t| {
-                points
-                    .iter()
+                stations()
                     .enumerate()
-                    .min_by(|a, b| (a.1 - t).norm().total_cmp(&(b.1 - t).norm()))
+                    .min_by(|a, b| (a.1 .0 - t).norm().total_cmp(&(b.1 .0 - t).norm()))
                     .map(|(k, _)| k)
             })
             .unwrap_or(usize::MAX);
         let odd = odd_width_stations(&widths);
-        points
-            .iter()
-            .zip(&edges)
+        stations()
             .zip(&odd)
             .enumerate()
             .filter(|(k, ((p, _), odd))| {
