@@ -552,6 +552,16 @@ impl Pipeline {
         self.residuals_with(&poses, &x, measures, out)
     }
 
+    /// A grey image (row-major bytes, width, height) as the tracer reads it.
+    fn grey_view<'a>(&self, (data, w, h): (&'a [u8], usize, usize)) -> GreyView<'a> {
+        GreyView {
+            data,
+            w,
+            h,
+            polarity: self.options.polarity,
+        }
+    }
+
     /// Traces the centreline in both views from the projected base.
     fn trace_pair(
         &self,
@@ -559,13 +569,8 @@ impl Pipeline {
         right: (&[u8], usize, usize),
     ) -> Result<Vec<Centreline>, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
-        for (side, (data, w, h)) in [left, right].iter().enumerate() {
-            let g = GreyView {
-                data,
-                w: *w,
-                h: *h,
-                polarity: self.options.polarity,
-            };
+        for (side, view) in [left, right].into_iter().enumerate() {
+            let g = self.grey_view(view);
             let (start, dir, width) = self.starts[side];
             lines.push(trace(&g, start, dir, width, STEP_PX, MAX_STATIONS)?);
         }
@@ -729,13 +734,8 @@ impl Pipeline {
             let l = q.length_mm + dl;
             l >= PLAUSIBLE_LENGTH.0 * l0 && l <= PLAUSIBLE_LENGTH.1 * l0
         };
-        for (side, (data, w, h)) in views.iter().enumerate() {
-            let g = GreyView {
-                data,
-                w: *w,
-                h: *h,
-                polarity: self.options.polarity,
-            };
+        for (side, view) in views.iter().enumerate() {
+            let g = self.grey_view(*view);
             let cands = self.end_along_model(
                 &g,
                 side,
@@ -967,12 +967,7 @@ impl Pipeline {
         px: Vector2<f64>,
         g90: f64,
     ) -> f64 {
-        let g = GreyView {
-            data: view.0,
-            w: view.1,
-            h: view.2,
-            polarity: self.options.polarity,
-        };
+        let g = self.grey_view(view);
         let dir = self
             .rig
             .cam_from_base(side)
