@@ -24,9 +24,9 @@ fn bench(c: &mut Criterion) {
     let mut i = 0;
     g.bench_function("stereo_pair_640x480", |b| {
         b.iter(|| {
-            let (l, r) = &frames[i % frames.len()];
+            let f = &frames[i % frames.len()];
             i += 1;
-            pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2))
+            pipe.process(f.left.view(), f.right.view())
         })
     });
     g.finish();

@@ -41,9 +41,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut ok = 0usize;
     let start = Instant::now();
     for _ in 0..a.repeat.max(1) {
-        for (l, r) in &frames {
+        for f in &frames {
             let t = Instant::now();
-            let e = pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2));
+            let e = pipe.process(f.left.view(), f.right.view());
             lat.push(t.elapsed().as_secs_f64() * 1e3);
             ok += (e.status == tendonscope::pipeline::Status::Ok) as usize;
         }
@@ -55,15 +55,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if a.json {
         println!(
             "{}",
-            serde_json::json!({"pairs_per_s": pairs_per_s, "p50_ms": q(0.5), "p99_ms": q(0.99), "pairs": lat.len(), "ok": ok, "threads": 1, "width": frames[0].0 .1, "height": frames[0].0 .2})
+            serde_json::json!({"pairs_per_s": pairs_per_s, "p50_ms": q(0.5), "p99_ms": q(0.99), "pairs": lat.len(), "ok": ok, "threads": 1, "width": frames[0].left.width, "height": frames[0].left.height})
         );
     } else {
         println!(
             "{} pairs ({} ok) of {}x{} on one thread: {:.1} pairs/s, p50 {:.3} ms, p99 {:.3} ms",
             lat.len(),
             ok,
-            frames[0].0 .1,
-            frames[0].0 .2,
+            frames[0].left.width,
+            frames[0].left.height,
             pairs_per_s,
             q(0.5),
             q(0.99)

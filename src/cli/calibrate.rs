@@ -122,7 +122,7 @@ fn print_report(r: &tendonscope::vision::calibrate::CalibReport, out: &Path) {
         k.right.fx(),
         k.right.fy()
     );
-    let t = k.right_from_left.t_mm;
+    let t = k.right_from_left.translation.vector;
     println!(
         "baseline {:.3} mm  (T = [{:.3}, {:.3}, {:.3}] mm)",
         k.baseline_mm(),

@@ -57,18 +57,33 @@ pub fn setup(
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))?)
 }
 
-pub fn header(n: usize) -> String {
-    let mut h = String::from("frame,time_s,status,theta_deg,phi_deg,length_mm");
-    for i in 1..=n {
-        h.push_str(&format!(",tension_{i}_n"));
-    }
-    for i in 1..=n {
-        h.push_str(&format!(",tension_{i}_sd_n"));
-    }
-    for i in 1..=n {
-        h.push_str(&format!(",no_slack_tension_{i}_n"));
-    }
-    h.push_str(",theta_sd_deg,phi_sd_deg,length_sd_mm,rms_px,points_used,total_ms,tip_views");
+/// The results CSV's columns (INTERFACES.md) for a robot of `n` tendons.
+pub fn header(n: usize) -> Vec<String> {
+    let mut h: Vec<String> = [
+        "frame",
+        "time_s",
+        "status",
+        "theta_deg",
+        "phi_deg",
+        "length_mm",
+    ]
+    .map(String::from)
+    .into();
+    h.extend((1..=n).map(|i| format!("tension_{i}_n")));
+    h.extend((1..=n).map(|i| format!("tension_{i}_sd_n")));
+    h.extend((1..=n).map(|i| format!("no_slack_tension_{i}_n")));
+    h.extend(
+        [
+            "theta_sd_deg",
+            "phi_sd_deg",
+            "length_sd_mm",
+            "rms_px",
+            "points_used",
+            "total_ms",
+            "tip_views",
+        ]
+        .map(String::from),
+    );
     h
 }
 
@@ -76,40 +91,36 @@ fn opt(v: Option<f64>) -> String {
     v.map(|x| format!("{x:.5}")).unwrap_or_default()
 }
 
-pub fn csv_row(frame: usize, t: f64, e: &Estimate, n: usize) -> String {
-    let mut s = format!(
-        "{frame},{t:.6},{},{},{},{}",
-        e.status.as_str(),
+/// One results row: numbers at 5 decimals, empty where the frame has none.
+pub fn csv_record(frame: usize, t: f64, e: &Estimate, n: usize) -> Vec<String> {
+    let mut s = vec![
+        frame.to_string(),
+        format!("{t:.6}"),
+        e.status.as_str().to_string(),
         opt(e.theta_deg),
         opt(e.phi_deg),
-        opt(e.length_mm)
-    );
+        opt(e.length_mm),
+    ];
     for v in [&e.tensions_n, &e.tension_sd_n, &e.no_slack_tensions_n] {
-        for i in 0..n {
-            s.push(',');
-            s.push_str(&opt(v.as_ref().map(|x| x[i])));
-        }
+        s.extend((0..n).map(|i| opt(v.as_ref().map(|x| x[i]))));
     }
     let ok = e.status == Status::Ok;
-    s.push_str(&format!(
-        ",{},{},{},{},{},{:.3}",
-        opt(e.theta_sd_deg),
-        opt(e.phi_sd_deg),
-        opt(e.length_sd_mm),
-        opt(e.rms_px.filter(|_| ok)),
-        if ok {
-            e.points_used.to_string()
-        } else {
-            String::new()
-        },
-        e.timings.total_us / 1e3
-    ));
-    // How many views' ends the length rests on (1: along that view's rays only).
-    if ok {
-        s.push_str(&format!(",{}", e.tip_seen.iter().filter(|t| **t).count()));
+    s.push(opt(e.theta_sd_deg));
+    s.push(opt(e.phi_sd_deg));
+    s.push(opt(e.length_sd_mm));
+    s.push(opt(e.rms_px.filter(|_| ok)));
+    s.push(if ok {
+        e.points_used.to_string()
     } else {
-        s.push(',');
-    }
+        String::new()
+    });
+    s.push(format!("{:.3}", e.timings.total_us / 1e3));
+    // How many views' ends the length rests on (1: along that view's rays only).
+    s.push(if ok {
+        e.tip_seen.iter().filter(|t| **t).count().to_string()
+    } else {
+        String::new()
+    });
     s
 }
 
@@ -151,8 +162,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 .into_par_iter()
                 .map(|(i, t, pair)| {
                     let e = match pair {
-                        Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
-                        Err(s) => Estimate::failed(s),
+                        Ok(p) => pipe.process(p.left.view(), p.right.view()),
+                        Err(s) => Estimate::without_shape(s.into()),
                     };
                     (i, t, e)
                 })
@@ -169,8 +180,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
             .par_iter()
             .map(|f| {
                 let e = match read_pair_as(f, how) {
-                    Ok((l, r)) => pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2)),
-                    Err(s) => Estimate::failed(s),
+                    Ok(p) => pipe.process(p.left.view(), p.right.view()),
+                    Err(s) => Estimate::without_shape(s.into()),
                 };
                 bar.inc(1);
                 (f.index, f.time_s, e)
@@ -179,21 +190,22 @@ pub fn run(a: Args) -> Result<ExitCode> {
         bar.finish_and_clear();
     }
     let secs = start.elapsed().as_secs_f64();
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(&a.out)
-            .with_context(|| format!("cannot create {}", a.out.display()))?,
-    );
-    if !a.jsonl {
-        writeln!(out, "{}", header(n))?;
-    }
-    for (i, t, e) in &rows {
-        if a.jsonl {
+    let file = std::fs::File::create(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    if a.jsonl {
+        let mut out = std::io::BufWriter::new(file);
+        for (i, t, e) in &rows {
             writeln!(out, "{}", json_row(*i, *t, e))?;
-        } else {
-            writeln!(out, "{}", csv_row(*i, *t, e, n))?;
         }
+        out.flush()?;
+    } else {
+        let mut out = csv::Writer::from_writer(file);
+        out.write_record(header(n))?;
+        for (i, t, e) in &rows {
+            out.write_record(csv_record(*i, *t, e, n))?;
+        }
+        out.flush()?;
     }
-    out.flush()?;
     let results: Vec<Estimate> = rows.iter().map(|r| r.2.clone()).collect();
     let mut by: BTreeMap<&str, usize> = BTreeMap::new();
     for e in &results {

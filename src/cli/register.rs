@@ -3,9 +3,11 @@ use nalgebra::{Matrix3, Vector3};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::model::Robot;
+use tendonscope::register::BentFrames;
 use tendonscope::register::{register_base, RestLength};
+use tendonscope::source::recording::read_pairs;
 use tendonscope::source::recording::Recording;
-use tendonscope::vision::rig::Pose;
+use tendonscope::vision::rig::pose;
 use tendonscope::vision::Rig;
 
 #[derive(clap::Args, Debug)]
@@ -71,17 +73,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let x = (Vector3::x() - z * z.x)
             .try_normalize(1e-9)
             .unwrap_or(Vector3::z());
-        rig.left_from_base = Some(Pose {
-            r: Matrix3::from_columns(&[x, z.cross(&x), z]),
-            t_mm: t,
-        });
+        rig.left_from_base = Some(pose(Matrix3::from_columns(&[x, z.cross(&x), z]), t));
     }
     let robot = Robot::from_file(
         a.robot
             .clone()
             .unwrap_or_else(|| super::default_calib("robot.yaml")),
     )?;
-    let rest = Recording::open(&a.rest)?;
+    let rest = read_pairs(&Recording::open(&a.rest)?, a.frames);
     let mut bents = Vec::new();
     for spec in &a.bent {
         let (path, tendon) = match spec.rsplit_once(':') {
@@ -90,18 +89,28 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
             _ => (spec.clone(), 1),
         };
-        bents.push((Recording::open(&path)?, tendon));
+        bents.push((read_pairs(&Recording::open(&path)?, a.frames), tendon));
     }
-    let refs: Vec<(&Recording, usize)> = bents.iter().map(|(r, k)| (r, *k)).collect();
+    let refs: Vec<BentFrames> = bents
+        .iter()
+        .map(|(frames, tendon)| BentFrames {
+            frames,
+            tendon: *tendon,
+        })
+        .collect();
     let rest_length = if a.fit_rest_length {
         RestLength::Fitted
     } else {
         RestLength::Known
     };
-    let reg = register_base(&rig, &robot, &rest, &refs, a.frames, rest_length)?;
+    let reg = register_base(&rig, &robot, &rest, &refs, rest_length)?;
     if let Some(old) = rig.left_from_base {
-        let d = (reg.left_from_base.t_mm - old.t_mm).norm();
-        let ang = ((old.r.transpose() * reg.left_from_base.r).trace() - 1.0).clamp(-2.0, 2.0) / 2.0;
+        let d = (reg.left_from_base.translation.vector - old.translation.vector).norm();
+        let ang = ((old.rotation.matrix().transpose() * reg.left_from_base.rotation.matrix())
+            .trace()
+            - 1.0)
+            .clamp(-2.0, 2.0)
+            / 2.0;
         eprintln!(
             "moved from the starting frame by {d:.2} mm and {:.2}°",
             ang.clamp(-1.0, 1.0).acos().to_degrees()
@@ -129,6 +138,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
             println!(
                 "bent towards tendon {}: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
                 b.tendon, b.frames, b.rms_px, b.theta_deg, b.length_mm, b.phi_alone_deg
+            );
+        }
+        if !reg.converged {
+            println!(
+                "warning: the fit was still moving after {} iterations: check the residuals above",
+                reg.iterations
             );
         }
         println!("wrote base_R, base_t into {}", out.display());

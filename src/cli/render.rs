@@ -189,9 +189,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
             std::fs::create_dir_all(dir.join(s))
                 .with_context(|| format!("cannot create {}", dir.join(s).display()))?;
         }
-        let dist = rig.left_from_base.map(|b| b.t_mm.norm()).unwrap_or(400.0);
-        let mut poses_csv =
-            String::from("pair,r00,r01,r02,r10,r11,r12,r20,r21,r22,tx_mm,ty_mm,tz_mm\n");
+        let dist = rig
+            .left_from_base
+            .map(|b| b.translation.vector.norm())
+            .unwrap_or(400.0);
+        let mut poses_csv = csv::Writer::from_path(dir.join("board_poses.csv"))?;
+        poses_csv.write_record([
+            "pair", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22", "tx_mm",
+            "ty_mm", "tz_mm",
+        ])?;
         let bar = progress(count as u64);
         for (i, pose) in board_poses(&spec, count, look.seed, dist)
             .iter()
@@ -204,26 +210,19 @@ pub fn run(a: Args) -> Result<ExitCode> {
                     .join(format!("{i:06}.{}", format.extension()));
                 opencv::imgcodecs::imwrite(&p.display().to_string(), img, &format.params())?;
             }
-            let r = pose.r;
-            poses_csv.push_str(&format!(
-                "{i},{},{},{},{},{},{},{},{},{},{},{},{}\n",
-                r[(0, 0)],
-                r[(0, 1)],
-                r[(0, 2)],
-                r[(1, 0)],
-                r[(1, 1)],
-                r[(1, 2)],
-                r[(2, 0)],
-                r[(2, 1)],
-                r[(2, 2)],
-                pose.t_mm.x,
-                pose.t_mm.y,
-                pose.t_mm.z
-            ));
+            let r = pose.rotation.matrix();
+            let mut record = vec![i.to_string()];
+            record.extend((0..9).map(|k| r[(k / 3, k % 3)].to_string()));
+            record.extend(
+                [0, 1, 2]
+                    .map(|k| pose.translation.vector[k])
+                    .map(|v| v.to_string()),
+            );
+            poses_csv.write_record(&record)?;
             bar.inc(1);
         }
         bar.finish_and_clear();
-        std::fs::write(dir.join("board_poses.csv"), poses_csv)?;
+        poses_csv.flush()?;
         std::fs::write(
             dir.join("board.txt"),
             format!(

@@ -4,6 +4,8 @@
 //! the curvature, written through the curvature vector so that a straight catheter is
 //! no special case. Depends on the model only (nalgebra), never on OpenCV.
 
+pub mod lsq;
+
 use crate::model::{arc_point, Configuration};
 use nalgebra::Vector3;
 

@@ -100,7 +100,7 @@ impl Robot {
 
     /// Parses and validates robot YAML; `origin` names the source in messages.
     pub fn from_yaml_str(text: &str, origin: &str) -> Result<Self, RobotError> {
-        let file: RobotFile = serde_yaml::from_str(text).map_err(|e| RobotError::Parse {
+        let file: RobotFile = serde_saphyr::from_str(text).map_err(|e| RobotError::Parse {
             path: origin.to_string(),
             message: e.to_string(),
         })?;
@@ -123,7 +123,7 @@ impl Robot {
                 rest_length_mm: Some(t.rest_length_mm),
             }),
         };
-        serde_yaml::to_string(&file).unwrap_or_default()
+        serde_saphyr::to_string(&file).unwrap_or_default()
     }
 
     fn validate(f: RobotFile, origin: &str) -> Result<Self, RobotError> {

@@ -1,122 +1,162 @@
-//! Service counters, rendered as Prometheus text.
+//! Service counters and latency histograms, exposed in Prometheus' text format by
+//! `prometheus-client`.
 
-use std::collections::BTreeMap;
-use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
-use std::sync::Mutex;
+use prometheus_client::encoding::text::encode;
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
+use prometheus_client::registry::Registry;
 
-#[derive(Default)]
-pub struct Metrics {
-    pub frames_processed: AtomicU64,
-    pub failures: Mutex<BTreeMap<&'static str, u64>>,
-    pub clients: AtomicI64,
-    pub dropped_messages: AtomicU64,
-    pub stalled_disconnects: AtomicU64,
-    pub messages_sent: AtomicU64,
-    /// Sums (µs) and count of per-stage latencies.
-    pub stage_us: Mutex<[f64; 5]>,
-    pub stage_count: AtomicU64,
-    /// Latency from capture to the estimate being published (µs), sum.
-    pub publish_us: Mutex<f64>,
-}
-
+/// Pipeline stages, in the order of [`crate::pipeline::Timings`].
 pub const STAGES: [&str; 5] = ["segment", "stereo", "fit", "model", "total"];
 
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct ReasonLabel {
+    reason: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct StageLabel {
+    stage: &'static str,
+}
+
+/// 10 µs to ~80 ms in factors of two: a stage takes tens of µs, a frame 1–3 ms.
+fn latency_histogram() -> Histogram {
+    Histogram::new(exponential_buckets(10e-6, 2.0, 14))
+}
+
+/// Everything `/metrics` reports; cheap to update from the pipeline thread and the
+/// WebSocket tasks (atomics inside).
+pub struct Metrics {
+    registry: Registry,
+    frames_processed: Counter,
+    failures: Family<ReasonLabel, Counter>,
+    stage_seconds: Family<StageLabel, Histogram, fn() -> Histogram>,
+    pub clients: Gauge,
+    pub dropped_messages: Counter,
+    pub stalled_disconnects: Counter,
+    pub messages_sent: Counter,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        let frames_processed = Counter::default();
+        let failures = Family::<ReasonLabel, Counter>::default();
+        let stage_seconds: Family<StageLabel, Histogram, fn() -> Histogram> =
+            Family::new_with_constructor(latency_histogram);
+        let clients = Gauge::default();
+        let dropped_messages = Counter::default();
+        let stalled_disconnects = Counter::default();
+        let messages_sent = Counter::default();
+        let mut registry = Registry::default();
+        // Counters get their `_total` suffix from the encoder.
+        registry.register(
+            "tendonscope_frames_processed",
+            "Stereo frames processed",
+            frames_processed.clone(),
+        );
+        registry.register(
+            "tendonscope_frame_failures",
+            "Frames without an estimate, by reason",
+            failures.clone(),
+        );
+        registry.register(
+            "tendonscope_stage_latency_seconds",
+            "Pipeline latency per stage",
+            stage_seconds.clone(),
+        );
+        registry.register(
+            "tendonscope_ws_clients",
+            "Connected WebSocket clients",
+            clients.clone(),
+        );
+        registry.register(
+            "tendonscope_ws_dropped_messages",
+            "Messages skipped for slow WebSocket clients",
+            dropped_messages.clone(),
+        );
+        registry.register(
+            "tendonscope_ws_stalled_disconnects",
+            "WebSocket clients disconnected for not reading",
+            stalled_disconnects.clone(),
+        );
+        registry.register(
+            "tendonscope_ws_messages_sent",
+            "Messages sent to WebSocket clients",
+            messages_sent.clone(),
+        );
+        Metrics {
+            registry,
+            frames_processed,
+            failures,
+            stage_seconds,
+            clients,
+            dropped_messages,
+            stalled_disconnects,
+            messages_sent,
+        }
+    }
+}
+
 impl Metrics {
+    pub fn frame_processed(&self) {
+        self.frames_processed.inc();
+    }
+
     pub fn failure(&self, reason: &'static str) {
-        if let Ok(mut m) = self.failures.lock() {
-            *m.entry(reason).or_default() += 1;
-        }
+        self.failures.get_or_create(&ReasonLabel { reason }).inc();
     }
 
+    /// Records one frame's stage latencies (µs, in [`STAGES`] order).
     pub fn stages(&self, us: [f64; 5]) {
-        if let Ok(mut s) = self.stage_us.lock() {
-            for (a, b) in s.iter_mut().zip(us) {
-                *a += b;
-            }
+        for (stage, v) in STAGES.iter().zip(us) {
+            self.stage_seconds
+                .get_or_create(&StageLabel { stage })
+                .observe(v * 1e-6);
         }
-        self.stage_count.fetch_add(1, Ordering::Relaxed);
     }
 
+    /// The Prometheus text exposition.
     pub fn render(&self) -> String {
         let mut out = String::new();
-        let mut line = |name: &str, help: &str, kind: &str, body: String| {
-            out.push_str(&format!(
-                "# HELP {name} {help}\n# TYPE {name} {kind}\n{body}"
-            ));
-        };
-        line(
-            "tendonscope_frames_processed_total",
-            "Stereo frames processed.",
-            "counter",
-            format!(
-                "tendonscope_frames_processed_total {}\n",
-                self.frames_processed.load(Ordering::Relaxed)
-            ),
-        );
-        let fails = self.failures.lock().map(|m| m.clone()).unwrap_or_default();
-        let mut body = String::new();
-        for (k, v) in &fails {
-            body.push_str(&format!(
-                "tendonscope_frame_failures_total{{reason=\"{k}\"}} {v}\n"
-            ));
-        }
-        line(
-            "tendonscope_frame_failures_total",
-            "Frames without an estimate, by reason.",
-            "counter",
-            body,
-        );
-        let n = self.stage_count.load(Ordering::Relaxed).max(1) as f64;
-        let s = self.stage_us.lock().map(|s| *s).unwrap_or_default();
-        let mut body = String::new();
-        for (name, v) in STAGES.iter().zip(s) {
-            body.push_str(&format!(
-                "tendonscope_stage_latency_seconds_mean{{stage=\"{name}\"}} {:.9}\n",
-                v / n * 1e-6
-            ));
-        }
-        line(
-            "tendonscope_stage_latency_seconds_mean",
-            "Mean pipeline latency per stage.",
-            "gauge",
-            body,
-        );
-        line(
-            "tendonscope_ws_clients",
-            "Connected WebSocket clients.",
-            "gauge",
-            format!(
-                "tendonscope_ws_clients {}\n",
-                self.clients.load(Ordering::Relaxed)
-            ),
-        );
-        line(
-            "tendonscope_ws_dropped_messages_total",
-            "Messages skipped for slow WebSocket clients.",
-            "counter",
-            format!(
-                "tendonscope_ws_dropped_messages_total {}\n",
-                self.dropped_messages.load(Ordering::Relaxed)
-            ),
-        );
-        line(
-            "tendonscope_ws_stalled_disconnects_total",
-            "WebSocket clients disconnected for not reading.",
-            "counter",
-            format!(
-                "tendonscope_ws_stalled_disconnects_total {}\n",
-                self.stalled_disconnects.load(Ordering::Relaxed)
-            ),
-        );
-        line(
-            "tendonscope_ws_messages_sent_total",
-            "Messages sent to WebSocket clients.",
-            "counter",
-            format!(
-                "tendonscope_ws_messages_sent_total {}\n",
-                self.messages_sent.load(Ordering::Relaxed)
-            ),
-        );
+        // Writing into a String cannot fail.
+        let _ = encode(&mut out, &self.registry);
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_failures_and_buckets_latencies() {
+        let m = Metrics::default();
+        m.frame_processed();
+        m.frame_processed();
+        m.failure("no_catheter");
+        m.stages([30.0, 5.0, 900.0, 2.0, 1500.0]);
+        m.clients.inc();
+        let text = m.render();
+        assert!(
+            text.contains("tendonscope_frames_processed_total 2"),
+            "{text}"
+        );
+        assert!(
+            text.contains("tendonscope_frame_failures_total{reason=\"no_catheter\"} 1"),
+            "{text}"
+        );
+        // 900 µs lies in the bucket ending at 10 µs · 2⁷ = 1.28 ms, not in the one before.
+        assert!(
+            text.contains(
+                "tendonscope_stage_latency_seconds_bucket{le=\"0.00128\",stage=\"fit\"} 1"
+            ) || text.contains(
+                "tendonscope_stage_latency_seconds_bucket{stage=\"fit\",le=\"0.00128\"} 1"
+            ),
+            "{text}"
+        );
+        assert!(text.contains("tendonscope_ws_clients 1"), "{text}");
     }
 }

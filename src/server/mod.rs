@@ -11,7 +11,7 @@ pub use metrics::Metrics;
 use crate::model::LoadModel;
 use crate::pipeline::{Estimate, Pipeline, Status};
 use crate::source::live::Source;
-use crate::source::recording::Grey;
+use crate::vision::image::StereoFrame;
 use axum::extract::ws::Utf8Bytes;
 use serde::Serialize;
 use std::net::SocketAddr;
@@ -30,7 +30,7 @@ pub struct Latest {
     pub message: Utf8Bytes,
     pub estimate: Estimate,
     /// The frame's images (shared with the source), for the overlay.
-    pub images: Option<Arc<(Grey, Grey)>>,
+    pub images: Option<Arc<StereoFrame>>,
 }
 
 pub struct AppState {
@@ -87,11 +87,10 @@ pub fn spawn_worker(
             let captured = unix_ms();
             let (estimate, images) = match f.pair {
                 Ok(pair) => {
-                    let (l, r) = (&pair.0, &pair.1);
-                    let e = state.pipeline.process((&l.0, l.1, l.2), (&r.0, r.1, r.2));
+                    let e = state.pipeline.process(pair.left.view(), pair.right.view());
                     (e, Some(pair))
                 }
-                Err(s) => (Estimate::failed(s), None),
+                Err(e) => (Estimate::without_shape(e.into()), None),
             };
             publish(&state, frame, f.time_s, captured, estimate, images);
             frame += 1;
@@ -106,10 +105,10 @@ pub fn publish(
     time_s: f64,
     captured_unix_ms: f64,
     estimate: Estimate,
-    images: Option<Arc<(Grey, Grey)>>,
+    images: Option<Arc<StereoFrame>>,
 ) {
     let m = &state.metrics;
-    m.frames_processed.fetch_add(1, Ordering::Relaxed);
+    m.frame_processed();
     if estimate.status != Status::Ok {
         m.failure(estimate.status.as_str());
     }

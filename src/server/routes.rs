@@ -4,7 +4,9 @@
 use super::{AppState, FRAMES_BODY_LIMIT, JSON_BODY_LIMIT};
 use crate::model::{Configuration, ModelError};
 use crate::pipeline::Estimate;
-use crate::source::recording::mat_to_grey;
+use crate::vision::image::GreyFrame;
+use crate::vision::io::{decode_grey, overlay_jpeg, OverlayLine};
+use crate::vision::View;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -14,11 +16,7 @@ use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use futures_util::{SinkExt, StreamExt};
-use opencv::core::{Mat, Point, Scalar, Vector};
-use opencv::prelude::*;
-use opencv::{imgcodecs, imgproc};
 use serde::Deserialize;
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use tokio::sync::broadcast::error::RecvError;
 
@@ -133,11 +131,8 @@ async fn latest(State(s): State<Arc<AppState>>) -> Response {
     }
 }
 
-fn decode(bytes: &[u8], what: &str) -> Result<(Vec<u8>, usize, usize), Response> {
-    let buf = Vector::<u8>::from_slice(bytes);
-    let m = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE)
-        .map_err(|e| error(StatusCode::BAD_REQUEST, format!("{what}: {e}")))?;
-    mat_to_grey(&m).ok_or_else(|| {
+fn decode(bytes: &[u8], what: &str) -> Result<GreyFrame, Response> {
+    decode_grey(bytes).map_err(|_| {
         error(
             StatusCode::BAD_REQUEST,
             format!("{what}: not an image OpenCV can decode"),
@@ -198,7 +193,7 @@ async fn frames(
     let pipe = s.pipeline.clone();
     let captured = super::unix_ms();
     let est: Result<Estimate, _> =
-        tokio::task::spawn_blocking(move || pipe.process((&l.0, l.1, l.2), (&r.0, r.1, r.2))).await;
+        tokio::task::spawn_blocking(move || pipe.process(l.view(), r.view())).await;
     match est {
         Ok(e) => Json(super::StreamMessage {
             frame: 0,
@@ -225,11 +220,7 @@ async fn latest_jpg(State(s): State<Arc<AppState>>) -> Response {
         );
     };
     let pipe = s.pipeline.clone();
-    let jpg = tokio::task::spawn_blocking(move || {
-        let (data, w, h) = &images.0;
-        overlay(&pipe, data, *w, *h, &est)
-    })
-    .await;
+    let jpg = tokio::task::spawn_blocking(move || overlay(&pipe, &images.left, &est)).await;
     match jpg {
         Ok(Ok(bytes)) => (
             [
@@ -244,47 +235,39 @@ async fn latest_jpg(State(s): State<Arc<AppState>>) -> Response {
     }
 }
 
+/// The left view with the traced centreline (green) and the fitted arc (red).
 fn overlay(
     pipe: &crate::pipeline::Pipeline,
-    data: &[u8],
-    w: usize,
-    h: usize,
+    left: &GreyFrame,
     est: &Estimate,
 ) -> opencv::Result<Vec<u8>> {
-    let grey = Mat::new_rows_cols_with_data(h as i32, w as i32, data)?.try_clone()?;
-    let mut img = Mat::default();
-    imgproc::cvt_color_def(&grey, &mut img, imgproc::COLOR_GRAY2BGR)?;
-    let line = |img: &mut Mat, pts: &[nalgebra::Vector2<f64>], c: Scalar| -> opencv::Result<()> {
-        let v: Vector<Point> = pts
-            .iter()
-            .map(|p| Point::new(p.x.round() as i32, p.y.round() as i32))
-            .collect();
-        let all: Vector<Vector<Point>> = Vector::from_iter([v]);
-        imgproc::polylines(img, &all, false, c, 1, imgproc::LINE_AA, 0)
+    let arc: Vec<_> = match (est.theta_deg, est.length_mm) {
+        (Some(th), Some(l)) => {
+            let q = Configuration::from_degrees(th, est.phi_deg.unwrap_or(0.0), l);
+            (0..=60)
+                .filter_map(|i| {
+                    pipe.rig().project_base(
+                        View::Left,
+                        &crate::model::arc_point(&q, l * i as f64 / 60.0),
+                    )
+                })
+                .collect()
+        }
+        _ => Vec::new(),
     };
-    line(
-        &mut img,
-        &est.centrelines[0],
-        Scalar::new(0.0, 220.0, 0.0, 0.0),
-    )?;
-    if let (Some(th), Some(l)) = (est.theta_deg, est.length_mm) {
-        let q = Configuration::from_degrees(th, est.phi_deg.unwrap_or(0.0), l);
-        let pts: Vec<_> = (0..=60)
-            .filter_map(|i| {
-                pipe.rig()
-                    .project_base(0, &crate::model::arc_point(&q, l * i as f64 / 60.0))
-            })
-            .collect();
-        line(&mut img, &pts, Scalar::new(0.0, 0.0, 255.0, 0.0))?;
-    }
-    let mut out = Vector::<u8>::new();
-    imgcodecs::imencode(
-        ".jpg",
-        &img,
-        &mut out,
-        &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 85]),
-    )?;
-    Ok(out.to_vec())
+    overlay_jpeg(
+        left,
+        &[
+            OverlayLine {
+                points_px: &est.centrelines[0],
+                bgr: [0.0, 220.0, 0.0],
+            },
+            OverlayLine {
+                points_px: &arc,
+                bgr: [0.0, 0.0, 255.0],
+            },
+        ],
+    )
 }
 
 /// A client whose send has not completed for this long (its socket buffers, megabytes
@@ -318,7 +301,7 @@ async fn stream(
 /// what it fell behind on; closes cleanly on server shutdown.
 async fn client(socket: WebSocket, s: Arc<AppState>, min_gap_ms: f64) {
     let m = &s.metrics;
-    m.clients.fetch_add(1, Ordering::Relaxed);
+    m.clients.inc();
     let mut rx = s.tx.subscribe();
     let mut shutdown = s.shutdown.clone();
     let (mut sink, mut incoming) = socket.split();
@@ -334,20 +317,20 @@ async fn client(socket: WebSocket, s: Arc<AppState>, min_gap_ms: f64) {
                     last_sent = now;
                     match tokio::time::timeout(STALLED_AFTER, sink.send(Message::Text(text))).await {
                         Ok(Ok(())) => {
-                            m.messages_sent.fetch_add(1, Ordering::Relaxed);
+                            m.messages_sent.inc();
                         }
                         Ok(Err(_)) => break,
                         Err(_) => {
                             // Its socket buffers have been full for seconds: a stalled
                             // reader. Count what it missed and let it go.
-                            m.dropped_messages.fetch_add(rx.len() as u64, Ordering::Relaxed);
-                            m.stalled_disconnects.fetch_add(1, Ordering::Relaxed);
+                            m.dropped_messages.inc_by(rx.len() as u64);
+                            m.stalled_disconnects.inc();
                             break;
                         }
                     }
                 }
                 Err(RecvError::Lagged(n)) => {
-                    m.dropped_messages.fetch_add(n, Ordering::Relaxed);
+                    m.dropped_messages.inc_by(n);
                 }
                 Err(RecvError::Closed) => break,
             },
@@ -365,5 +348,5 @@ async fn client(socket: WebSocket, s: Arc<AppState>, min_gap_ms: f64) {
             }
         }
     }
-    m.clients.fetch_sub(1, Ordering::Relaxed);
+    m.clients.dec();
 }

@@ -2,12 +2,14 @@
 //! (looping), the synthetic twin rendering a trajectory on the fly, and live cameras
 //! through OpenCV's VideoCapture (two devices, or one side-by-side device).
 
-use super::recording::{grey_from_mat, read_pair_as, Grey, Recording};
+use super::recording::{read_pair_as, Recording};
+use super::FrameError;
 use crate::model::Robot;
-use crate::pipeline::Status;
 use crate::twin::trajectory::Frame;
 use crate::twin::{Appearance, StereoRenderer};
 use crate::vision::colour::GreyFrom;
+use crate::vision::image::StereoFrame;
+use crate::vision::io::grey_from_mat;
 use crate::vision::Rig;
 use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
@@ -19,7 +21,7 @@ pub struct SourceFrame {
     /// Recording time of the frame (s); for paced sources the worker waits for it.
     pub time_s: f64,
     /// Shared, so a replayed frame is not copied for every lap.
-    pub pair: Result<Arc<(Grey, Grey)>, Status>,
+    pub pair: Result<Arc<StereoFrame>, FrameError>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -35,7 +37,7 @@ pub enum SourceError {
 pub enum Source {
     /// Frames decoded once into memory, replayed at their timestamps.
     Replay {
-        frames: Vec<(f64, Result<Arc<(Grey, Grey)>, Status>)>,
+        frames: Vec<(f64, Result<Arc<StereoFrame>, FrameError>)>,
         period_s: f64,
         next: usize,
         lap: u64,
@@ -185,13 +187,8 @@ impl Source {
                 let pair = renderer
                     .render(q.as_ref(), *next as u64 + *lap * trajectory.len() as u64)
                     .ok()
-                    .and_then(|[a, b]| {
-                        Some((
-                            grey_from_mat(&a, GreyFrom::Luminance)?,
-                            grey_from_mat(&b, GreyFrom::Luminance)?,
-                        ))
-                    })
-                    .ok_or(Status::UnreadableImage);
+                    .and_then(|[a, b]| grey_pair(&a, &b, GreyFrom::Luminance))
+                    .ok_or(FrameError::UnreadableImage);
                 Some(SourceFrame {
                     time_s: t + *lap as f64 * *period_s,
                     pair: pair.map(Arc::new),
@@ -202,49 +199,60 @@ impl Source {
                 right,
                 start,
                 grey_from,
-            } => {
-                let how = *grey_from;
-                let mut a = Mat::default();
-                let ok = left.read(&mut a).unwrap_or(false);
-                let time_s = start.elapsed().as_secs_f64();
-                if !ok || a.empty() {
-                    return Some(SourceFrame {
-                        time_s,
-                        pair: Err(Status::UnreadableImage),
-                    });
-                }
-                let pair = match right {
-                    Some(r) => {
-                        let mut b = Mat::default();
-                        if !r.read(&mut b).unwrap_or(false) || b.empty() {
-                            Err(Status::MissingImage)
-                        } else {
-                            grey_from_mat(&a, how)
-                                .zip(grey_from_mat(&b, how))
-                                .ok_or(Status::UnreadableImage)
-                        }
-                    }
-                    None => {
-                        let w = a.cols() / 2;
-                        let halves = Mat::roi(&a, Rect::new(0, 0, w, a.rows())).and_then(|l| {
-                            Ok((
-                                l.try_clone()?,
-                                Mat::roi(&a, Rect::new(w, 0, w, a.rows()))?.try_clone()?,
-                            ))
-                        });
-                        match halves {
-                            Ok((l, r)) => grey_from_mat(&l, how)
-                                .zip(grey_from_mat(&r, how))
-                                .ok_or(Status::UnreadableImage),
-                            Err(_) => Err(Status::UnreadableImage),
-                        }
-                    }
-                };
-                Some(SourceFrame {
-                    time_s,
-                    pair: pair.map(Arc::new),
-                })
+            } => Some(camera_frame(left, right.as_mut(), start, *grey_from)),
+        }
+    }
+}
+
+/// Both grey images of a decoded pair, or `None` when either cannot be made.
+fn grey_pair(a: &Mat, b: &Mat, how: GreyFrom) -> Option<StereoFrame> {
+    Some(StereoFrame {
+        left: grey_from_mat(a, how)?,
+        right: grey_from_mat(b, how)?,
+    })
+}
+
+/// One frame from two cameras, or from one side-by-side camera split in halves.
+fn camera_frame(
+    left: &mut VideoCapture,
+    right: Option<&mut VideoCapture>,
+    start: &std::time::Instant,
+    how: GreyFrom,
+) -> SourceFrame {
+    let mut a = Mat::default();
+    let ok = left.read(&mut a).unwrap_or(false);
+    let time_s = start.elapsed().as_secs_f64();
+    if !ok || a.empty() {
+        return SourceFrame {
+            time_s,
+            pair: Err(FrameError::UnreadableImage),
+        };
+    }
+    let pair = match right {
+        Some(r) => {
+            let mut b = Mat::default();
+            if !r.read(&mut b).unwrap_or(false) || b.empty() {
+                Err(FrameError::MissingImage)
+            } else {
+                grey_pair(&a, &b, how).ok_or(FrameError::UnreadableImage)
             }
         }
+        None => {
+            let w = a.cols() / 2;
+            let halves = Mat::roi(&a, Rect::new(0, 0, w, a.rows())).and_then(|l| {
+                Ok((
+                    l.try_clone()?,
+                    Mat::roi(&a, Rect::new(w, 0, w, a.rows()))?.try_clone()?,
+                ))
+            });
+            match halves {
+                Ok((l, r)) => grey_pair(&l, &r, how).ok_or(FrameError::UnreadableImage),
+                Err(_) => Err(FrameError::UnreadableImage),
+            }
+        }
+    };
+    SourceFrame {
+        time_s,
+        pair: pair.map(Arc::new),
     }
 }

@@ -1,12 +1,11 @@
 //! A stereo recording folder (INTERFACES.md): `left/`, `right/` with the same names,
 //! optional `timestamps.csv`, `truth.csv`, `rig.yaml`, `robot.yaml`.
 
+use super::FrameError;
 use crate::model::Configuration;
-use crate::pipeline::Status;
-use crate::vision::colour::{to_grey, GreyFrom};
-use opencv::core::Mat;
-use opencv::imgcodecs;
-use opencv::prelude::*;
+use crate::vision::colour::GreyFrom;
+use crate::vision::image::StereoFrame;
+use crate::vision::io::read_grey;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -108,130 +107,111 @@ impl Recording {
     }
 }
 
-fn read_timestamps(dir: &Path) -> Result<BTreeMap<usize, f64>, RecordingError> {
-    let p = dir.join("timestamps.csv");
-    let mut out = BTreeMap::new();
-    let Ok(text) = std::fs::read_to_string(&p) else {
-        return Ok(out);
+/// Reads a recording's CSV `file` (header row first) as rows of `T`, or `None`
+/// where the file is absent. A bad row names its line and its column.
+fn read_csv<T: serde::de::DeserializeOwned>(
+    dir: &Path,
+    file: &'static str,
+) -> Result<Option<Vec<T>>, RecordingError> {
+    let Ok(text) = std::fs::read_to_string(dir.join(file)) else {
+        return Ok(None);
     };
-    for (ln, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        let err = |reason: String| RecordingError::Csv {
-            path: dir.display().to_string(),
-            file: "timestamps.csv",
-            line: ln + 1,
-            reason,
-        };
-        if f.len() < 2 {
-            return Err(err("expected frame,time_s".into()));
-        }
-        let i: usize = f[0]
-            .trim()
-            .parse()
-            .map_err(|e| err(format!("frame: {e}")))?;
-        let t: f64 = f[1]
-            .trim()
-            .parse()
-            .map_err(|e| err(format!("time_s: {e}")))?;
-        out.insert(i, t);
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let names: Vec<String> = reader
+        .headers()
+        .map(|h| h.iter().map(str::to_string).collect())
+        .unwrap_or_default();
+    let mut rows = Vec::new();
+    for (k, row) in reader.deserialize::<T>().enumerate() {
+        rows.push(row.map_err(|e| {
+            let column = match e.kind() {
+                csv::ErrorKind::Deserialize { err, .. } => err
+                    .field()
+                    .and_then(|i| names.get(i as usize))
+                    .map(|n| format!("{n}: "))
+                    .unwrap_or_default(),
+                _ => String::new(),
+            };
+            let reason = match e.kind() {
+                csv::ErrorKind::Deserialize { err, .. } => err.kind().to_string(),
+                other => format!("{other:?}"),
+            };
+            RecordingError::Csv {
+                path: dir.display().to_string(),
+                file,
+                line: e.position().map_or(k + 2, |p| p.line() as usize),
+                reason: format!("{column}{reason}"),
+            }
+        })?);
     }
-    Ok(out)
+    Ok(Some(rows))
+}
+
+#[derive(serde::Deserialize)]
+struct TimestampRow {
+    frame: usize,
+    time_s: f64,
+}
+
+/// A `truth.csv` row: the shape is empty for a frame without a catheter.
+#[derive(serde::Deserialize)]
+struct TruthRow {
+    #[allow(dead_code)]
+    frame: usize,
+    #[allow(dead_code)]
+    time_s: f64,
+    theta_deg: Option<f64>,
+    phi_deg: Option<f64>,
+    length_mm: Option<f64>,
+}
+
+fn read_timestamps(dir: &Path) -> Result<BTreeMap<usize, f64>, RecordingError> {
+    let rows: Vec<TimestampRow> = read_csv(dir, "timestamps.csv")?.unwrap_or_default();
+    Ok(rows.into_iter().map(|r| (r.frame, r.time_s)).collect())
 }
 
 fn read_truth(dir: &Path) -> Result<Option<Vec<Option<Configuration>>>, RecordingError> {
-    let p = dir.join("truth.csv");
-    let Ok(text) = std::fs::read_to_string(&p) else {
+    let Some(rows) = read_csv::<TruthRow>(dir, "truth.csv")? else {
         return Ok(None);
     };
-    let mut out = Vec::new();
-    for (ln, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let err = |reason: String| RecordingError::Csv {
-            path: dir.display().to_string(),
-            file: "truth.csv",
-            line: ln + 1,
-            reason,
-        };
-        if f.len() < 5 {
-            return Err(err(
-                "expected frame,time_s,theta_deg,phi_deg,length_mm".into()
-            ));
-        }
-        if f[2].is_empty() {
-            out.push(None);
-            continue;
-        }
-        let num =
-            |i: usize, name: &str| f[i].parse::<f64>().map_err(|e| err(format!("{name}: {e}")));
-        out.push(Some(Configuration::from_degrees(
-            num(2, "theta_deg")?,
-            num(3, "phi_deg")?,
-            num(4, "length_mm")?,
-        )));
+    let mut out = Vec::with_capacity(rows.len());
+    for (k, r) in rows.into_iter().enumerate() {
+        out.push(match (r.theta_deg, r.phi_deg, r.length_mm) {
+            (None, _, _) => None,
+            (Some(th), Some(ph), Some(l)) => Some(Configuration::from_degrees(th, ph, l)),
+            _ => {
+                return Err(RecordingError::Csv {
+                    path: dir.display().to_string(),
+                    file: "truth.csv",
+                    line: k + 2,
+                    reason: "a frame with theta_deg needs phi_deg and length_mm".into(),
+                })
+            }
+        });
     }
     Ok(Some(out))
 }
 
-/// A decoded grey image: bytes, width, height.
-pub type Grey = (Vec<u8>, usize, usize);
-
-/// Reads one image as grey, or the status that explains why it cannot be used.
-pub fn read_grey(path: Option<&Path>) -> Result<Grey, Status> {
-    read_grey_as(path, GreyFrom::Luminance)
-}
-
-/// [`read_grey`], the grey image made from the colour one as `how` says.
-pub fn read_grey_as(path: Option<&Path>, how: GreyFrom) -> Result<Grey, Status> {
-    let Some(path) = path else {
-        return Err(Status::MissingImage);
-    };
-    if !path.exists() {
-        return Err(Status::MissingImage);
-    }
-    let flags = if how.needs_colour() {
-        imgcodecs::IMREAD_COLOR
-    } else {
-        imgcodecs::IMREAD_GRAYSCALE
-    };
-    let m = imgcodecs::imread(&path.display().to_string(), flags)
-        .map_err(|_| Status::UnreadableImage)?;
-    grey_from_mat(&m, how).ok_or(Status::UnreadableImage)
-}
-
-/// The grey image of a decoded frame (grey or BGR) made as `how` says; a grey frame
-/// read by luminance is taken as it is (no conversion, one copy).
-pub fn grey_from_mat(m: &Mat, how: GreyFrom) -> Option<Grey> {
-    if how == GreyFrom::Luminance && m.channels() == 1 {
-        return mat_to_grey(m);
-    }
-    mat_to_grey(&to_grey(m, how).ok()?)
-}
-
-/// Bytes of a grey `Mat` (copied when not continuous).
-pub fn mat_to_grey(m: &Mat) -> Option<Grey> {
-    if m.empty() || m.channels() != 1 {
-        return None;
-    }
-    let m = if m.is_continuous() {
-        m.clone()
-    } else {
-        m.try_clone().ok()?
-    };
-    Some((
-        m.data_bytes().ok()?.to_vec(),
-        m.cols() as usize,
-        m.rows() as usize,
-    ))
-}
-
 /// Reads both images of a frame.
-pub fn read_pair(f: &FrameEntry) -> Result<(Grey, Grey), Status> {
+pub fn read_pair(f: &FrameEntry) -> Result<StereoFrame, FrameError> {
     read_pair_as(f, GreyFrom::Luminance)
 }
 
 /// [`read_pair`] with the grey images made as `how` says.
-pub fn read_pair_as(f: &FrameEntry, how: GreyFrom) -> Result<(Grey, Grey), Status> {
-    let l = read_grey_as(Some(&f.left), how)?;
-    let r = read_grey_as(f.right.as_deref(), how)?;
-    Ok((l, r))
+pub fn read_pair_as(f: &FrameEntry, how: GreyFrom) -> Result<StereoFrame, FrameError> {
+    let left = read_grey(&f.left, how)?;
+    let right = read_grey(f.right.as_deref().ok_or(FrameError::MissingImage)?, how)?;
+    Ok(StereoFrame { left, right })
+}
+
+/// Reads the first `max_frames` readable pairs of a recording (a frame that cannot
+/// be read is skipped: a caller that needs every frame reads them itself).
+pub fn read_pairs(rec: &Recording, max_frames: usize) -> Vec<StereoFrame> {
+    rec.frames
+        .iter()
+        .take(max_frames)
+        .filter_map(|f| read_pair(f).ok())
+        .collect()
 }

@@ -1,8 +1,9 @@
 //! A stereo recording stored as two video files, read with OpenCV's VideoCapture.
 
-use super::recording::{grey_from_mat, Grey};
-use crate::pipeline::Status;
+use super::FrameError;
 use crate::vision::colour::GreyFrom;
+use crate::vision::image::StereoFrame;
+use crate::vision::io::grey_from_mat;
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{VideoCapture, CAP_ANY, CAP_PROP_FPS, CAP_PROP_FRAME_COUNT};
@@ -80,7 +81,7 @@ impl VideoPair {
 
     /// The next pair (frame index, time, images or the reason they are missing);
     /// `None` at the end of both videos.
-    pub fn next_pair(&mut self) -> Option<(usize, f64, Result<(Grey, Grey), Status>)> {
+    pub fn next_pair(&mut self) -> Option<(usize, f64, Result<StereoFrame, FrameError>)> {
         let (mut a, mut b) = (Mat::default(), Mat::default());
         let la = self.left.read(&mut a).unwrap_or(false) && !a.empty();
         let lb = self.right.read(&mut b).unwrap_or(false) && !b.empty();
@@ -92,9 +93,12 @@ impl VideoPair {
         let how = self.grey_from;
         let grey = |m: &Mat| grey_from_mat(m, how);
         let pair = if !la || !lb {
-            Err(Status::MissingImage)
+            Err(FrameError::MissingImage)
         } else {
-            grey(&a).zip(grey(&b)).ok_or(Status::UnreadableImage)
+            grey(&a)
+                .zip(grey(&b))
+                .map(|(left, right)| StereoFrame { left, right })
+                .ok_or(FrameError::UnreadableImage)
         };
         Some((i as usize, i as f64 / self.fps, pair))
     }

@@ -2,7 +2,7 @@
 
 use super::appearance::Appearance;
 use super::render::{adaptive_raster, finish_image, RenderError};
-use crate::vision::rig::{Pose, Rig};
+use crate::vision::rig::{pose, Pose, PoseExt, Rig, View};
 use nalgebra::{Rotation3, Vector2, Vector3};
 use opencv::core::Mat;
 use rand::{Rng, SeedableRng};
@@ -66,7 +66,7 @@ pub fn board_poses(spec: &ChessboardSpec, count: usize, seed: u64, distance_mm: 
             let r = r.into_inner();
             // Place the board centre at `centre`.
             let t = centre - r * Vector3::new(bw / 2.0, bh / 2.0, 0.0);
-            Pose { r, t_mm: t }
+            pose(r, t)
         })
         .collect()
 }
@@ -88,18 +88,17 @@ pub fn render_chessboard_pair(
     let black = 0.15 * look.catheter_level;
     let mut images: Vec<Mat> = Vec::with_capacity(2);
     let mut corners_px: Vec<Vec<Vector2<f64>>> = Vec::with_capacity(2);
-    for side in 0..2 {
-        let cam = rig.camera(side);
-        let cam_from_board = if side == 0 {
-            *left_from_board
-        } else {
-            rig.right_from_left.then_after(left_from_board)
+    for view in View::BOTH {
+        let cam = rig.camera(view);
+        let cam_from_board = match view {
+            View::Left => *left_from_board,
+            View::Right => rig.right_from_left * left_from_board,
         };
         let board_from_cam = cam_from_board.inverse();
         let sample = |u: f64, v: f64| -> Option<(f64, u8)> {
             let n = cam.undistort(Vector2::new(u, v));
-            let d = board_from_cam.r * Vector3::new(n.x, n.y, 1.0);
-            let o = board_from_cam.t_mm;
+            let d = board_from_cam.rotation * Vector3::new(n.x, n.y, 1.0);
+            let o = board_from_cam.translation.vector;
             if d.z.abs() < 1e-12 {
                 return None;
             }
@@ -133,7 +132,9 @@ pub fn render_chessboard_pair(
             w,
             h,
             look,
-            frame.wrapping_mul(31).wrapping_add(side as u64 + look.seed),
+            frame
+                .wrapping_mul(31)
+                .wrapping_add(view.index() as u64 + look.seed),
         )?);
         corners_px.push(
             spec.corners_mm()

@@ -77,28 +77,40 @@ pub fn write_recording(
             on_frame();
             Ok(())
         })?;
-    let mut truth = String::from("frame,time_s,theta_deg,phi_deg,length_mm\n");
-    let mut stamps = String::from("frame,time_s\n");
+    let csv_err = |name: &str, e: csv::Error| werr(&dir.join(name), e);
+    let mut truth =
+        csv::Writer::from_path(dir.join("truth.csv")).map_err(|e| csv_err("truth.csv", e))?;
+    let mut stamps = csv::Writer::from_path(dir.join("timestamps.csv"))
+        .map_err(|e| csv_err("timestamps.csv", e))?;
+    truth
+        .write_record(["frame", "time_s", "theta_deg", "phi_deg", "length_mm"])
+        .map_err(|e| csv_err("truth.csv", e))?;
+    stamps
+        .write_record(["frame", "time_s"])
+        .map_err(|e| csv_err("timestamps.csv", e))?;
     for (i, (t, q)) in frames.iter().enumerate() {
-        stamps.push_str(&format!("{i},{t:.6}\n"));
-        match q {
-            Some(q) => truth.push_str(&format!(
-                "{i},{t:.6},{:.6},{:.6},{:.6}\n",
-                q.theta_deg(),
-                q.phi_deg(),
-                q.length_mm
-            )),
-            None => truth.push_str(&format!("{i},{t:.6},,,\n")),
-        }
+        let (frame, time) = (i.to_string(), format!("{t:.6}"));
+        stamps
+            .write_record([&frame, &time])
+            .map_err(|e| csv_err("timestamps.csv", e))?;
+        let shape = match q {
+            Some(q) => [q.theta_deg(), q.phi_deg(), q.length_mm].map(|v| format!("{v:.6}")),
+            None => Default::default(),
+        };
+        truth
+            .write_record([&frame, &time, &shape[0], &shape[1], &shape[2]])
+            .map_err(|e| csv_err("truth.csv", e))?;
     }
+    truth.flush().map_err(|e| werr(&dir.join("truth.csv"), e))?;
+    stamps
+        .flush()
+        .map_err(|e| werr(&dir.join("timestamps.csv"), e))?;
     let write = |name: &str, text: &str| -> Result<(), RecordingError> {
         let p = dir.join(name);
         std::fs::File::create(&p)
             .and_then(|mut f| f.write_all(text.as_bytes()))
             .map_err(|e| werr(&p, e))
     };
-    write("truth.csv", &truth)?;
-    write("timestamps.csv", &stamps)?;
     write("robot.yaml", &robot.to_yaml_string())?;
     renderer
         .rig()

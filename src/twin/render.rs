@@ -4,7 +4,7 @@
 use super::appearance::{Appearance, Background};
 use super::raytrace::{Hit, Mount, Ray, Surface, Tube, TUBE_SEGMENTS};
 use crate::model::{Configuration, Robot};
-use crate::vision::rig::{Pose, Rig};
+use crate::vision::rig::{Pose, PoseExt, Rig, View as Cam};
 use crate::vision::Camera;
 use nalgebra::{Matrix3, Vector2, Vector3};
 use opencv::core::{Mat, Point, Scalar, Size, BORDER_REPLICATE, CV_32F, CV_8U};
@@ -87,19 +87,19 @@ impl StereoRenderer {
     pub fn new(rig: &Rig, robot: &Robot, look: &Appearance) -> Result<Self, RenderError> {
         let (w, h) = (rig.image_width as usize, rig.image_height as usize);
         let mut rng = ChaCha8Rng::seed_from_u64(look.seed);
-        let mk = |side: usize, rng: &mut ChaCha8Rng| -> Result<View, RenderError> {
-            let pose = rig.cam_from_base(side).map_err(RenderError::Rig)?;
+        let mk = |cam: Cam, rng: &mut ChaCha8Rng| -> Result<View, RenderError> {
+            let pose = rig.cam_from_base(cam).map_err(RenderError::Rig)?;
             let inv = pose.inverse();
             Ok(View {
-                camera: rig.camera(side).clone(),
+                camera: rig.camera(cam).clone(),
                 cam_from_base: pose,
-                base_from_cam_r: inv.r,
-                origin_base: inv.t_mm,
-                rays: RayMap::new(rig.camera(side), w, h),
+                base_from_cam_r: *inv.rotation.matrix(),
+                origin_base: inv.translation.vector,
+                rays: RayMap::new(rig.camera(cam), w, h),
                 background: make_background(w, h, look, rng)?,
             })
         };
-        let views = [mk(0, &mut rng)?, mk(1, &mut rng)?];
+        let views = [mk(Cam::Left, &mut rng)?, mk(Cam::Right, &mut rng)?];
         let (az, el) = (
             look.light_azimuth_deg.to_radians(),
             look.light_elevation_deg.to_radians(),

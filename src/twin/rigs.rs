@@ -2,7 +2,7 @@
 //! at the catheter from the side, the catheter hanging down the image.
 
 use crate::vision::camera::Camera;
-use crate::vision::rig::{Pose, Rig};
+use crate::vision::rig::{pose, Pose, Rig};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -49,10 +49,7 @@ fn look_at(centre: Vector3<f64>, aim: Vector3<f64>) -> Pose {
     let x = down.cross(&f);
     // Rows: camera axes expressed in the base frame.
     let r = Matrix3::from_rows(&[x.transpose(), down.transpose(), f.transpose()]);
-    Pose {
-        r,
-        t_mm: -(r * centre),
-    }
+    pose(r, -(r * centre))
 }
 
 impl RigSpec {
@@ -67,7 +64,7 @@ impl RigSpec {
         let c_right = mid + cam_x * (self.baseline_mm / 2.0);
         let left_from_base = look_at(c_left, aim);
         let right_from_base = look_at(c_right, aim);
-        let right_from_left = right_from_base.then_after(&left_from_base.inverse());
+        let right_from_left = right_from_base * left_from_base.inverse();
         let k = |dx: f64, dy: f64, df: f64| {
             Matrix3::new(
                 self.focal_px * (1.0 + df),

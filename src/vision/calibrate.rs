@@ -4,7 +4,7 @@
 
 use super::camera::Camera;
 use super::cvt::to_dmatrix;
-use super::rig::{Pose, Rig};
+use super::rig::{pose, Rig};
 use nalgebra::{Matrix3, Vector3};
 use opencv::calib3d;
 use opencv::core::{Mat, Point2f, Point3f, Size, TermCriteria, TermCriteria_Type, Vector};
@@ -341,10 +341,10 @@ pub fn calibrate_stereo(
         image_height: size.height as u32,
         left: camera(&k1, &d1)?,
         right: camera(&k2, &d2)?,
-        right_from_left: Pose {
-            r: Matrix3::from_fn(|i, j| rr[(i, j)]),
-            t_mm: Vector3::new(tt[0], tt[1], tt[2]),
-        },
+        right_from_left: pose(
+            Matrix3::from_fn(|i, j| rr[(i, j)]),
+            Vector3::new(tt[0], tt[1], tt[2]),
+        ),
         left_from_base: None,
         rms_left_px: Some(rms_l),
         rms_right_px: Some(rms_r),

@@ -1,16 +1,19 @@
-//! The only place that touches OpenCV: rig calibration files, camera models,
-//! image I/O, chessboard calibration, segmentation, centrelines, triangulation.
+//! Images and cameras: rig calibration files, camera models, image I/O through
+//! OpenCV, chessboard calibration, centrelines, epipolar matching, triangulation.
 
 pub mod calibrate;
 pub mod camera;
 pub mod centreline;
 pub mod colour;
 pub mod cvt;
+pub mod image;
+pub mod io;
 pub mod rig;
 pub mod stereo;
 
 pub use camera::Camera;
-pub use rig::{Rig, RigError};
+pub use image::{GreyFrame, GreyImage, StereoFrame};
+pub use rig::{Pose, Rig, RigError, View};
 
 /// OpenCV's own error, kept as text (its type is not `Clone`/`PartialEq`).
 #[derive(Debug, thiserror::Error)]

@@ -3,7 +3,7 @@
 
 use super::camera::Camera;
 use super::cvt::{mat3, mat_from_rows, to_dmatrix};
-use nalgebra::{Matrix3, Vector2, Vector3};
+use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, Translation3, Vector2, Vector3};
 use opencv::core::{FileNode, FileStorage, FileStorage_Mode};
 use opencv::prelude::*;
 use std::path::Path;
@@ -25,35 +25,46 @@ pub enum RigError {
     Write { path: String, reason: String },
 }
 
-/// A rigid transform `x_to = r · x_from + t` (t in mm).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose {
-    pub r: Matrix3<f64>,
-    pub t_mm: Vector3<f64>,
+/// A rigid transform `x_to = R x_from + t` (t in mm), named by its frames
+/// (`left_from_base`): nalgebra's isometry with a rotation matrix.
+pub type Pose = IsometryMatrix3<f64>;
+
+/// A pose from a rotation matrix (orthonormal, as checked where it is read) and a
+/// translation (mm).
+pub fn pose(r: Matrix3<f64>, t_mm: Vector3<f64>) -> Pose {
+    Pose::from_parts(
+        Translation3::from(t_mm),
+        Rotation3::from_matrix_unchecked(r),
+    )
 }
 
-impl Pose {
-    pub fn identity() -> Self {
-        Pose {
-            r: Matrix3::identity(),
-            t_mm: Vector3::zeros(),
-        }
+/// Points as vectors: the project keeps 3-D points as `Vector3` (mm).
+pub trait PoseExt {
+    /// `R p + t`.
+    fn apply(&self, p: &Vector3<f64>) -> Vector3<f64>;
+}
+
+impl PoseExt for Pose {
+    fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rotation * p + self.translation.vector
     }
-    pub fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        self.r * p + self.t_mm
-    }
-    pub fn inverse(&self) -> Pose {
-        let rt = self.r.transpose();
-        Pose {
-            r: rt,
-            t_mm: -(rt * self.t_mm),
-        }
-    }
-    /// `self ∘ other`: first `other`, then `self`.
-    pub fn then_after(&self, other: &Pose) -> Pose {
-        Pose {
-            r: self.r * other.r,
-            t_mm: self.r * other.t_mm + self.t_mm,
+}
+
+/// One of the rig's two cameras.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum View {
+    Left,
+    Right,
+}
+
+impl View {
+    pub const BOTH: [View; 2] = [View::Left, View::Right];
+
+    /// 0 for the left camera, 1 for the right (the order of per-view arrays).
+    pub fn index(self) -> usize {
+        match self {
+            View::Left => 0,
+            View::Right => 1,
         }
     }
 }
@@ -76,7 +87,7 @@ pub struct Rig {
 
 impl Rig {
     pub fn baseline_mm(&self) -> f64 {
-        self.right_from_left.t_mm.norm()
+        self.right_from_left.translation.vector.norm()
     }
 
     /// The base frame, or an error saying that the rig has none yet.
@@ -87,28 +98,26 @@ impl Rig {
         })
     }
 
-    /// Camera frame of side `0` (left) or `1` (right) from the base frame.
-    pub fn cam_from_base(&self, side: usize) -> Result<Pose, String> {
+    /// The camera frame of `view` from the base frame.
+    pub fn cam_from_base(&self, view: View) -> Result<Pose, String> {
         let b = self.base()?;
-        Ok(if side == 0 {
-            b
-        } else {
-            self.right_from_left.then_after(&b)
+        Ok(match view {
+            View::Left => b,
+            View::Right => self.right_from_left * b,
         })
     }
 
-    pub fn camera(&self, side: usize) -> &Camera {
-        if side == 0 {
-            &self.left
-        } else {
-            &self.right
+    pub fn camera(&self, view: View) -> &Camera {
+        match view {
+            View::Left => &self.left,
+            View::Right => &self.right,
         }
     }
 
-    /// Projects a base-frame point into side `side`.
-    pub fn project_base(&self, side: usize, p_base: &Vector3<f64>) -> Option<Vector2<f64>> {
-        let pose = self.cam_from_base(side).ok()?;
-        self.camera(side).project(&pose.apply(p_base))
+    /// Projects a base-frame point into `view`.
+    pub fn project_base(&self, view: View, p_base: &Vector3<f64>) -> Option<Vector2<f64>> {
+        let pose = self.cam_from_base(view).ok()?;
+        self.camera(view).project(&pose.apply(p_base))
     }
 
     pub fn load(path: impl AsRef<Path>) -> Result<Self, RigError> {
@@ -235,10 +244,7 @@ impl Rig {
         let right = camera("K2", "D2")?;
         let r = rotation("R")?;
         let t = matrix("T", 3, 1)?;
-        let right_from_left = Pose {
-            r,
-            t_mm: Vector3::new(t[0], t[1], t[2]),
-        };
+        let right_from_left = pose(r, Vector3::new(t[0], t[1], t[2]));
         let left_from_base = match (node("base_R")?, node("base_t")?) {
             (None, None) => None,
             (Some(_), None) => {
@@ -250,10 +256,7 @@ impl Rig {
             (Some(_), Some(_)) => {
                 let r = rotation("base_R")?;
                 let t = matrix("base_t", 3, 1)?;
-                Some(Pose {
-                    r,
-                    t_mm: Vector3::new(t[0], t[1], t[2]),
-                })
+                Some(pose(r, Vector3::new(t[0], t[1], t[2])))
             }
         };
         Ok(Rig {
@@ -298,15 +301,18 @@ impl Rig {
             fs.write_mat(dn, &mat_from_rows(1, n, &cam.dist[..n]).map_err(werr)?)
                 .map_err(werr)?;
         }
-        let t = &self.right_from_left.t_mm;
-        fs.write_mat("R", &mat3(&self.right_from_left.r).map_err(werr)?)
-            .map_err(werr)?;
+        let t = &self.right_from_left.translation.vector;
+        fs.write_mat(
+            "R",
+            &mat3(self.right_from_left.rotation.matrix()).map_err(werr)?,
+        )
+        .map_err(werr)?;
         fs.write_mat("T", &mat_from_rows(3, 1, &[t.x, t.y, t.z]).map_err(werr)?)
             .map_err(werr)?;
         if let Some(b) = &self.left_from_base {
-            fs.write_mat("base_R", &mat3(&b.r).map_err(werr)?)
+            fs.write_mat("base_R", &mat3(b.rotation.matrix()).map_err(werr)?)
                 .map_err(werr)?;
-            let t = &b.t_mm;
+            let t = &b.translation.vector;
             fs.write_mat(
                 "base_t",
                 &mat_from_rows(3, 1, &[t.x, t.y, t.z]).map_err(werr)?,

@@ -63,12 +63,13 @@ fn rendered_chessboards_recover_the_rig() {
 
 #[test]
 fn opencv_sample_photos_match_opencvs_figures() {
-    let dir = crate::crate_path("../shared/data/opencv-stereo-chessboard");
-    if !dir.exists() {
-        eprintln!("SKIPPED: {} is absent", dir.display());
-        return;
-    }
-    let d = "../shared/data/opencv-stereo-chessboard";
+    let d = "tests/data/opencv-stereo-chessboard";
+    let dir = crate::crate_path(d);
+    assert!(
+        dir.join("left01.jpg").exists(),
+        "the vendored OpenCV photos are missing from {}",
+        dir.display()
+    );
     let r = calibrate_stereo(
         &files(d, "left"),
         &files(d, "right"),
@@ -102,13 +103,13 @@ fn opencv_sample_photos_match_opencvs_figures() {
         "baseline {}",
         r.rig.baseline_mm()
     );
-    assert!(r.rig.right_from_left.t_mm.x < 0.0);
+    assert!(r.rig.right_from_left.translation.vector.x < 0.0);
 }
 
 #[test]
 fn calibrate_cli_writes_rig_with_rms_and_keeps_base() {
-    let dir = std::env::temp_dir().join(format!("ts-cal-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     let out = dir.join("rig.yaml");
     // An existing file with a base frame: calibrate keeps it.
     std::fs::copy(crate::crate_path("calib/rig.yaml"), &out).unwrap();
@@ -181,7 +182,8 @@ fn bad_calibration_input_is_refused_clearly() {
         "board not found",
     );
     // Images of different sizes.
-    let dir = std::env::temp_dir().join(format!("ts-calsize-{}", std::process::id()));
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     std::fs::create_dir_all(dir.join("l")).unwrap();
     std::fs::create_dir_all(dir.join("r")).unwrap();
     for i in 0..5 {

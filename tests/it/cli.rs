@@ -101,8 +101,8 @@ fn unreachable_two_tendon_configuration_fails_with_reason() {
 
 #[test]
 fn invalid_robot_file_fails_naming_field() {
-    let dir = std::env::temp_dir().join(format!("ts-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     let f = dir.join("bad.yaml");
     std::fs::write(&f, "name: x\ntendons: 4\nlength_mm: 160\nouter_radius_mm: 3\ntendon_offset_mm: 3.5\nyoungs_modulus_mpa: 5.9\n").unwrap();
     let out = bin()
@@ -125,8 +125,8 @@ fn invalid_robot_file_fails_naming_field() {
 
 #[test]
 fn design_writes_table_and_plot() {
-    let dir = std::env::temp_dir().join(format!("ts-design-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     for ext in ["svg", "png"] {
         let p = dir.join(format!("design.{ext}"));
         let out = bin()

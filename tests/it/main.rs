@@ -15,6 +15,15 @@ pub fn crate_path(rel: &str) -> std::path::PathBuf {
     std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
+/// A fresh directory unique to the calling test (tests run in parallel), removed when
+/// the guard drops.
+pub fn scratch() -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix("tendonscope-test-")
+        .tempdir()
+        .unwrap()
+}
+
 /// A JSON array of numbers as a vector (panics, as a test should, on anything else).
 pub fn f64s(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()
@@ -34,7 +43,8 @@ pub fn recoloured_grid() -> std::path::PathBuf {
     static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
     DIR.get_or_init(|| {
         let src = crate_path("fixtures/paper-grid");
-        let dir = std::env::temp_dir().join(format!("ts-colour-{}", std::process::id()));
+        // Kept for the whole run (a static is never dropped); unique to this run.
+        let dir = scratch().keep();
         for sub in ["left", "right"] {
             std::fs::create_dir_all(dir.join(sub)).unwrap();
             for e in std::fs::read_dir(src.join(sub)).unwrap() {

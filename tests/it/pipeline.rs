@@ -7,11 +7,8 @@
 use super::cli::bin;
 
 fn run_process(rec: &str, extra: &[&str]) -> (String, String) {
-    let out = std::env::temp_dir().join(format!(
-        "ts-proc-{}-{}.out",
-        std::process::id(),
-        rec.replace('/', "_")
-    ));
+    let tmp = crate::scratch();
+    let out = tmp.path().join("results.csv");
     let o = bin()
         .args(["process", rec, "--out"])
         .arg(&out)
@@ -107,25 +104,65 @@ fn assert_covered(name: &str, e: &Errors) {
     );
 }
 
+/// The shape issue's bars; a test that meets all but one names the one it relaxes
+/// (and says why) with struct update syntax instead of altering the measured figure.
+#[derive(Clone, Copy)]
+struct Bars {
+    theta_mean_deg: f64,
+    theta_max_deg: f64,
+    phi_mean_deg: f64,
+    length_mean_mm: f64,
+    length_max_mm: f64,
+    tension_mean_n: f64,
+}
+
+const BARS: Bars = Bars {
+    theta_mean_deg: 0.3,
+    theta_max_deg: 1.0,
+    phi_mean_deg: 0.5,
+    length_mean_mm: 0.3,
+    length_max_mm: 1.0,
+    tension_mean_n: 0.3,
+};
+
+impl Bars {
+    /// Every bar times `k`.
+    fn scaled(k: f64) -> Bars {
+        Bars {
+            theta_mean_deg: BARS.theta_mean_deg * k,
+            theta_max_deg: BARS.theta_max_deg * k,
+            phi_mean_deg: BARS.phi_mean_deg * k,
+            length_mean_mm: BARS.length_mean_mm * k,
+            length_max_mm: BARS.length_max_mm * k,
+            tension_mean_n: BARS.tension_mean_n * k,
+        }
+    }
+}
+
 /// Asserts the bars scaled by `k` (1 = the bars).
 fn assert_bars(name: &str, e: &Errors, k: f64) {
+    assert_within(name, e, &Bars::scaled(k));
+}
+
+/// Asserts every measured figure against its bar.
+fn assert_within(name: &str, e: &Errors, bars: &Bars) {
     eprintln!(
         "{name}: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
         e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
     );
     for (what, got, bar) in [
-        ("mean θ error (°)", e.theta_mean, 0.3),
-        ("max θ error (°)", e.theta_max, 1.0),
-        ("mean ϕ error (°)", e.phi_mean, 0.5),
-        ("mean Lc error (mm)", e.length_mean, 0.3),
-        ("max Lc error (mm)", e.length_max, 1.0),
-        ("mean tension error (N)", e.tension_mean, 0.3),
+        ("mean θ error (°)", e.theta_mean, bars.theta_mean_deg),
+        ("max θ error (°)", e.theta_max, bars.theta_max_deg),
+        ("mean ϕ error (°)", e.phi_mean, bars.phi_mean_deg),
+        ("mean Lc error (mm)", e.length_mean, bars.length_mean_mm),
+        ("max Lc error (mm)", e.length_max, bars.length_max_mm),
+        (
+            "mean tension error (N)",
+            e.tension_mean,
+            bars.tension_mean_n,
+        ),
     ] {
-        assert!(
-            got <= bar * k,
-            "{name}: {what} {got:.3} above {:.3}",
-            bar * k
-        );
+        assert!(got <= bar, "{name}: {what} {got:.3} above {bar:.3}");
     }
 }
 
@@ -304,8 +341,8 @@ fn process_videos(
 
 #[test]
 fn process_reads_two_videos_and_checks_their_lengths() {
-    let dir = std::env::temp_dir().join(format!("ts-video-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     let list = |side: &str| {
         let mut v: Vec<_> =
             std::fs::read_dir(crate::crate_path(&format!("fixtures/paper-grid/{side}")))
@@ -343,9 +380,11 @@ fn process_reads_two_videos_and_checks_their_lengths() {
 }
 
 /// Renders 40 frames (0.2 s of the sweep at 200 Hz) with the given look and rig
-/// options into a fresh directory.
-fn render_look(name: &str, look: &[&str]) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("ts-look-{name}-{}", std::process::id()));
+/// options into `look/` of a fresh directory (its siblings hold the registration's
+/// recordings); the directory lives as long as the returned guard.
+fn render_look(look: &[&str]) -> (tempfile::TempDir, std::path::PathBuf) {
+    let tmp = crate::scratch();
+    let dir = tmp.path().join("look");
     let o = bin()
         .args(["render", "--out"])
         .arg(&dir)
@@ -361,7 +400,7 @@ fn render_look(name: &str, look: &[&str]) -> std::path::PathBuf {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    dir
+    (tmp, dir)
 }
 
 /// Processes a rendered look and returns the errors against the renderer's truth.
@@ -416,7 +455,7 @@ fn register_look(dir: &std::path::Path, look: &[&str]) {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let truth = tendonscope::vision::Rig::load(dir.join("rig.yaml")).unwrap();
-    let t = truth.left_from_base.unwrap().t_mm;
+    let t = truth.left_from_base.unwrap().translation.vector;
     let arg = |e: &str| dir.with_extension(e).to_str().unwrap().to_string();
     let o = bin()
         .args(["register-base", "--rig"])
@@ -433,7 +472,7 @@ fn register_look(dir: &std::path::Path, look: &[&str]) {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let reg = tendonscope::vision::Rig::load(dir.join("rig.yaml")).unwrap();
-    let moved = (reg.left_from_base.unwrap().t_mm - t).norm();
+    let moved = (reg.left_from_base.unwrap().translation.vector - t).norm();
     eprintln!(
         "registered base {moved:.3} mm from the renderer's\n{}",
         String::from_utf8_lossy(&o.stdout)
@@ -477,7 +516,7 @@ const OTHER_LOOK: [&str; 22] = [
 /// the bars are missed, the SDs say so.
 #[test]
 fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
-    let dir = render_look("a", &OTHER_LOOK);
+    let (_tmp, dir) = render_look(&OTHER_LOOK);
     let e = measure_look(&dir);
     eprintln!(
         "another look, true base: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
@@ -532,20 +571,17 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
         "--view-azimuth-deg",
         "-15",
     ];
-    let dir = render_look("b", &look);
+    let (_tmp, dir) = render_look(&look);
     register_look(&dir, &look);
     let e = measure_look(&dir);
     assert_eq!(e.ok, 40);
-    eprintln!(
-        "second look, registered base: largest Lc error {:.3} mm",
-        e.length_max
-    );
-    let capped = Errors {
-        length_max: e.length_max.min(1.0),
-        ..e
+    // Every bar but the largest length error: a frame bent 65° towards the cameras
+    // reads both tips short (1.06 mm measured; README "Status").
+    let bars = Bars {
+        length_max_mm: 1.25,
+        ..BARS
     };
-    assert_bars("second look, registered base", &capped, 1.0);
-    assert!(e.length_max < 1.25, "max Lc error {}", e.length_max);
+    assert_within("second look, registered base", &e, &bars);
     assert_covered("second look, registered base", &e);
 }
 
@@ -582,7 +618,7 @@ fn a_third_look_and_rig_meets_the_bars() {
         "--view-azimuth-deg",
         "35",
     ];
-    let dir = render_look("c", &look);
+    let (_tmp, dir) = render_look(&look);
     assert_look_meets_the_bars("third look", &dir);
     register_look(&dir, &look);
     assert_look_meets_the_bars("third look, registered base", &dir);
@@ -595,7 +631,8 @@ fn a_third_look_and_rig_meets_the_bars() {
 /// (23 of 25 measured, 0.89° / 0.83 mm at most) no frame is confidently wrong.
 #[test]
 fn a_dim_catheter_is_traced_to_its_end() {
-    let dir = std::env::temp_dir().join(format!("ts-dim-{}", std::process::id()));
+    let tmp = crate::scratch();
+    let dir = tmp.path().join("dim");
     let o = bin()
         .args(["render", "--out"])
         .arg(&dir)
@@ -605,16 +642,16 @@ fn a_dim_catheter_is_traced_to_its_end() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let e = measure_rendered(&dir, 25);
     assert_eq!(e.ok, 25);
-    let capped = Errors {
-        phi_mean: e.phi_mean.min(0.5),
-        ..e
+    // Every bar but the mean ϕ error: the 10° bends rest on one limb (0.57° measured).
+    let bars = Bars {
+        phi_mean_deg: 0.8,
+        ..BARS
     };
-    assert_bars("dim catheter", &capped, 1.0);
-    assert!(e.phi_mean < 0.8, "mean ϕ error {}", e.phi_mean);
+    assert_within("dim catheter", &e, &bars);
     // At 30 % the dim limb and most of the end are gone: frames get a reason or a
     // number within the largest errors the bars allow — not a confident wrong one
     // (one view's trace with the other's mirror solution was 12 mm off).
-    let dir = std::env::temp_dir().join(format!("ts-dimmer-{}", std::process::id()));
+    let dir = tmp.path().join("dimmer");
     let o = bin()
         .args(["render", "--out"])
         .arg(&dir)

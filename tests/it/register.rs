@@ -2,12 +2,13 @@
 
 use nalgebra::{Rotation3, Vector3};
 use tendonscope::model::{Configuration, LoadModel, Robot};
-use tendonscope::register::{register_base, RestLength};
-use tendonscope::source::recording::Recording;
+use tendonscope::register::{register_base, BentFrames, RestLength};
+use tendonscope::source::recording::{read_pairs, Recording};
 use tendonscope::twin::recording::{write_recording, ImageFormat};
 use tendonscope::twin::{Appearance, StereoRenderer};
-use tendonscope::vision::rig::Pose;
+use tendonscope::vision::rig::pose;
 use tendonscope::vision::Rig;
+use tendonscope::vision::StereoFrame;
 
 fn record(
     dir: &std::path::Path,
@@ -15,7 +16,7 @@ fn record(
     robot: &Robot,
     q: Configuration,
     seed: u64,
-) -> Recording {
+) -> Vec<StereoFrame> {
     let r = StereoRenderer::new(
         rig,
         robot,
@@ -27,14 +28,15 @@ fn record(
     .unwrap();
     let frames: Vec<_> = (0..3).map(|i| (i as f64 / 200.0, Some(q))).collect();
     write_recording(dir, &r, robot, &frames, ImageFormat::Png, &|| {}).unwrap();
-    Recording::open(dir).unwrap()
+    read_pairs(&Recording::open(dir).unwrap(), usize::MAX)
 }
 
 #[test]
 fn registers_the_rendered_base_frame() {
     let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
     let robot = Robot::paper(4);
-    let tmp = std::env::temp_dir().join(format!("ts-reg-{}", std::process::id()));
+    let scratch = crate::scratch();
+    let tmp = scratch.path();
     let rest = record(
         &tmp.join("rest"),
         &truth,
@@ -66,30 +68,45 @@ fn registers_the_rendered_base_frame() {
     let t = truth.left_from_base.unwrap();
     let mut guess = truth.clone();
     let turn = Rotation3::from_euler_angles(0.02, -0.015, 0.025);
-    guess.left_from_base = Some(Pose {
-        r: t.r * turn.matrix(),
-        t_mm: t.t_mm + Vector3::new(1.2, -1.0, 1.2),
-    });
-    let reg = register_base(
-        &guess,
-        &robot,
-        &rest,
-        &[(&bent, 1), (&bent2, 2)],
-        10,
-        RestLength::Known,
-    )
-    .unwrap();
+    guess.left_from_base = Some(pose(
+        t.rotation.matrix() * turn.matrix(),
+        t.translation.vector + Vector3::new(1.2, -1.0, 1.2),
+    ));
+    let bent = [
+        BentFrames {
+            frames: &bent,
+            tendon: 1,
+        },
+        BentFrames {
+            frames: &bent2,
+            tendon: 2,
+        },
+    ];
+    let reg = register_base(&guess, &robot, &rest, &bent, RestLength::Known).unwrap();
+    assert!(
+        reg.converged,
+        "still moving after {} iterations",
+        reg.iterations
+    );
     let got = reg.left_from_base;
-    let dt = (got.t_mm - t.t_mm).norm();
+    let dt = (got.translation.vector - t.translation.vector).norm();
     let ang = |a: Vector3<f64>, b: Vector3<f64>| a.dot(&b).clamp(-1.0, 1.0).acos().to_degrees();
-    let dz = ang(got.r.column(2).into_owned(), t.r.column(2).into_owned());
-    let dx = ang(got.r.column(0).into_owned(), t.r.column(0).into_owned());
+    let dz = ang(
+        got.rotation.matrix().column(2).into_owned(),
+        t.rotation.matrix().column(2).into_owned(),
+    );
+    let dx = ang(
+        got.rotation.matrix().column(0).into_owned(),
+        t.rotation.matrix().column(0).into_owned(),
+    );
     eprintln!("registration: base {dt:.3} mm, z axis {dz:.3}°, x axis {dx:.3}°; rest rms {:.3} px; bent {:?}", reg.rest_rms_px, reg.bent);
     assert!(dt < 0.5, "base point off by {dt} mm");
     assert!(dz < 0.3, "rest axis off by {dz}°");
     // The rotation about the axis: the bend away from the cameras sees it sideways.
     assert!(dx < 0.3, "x axis off by {dx}°");
-    let total = ((t.r.transpose() * got.r).trace() - 1.0).clamp(-2.0, 2.0) / 2.0;
+    let total = ((t.rotation.matrix().transpose() * got.rotation.matrix()).trace() - 1.0)
+        .clamp(-2.0, 2.0)
+        / 2.0;
     assert!(total.clamp(-1.0, 1.0).acos().to_degrees() < 0.3);
     assert!(reg.rest_rms_px < 1.0 && reg.bent.iter().all(|b| b.rms_px < 1.0));
 }
@@ -98,7 +115,8 @@ fn registers_the_rendered_base_frame() {
 fn register_refuses_an_unbent_recording() {
     let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
     let robot = Robot::paper(4);
-    let tmp = std::env::temp_dir().join(format!("ts-reg2-{}", std::process::id()));
+    let scratch = crate::scratch();
+    let tmp = scratch.path();
     let rest = record(
         &tmp.join("rest"),
         &truth,
@@ -106,14 +124,18 @@ fn register_refuses_an_unbent_recording() {
         Configuration::from_degrees(0.0, 0.0, 160.0),
         33,
     );
-    let e = register_base(&truth, &robot, &rest, &[(&rest, 1)], 3, RestLength::Known)
+    let unbent = [BentFrames {
+        frames: &rest,
+        tendon: 1,
+    }];
+    let e = register_base(&truth, &robot, &rest, &unbent, RestLength::Known)
         .unwrap_err()
         .to_string();
     assert!(e.contains("bent"), "{e}");
     let mut none = truth.clone();
     none.left_from_base = None;
     assert!(
-        register_base(&none, &robot, &rest, &[(&rest, 1)], 3, RestLength::Known)
+        register_base(&none, &robot, &rest, &unbent, RestLength::Known)
             .unwrap_err()
             .to_string()
             .contains("base frame")

@@ -198,7 +198,7 @@ fn http_endpoints_and_errors() {
         let m = get_text(&c, format!("{base}/metrics")).await;
         for k in [
             "tendonscope_frames_processed_total",
-            "tendonscope_stage_latency_seconds_mean{stage=\"fit\"}",
+            "tendonscope_stage_latency_seconds_count{stage=\"fit\"}",
             "tendonscope_ws_clients",
             "tendonscope_ws_dropped_messages_total",
         ] {

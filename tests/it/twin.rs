@@ -9,7 +9,8 @@ use tendonscope::twin::{
     board_poses, render_chessboard_pair, Appearance, ChessboardSpec, RigSpec, StereoRenderer,
 };
 use tendonscope::vision::camera::project_points_cv;
-use tendonscope::vision::Rig;
+use tendonscope::vision::rig::PoseExt;
+use tendonscope::vision::{Rig, View};
 
 fn bilinear(img: &Mat, p: Vector2<f64>) -> Option<f64> {
     let (w, h) = (img.cols() as f64, img.rows() as f64);
@@ -35,10 +36,10 @@ fn tube_geometry_errors(rig: &Rig, robot: &Robot, q: &Configuration) -> Vec<(f64
     let mid = (look.background_level + look.catheter_level) / 2.0;
     let r = robot.outer_radius_mm;
     let mut out = Vec::new();
-    for side in 0..2 {
-        let pose = rig.cam_from_base(side).unwrap();
-        let cam = rig.camera(side);
-        let cam_centre_base = pose.inverse().t_mm;
+    for (side, view) in View::BOTH.into_iter().enumerate() {
+        let pose = rig.cam_from_base(view).unwrap();
+        let cam = rig.camera(view);
+        let cam_centre_base = pose.inverse().translation.vector;
         let mut centre_err = Vec::new();
         let mut width_err = Vec::new();
         for k in 0..=40 {
@@ -120,12 +121,18 @@ fn rendered_tube_lies_on_projected_centreline() {
 #[test]
 fn renderer_projection_is_opencvs() {
     let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
-    let pose = rig.cam_from_base(1).unwrap();
+    let pose = rig.cam_from_base(View::Right).unwrap();
     let q = Configuration::from_degrees(70.0, 123.0, 157.0);
     let pts: Vec<Vector3<f64>> = (0..50)
         .map(|i| arc_frame(&q, 157.0 * i as f64 / 49.0).point_mm)
         .collect();
-    let cv = project_points_cv(&rig.right, &pose.r, &pose.t_mm, &pts).unwrap();
+    let cv = project_points_cv(
+        &rig.right,
+        pose.rotation.matrix(),
+        &pose.translation.vector,
+        &pts,
+    )
+    .unwrap();
     for (p, c) in pts.iter().zip(&cv) {
         let ours = rig.right.project(&pose.apply(p)).unwrap();
         assert!((ours - c).norm() < 1e-9, "ours {ours} vs OpenCV {c}");
@@ -232,8 +239,8 @@ fn same_seed_same_images_other_seed_other_noise() {
 fn rig_round_trip_through_filestorage() {
     let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
     assert!((rig.baseline_mm() - 60.0).abs() < 1e-9);
-    let dir = std::env::temp_dir().join(format!("ts-rig-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     let p = dir.join("rig.yaml");
     let mut r2 = rig.clone();
     r2.rms_stereo_px = Some(0.25);
@@ -241,11 +248,21 @@ fn rig_round_trip_through_filestorage() {
     let back = Rig::load(&p).unwrap();
     assert_eq!(back.rms_stereo_px, Some(0.25));
     assert!((back.left.k - rig.left.k).amax() < 1e-12);
-    assert!((back.right_from_left.t_mm - rig.right_from_left.t_mm).amax() < 1e-12);
-    assert!((back.left_from_base.unwrap().r - rig.left_from_base.unwrap().r).amax() < 1e-12);
+    assert!(
+        (back.right_from_left.translation.vector - rig.right_from_left.translation.vector).amax()
+            < 1e-12
+    );
+    assert!(
+        (back.left_from_base.unwrap().rotation.matrix()
+            - rig.left_from_base.unwrap().rotation.matrix())
+        .amax()
+            < 1e-12
+    );
     // The base frame is the documented one: the straight catheter's tip is below its base.
-    let base_px = rig.project_base(0, &Vector3::zeros()).unwrap();
-    let tip_px = rig.project_base(0, &Vector3::new(0.0, 0.0, 160.0)).unwrap();
+    let base_px = rig.project_base(View::Left, &Vector3::zeros()).unwrap();
+    let tip_px = rig
+        .project_base(View::Left, &Vector3::new(0.0, 0.0, 160.0))
+        .unwrap();
     assert!(
         tip_px.y > base_px.y + 250.0,
         "catheter hangs down: base {base_px}, tip {tip_px}"
@@ -259,15 +276,15 @@ fn file_written_by_opencv_loads() {
     let rig = Rig::load(crate::crate_path("tests/data/opencv-written-rig.yaml")).unwrap();
     assert_eq!((rig.image_width, rig.image_height), (640, 480));
     assert!((rig.left.fx() - 812.5).abs() < 1e-12);
-    assert!((rig.right_from_left.t_mm.x + 59.7).abs() < 1e-12);
+    assert!((rig.right_from_left.translation.vector.x + 59.7).abs() < 1e-12);
     assert_eq!(rig.rms_stereo_px, Some(0.31));
     assert!(rig.left_from_base.is_none());
 }
 
 #[test]
 fn broken_rig_files_name_the_field() {
-    let dir = std::env::temp_dir().join(format!("ts-rigbad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
     let good = std::fs::read_to_string(crate::crate_path("calib/rig.yaml")).unwrap();
     let cut = |field: &str| {
         // Drop a top-level key and its indented block.

@@ -1,0 +1,352 @@
+//! One robust least-squares solver for every fit of the project (the shape against
+//! both images, the base registration): Gauss–Newton on forward-difference
+//! Jacobians, iteratively reweighted with the Huber loss so that an edge pushed by
+//! clutter counts for less, with a report that says how it stopped.
+
+use nalgebra::allocator::Allocator;
+use nalgebra::{DefaultAllocator, Dim, OMatrix, OVector, U1};
+
+/// Threshold of the Huber loss on image residuals (px): good edges sit within ~0.1 px
+/// of the model; an edge pushed by clutter or a dim limb is down-weighted. (A
+/// redescending Cauchy loss gave better medians but local minima: 30° ϕ outliers.)
+pub const HUBER_PX: f64 = 0.3;
+
+/// Huber cost of one residual (px).
+pub fn huber_cost(r: f64) -> f64 {
+    if r.abs() <= HUBER_PX {
+        0.5 * r * r
+    } else {
+        HUBER_PX * (r.abs() - 0.5 * HUBER_PX)
+    }
+}
+
+/// IRLS weight of the Huber loss.
+pub fn huber_weight(r: f64) -> f64 {
+    if r.abs() <= HUBER_PX {
+        1.0
+    } else {
+        HUBER_PX / r.abs()
+    }
+}
+
+/// When the Jacobian is computed afresh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum JacobianRefresh {
+    Always,
+    /// Fresh for the first `fresh_steps` steps and every `every`-th after: near the
+    /// solution the residuals are close to linear and a held Jacobian converges as
+    /// well, for a fraction of the cost per step.
+    Held {
+        fresh_steps: usize,
+        every: usize,
+    },
+}
+
+/// Levenberg-style damping added to the normal matrix's diagonal: `d · relative +
+/// absolute` (keeps a parameter the data barely see from running away).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Damping {
+    pub relative: f64,
+    pub absolute: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct LsqOptions<'a> {
+    pub max_iterations: usize,
+    /// Forward-difference step per parameter.
+    pub steps: &'a [f64],
+    /// The iterations end when every parameter's step is below its entry here.
+    pub stop: &'a [f64],
+    /// Parameters held at their start value (a zero Jacobian column, a zero step);
+    /// empty for none.
+    pub held: &'a [bool],
+    pub damping: Damping,
+    pub refresh: JacobianRefresh,
+    /// Fewer residuals than this is a failure (the problem is not determined).
+    pub min_residuals: usize,
+}
+
+/// How the iterations ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    /// Every step fell below its stop threshold.
+    Converged,
+    /// The iteration budget ran out first: the answer may still be moving.
+    MaxIterations,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum LsqError {
+    #[error("the model could not be evaluated (it left the images)")]
+    ModelFailed,
+    #[error("{got} residuals, at least {need} needed")]
+    TooFewResiduals { got: usize, need: usize },
+    #[error("the residual count changed from {before} to {after} between evaluations")]
+    ResidualCountChanged { before: usize, after: usize },
+    #[error("the normal equations are singular")]
+    Singular,
+}
+
+/// The solution and what the covariance needs.
+#[derive(Debug, Clone)]
+pub struct LsqReport<D: Dim>
+where
+    DefaultAllocator: Allocator<D> + Allocator<D, D>,
+{
+    pub x: OVector<f64, D>,
+    pub termination: Termination,
+    pub iterations: usize,
+    /// JᵀWJ of the last step, undamped.
+    pub normal: OMatrix<f64, D, D>,
+    /// Rows of the last Jacobian computed.
+    pub jacobian: Vec<OVector<f64, D>>,
+    /// Residuals at `x` and their Huber weights.
+    pub residuals: Vec<f64>,
+    pub weights: Vec<f64>,
+    /// Robust RMS of the residuals the last step started from.
+    pub last_step_rms: f64,
+}
+
+impl<D: Dim> LsqReport<D>
+where
+    DefaultAllocator: Allocator<D> + Allocator<D, D>,
+{
+    /// Σ w r² / (n − p): the residuals' variance, p the parameters.
+    pub fn scatter_variance(&self, parameters: usize) -> f64 {
+        let n = self.residuals.len() as f64;
+        self.residuals
+            .iter()
+            .zip(&self.weights)
+            .map(|(v, w)| v * v * w)
+            .sum::<f64>()
+            / (n - parameters as f64).max(1.0)
+    }
+}
+
+/// Minimises Σ ρ(rᵢ(x)) from `x0`. `residuals(x, out)` fills `out` and returns false
+/// where the model cannot be evaluated.
+pub fn solve<D: Dim>(
+    x0: OVector<f64, D>,
+    options: &LsqOptions,
+    mut residuals: impl FnMut(&OVector<f64, D>, &mut Vec<f64>) -> bool,
+) -> Result<LsqReport<D>, LsqError>
+where
+    DefaultAllocator: Allocator<D> + Allocator<D, D> + Allocator<U1, D>,
+{
+    let (dim, _) = x0.shape_generic();
+    let p = x0.len();
+    let held = |k: usize| options.held.get(k).copied().unwrap_or(false);
+    let mut x = x0;
+    let mut r = Vec::new();
+    let mut rp = Vec::new();
+    let mut normal = OMatrix::<f64, D, D>::zeros_generic(dim, dim);
+    let mut jac: Vec<OVector<f64, D>> = Vec::new();
+    let mut rms = f64::MAX;
+    let mut termination = Termination::MaxIterations;
+    let mut iterations = 0;
+    for it in 0..options.max_iterations {
+        iterations = it + 1;
+        if !residuals(&x, &mut r) {
+            return Err(LsqError::ModelFailed);
+        }
+        if r.len() < options.min_residuals {
+            return Err(LsqError::TooFewResiduals {
+                got: r.len(),
+                need: options.min_residuals,
+            });
+        }
+        let w: Vec<f64> = r.iter().map(|v| huber_weight(*v)).collect();
+        let fresh = match options.refresh {
+            JacobianRefresh::Always => true,
+            JacobianRefresh::Held { fresh_steps, every } => it < fresh_steps || it % every == 0,
+        };
+        if fresh || jac.len() != r.len() {
+            jac = vec![OVector::<f64, D>::zeros_generic(dim, U1); r.len()];
+            for k in (0..p).filter(|k| !held(*k)) {
+                let mut xp = x.clone();
+                xp[k] += options.steps[k];
+                if !residuals(&xp, &mut rp) {
+                    return Err(LsqError::ModelFailed);
+                }
+                if rp.len() != r.len() {
+                    return Err(LsqError::ResidualCountChanged {
+                        before: r.len(),
+                        after: rp.len(),
+                    });
+                }
+                for i in 0..r.len() {
+                    jac[i][k] = (rp[i] - r[i]) / options.steps[k];
+                }
+            }
+        }
+        normal = OMatrix::<f64, D, D>::zeros_generic(dim, dim);
+        let mut jtr = OVector::<f64, D>::zeros_generic(dim, U1);
+        for i in 0..r.len() {
+            normal += &jac[i] * jac[i].transpose() * w[i];
+            jtr += &jac[i] * (r[i] * w[i]);
+        }
+        let damping = normal
+            .diagonal()
+            .map(|d| d * options.damping.relative + options.damping.absolute);
+        let damped = &normal + OMatrix::<f64, D, D>::from_diagonal(&damping);
+        let mut delta = damped.try_inverse().ok_or(LsqError::Singular)? * jtr;
+        for k in (0..p).filter(|k| held(*k)) {
+            delta[k] = 0.0;
+        }
+        x -= &delta;
+        rms = (r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / r.len() as f64).sqrt();
+        if (0..p).all(|k| delta[k].abs() < options.stop[k]) {
+            termination = Termination::Converged;
+            break;
+        }
+    }
+    if !residuals(&x, &mut r) {
+        return Err(LsqError::ModelFailed);
+    }
+    let weights = r.iter().map(|v| huber_weight(*v)).collect();
+    Ok(LsqReport {
+        x,
+        termination,
+        iterations,
+        normal,
+        jacobian: jac,
+        residuals: r,
+        weights,
+        last_step_rms: rms,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DVector, Vector2, Vector3};
+
+    const OPTIONS: LsqOptions = LsqOptions {
+        max_iterations: 50,
+        steps: &[1e-6, 1e-6, 1e-6],
+        stop: &[1e-10, 1e-10, 1e-10],
+        held: &[],
+        damping: Damping {
+            relative: 1e-6,
+            absolute: 1e-12,
+        },
+        refresh: JacobianRefresh::Always,
+        min_residuals: 3,
+    };
+
+    /// Samples of y = a·exp(b·t) + c, the last one pushed far off by an outlier.
+    fn samples(outlier: f64) -> Vec<(f64, f64)> {
+        (0..40)
+            .map(|i| {
+                let t = i as f64 * 0.05;
+                let y = 2.0 * (-1.3 * t).exp() + 0.5;
+                (t, if i == 39 { y + outlier } else { y })
+            })
+            .collect()
+    }
+
+    fn model(data: &[(f64, f64)]) -> impl FnMut(&Vector3<f64>, &mut Vec<f64>) -> bool + '_ {
+        move |x, out| {
+            out.clear();
+            out.extend(data.iter().map(|(t, y)| x[0] * (x[1] * t).exp() + x[2] - y));
+            true
+        }
+    }
+
+    #[test]
+    fn recovers_a_synthetic_curve_and_says_it_converged() {
+        let data = samples(0.0);
+        let rep = solve(Vector3::new(1.0, -0.5, 0.0), &OPTIONS, model(&data)).unwrap();
+        assert_eq!(rep.termination, Termination::Converged);
+        assert!(
+            (rep.x - Vector3::new(2.0, -1.3, 0.5)).amax() < 1e-8,
+            "{}",
+            rep.x
+        );
+        assert!(rep.last_step_rms < 1e-6);
+    }
+
+    #[test]
+    fn huber_caps_an_outliers_pull_at_its_threshold() {
+        // y = 1 + 0.5 t, t = 0…39, the sample at t = 20 pushed up by 5. Least squares
+        // would lift the line's centre (t̄ = 19.5) by 5/40 = 0.125; under Huber the
+        // outlier pulls with ψ = HUBER_PX only, balanced by the 39 others: 0.3/39.
+        let data: Vec<(f64, f64)> = (0..40)
+            .map(|i| {
+                let t = i as f64;
+                (t, 1.0 + 0.5 * t + if i == 20 { 5.0 } else { 0.0 })
+            })
+            .collect();
+        let rep = solve(Vector2::new(0.0, 0.0), &OPTIONS, |x, out: &mut Vec<f64>| {
+            out.clear();
+            out.extend(data.iter().map(|(t, y)| x[0] + x[1] * t - y));
+            true
+        })
+        .unwrap();
+        let lift = rep.x[0] + rep.x[1] * 19.5 - (1.0 + 0.5 * 19.5);
+        assert!(
+            (lift - HUBER_PX / 39.0).abs() < 1e-3,
+            "centre lifted by {lift}"
+        );
+        assert!(rep.weights[20] < 0.1, "outlier weight {}", rep.weights[20]);
+    }
+
+    #[test]
+    fn reports_running_out_of_iterations() {
+        let data = samples(0.0);
+        let opts = LsqOptions {
+            max_iterations: 1,
+            ..OPTIONS
+        };
+        let rep = solve(Vector3::new(1.0, -0.5, 0.0), &opts, model(&data)).unwrap();
+        assert_eq!(rep.termination, Termination::MaxIterations);
+        assert_eq!(rep.iterations, 1);
+    }
+
+    #[test]
+    fn a_held_parameter_keeps_its_start_and_a_dynamic_size_works() {
+        // y = a + b t, b held at 0.5 while the data have slope 1: a fits the mean offset.
+        let data: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, 1.0 + i as f64)).collect();
+        let opts = LsqOptions {
+            held: &[false, true],
+            steps: &[1e-6, 1e-6],
+            stop: &[1e-12, 1e-12],
+            ..OPTIONS
+        };
+        let rep = solve(DVector::from_vec(vec![0.0, 0.5]), &opts, |x, out| {
+            out.clear();
+            out.extend(data.iter().map(|(t, y)| x[0] + x[1] * t - y));
+            true
+        })
+        .unwrap();
+        assert_eq!(rep.x[1], 0.5);
+        // The residuals a − 1 − 0.5 t (t = 0…9) are symmetric about their mean, so
+        // the Huber solution is the least-squares one: a = 1 + 0.5 · 4.5.
+        assert!((rep.x[0] - 3.25).abs() < 1e-6, "a = {}", rep.x[0]);
+    }
+
+    #[test]
+    fn model_failure_and_too_few_residuals_are_errors() {
+        let fail = solve(Vector2::new(0.0, 0.0), &OPTIONS, |_, _| false);
+        assert_eq!(fail.unwrap_err(), LsqError::ModelFailed);
+        let few = solve(Vector2::new(0.0, 0.0), &OPTIONS, |_, out: &mut Vec<f64>| {
+            out.clear();
+            out.push(1.0);
+            true
+        });
+        assert_eq!(
+            few.unwrap_err(),
+            LsqError::TooFewResiduals { got: 1, need: 3 }
+        );
+    }
+
+    #[test]
+    fn huber_cost_is_quadratic_then_linear_and_continuous() {
+        assert!((huber_cost(0.1) - 0.5 * 0.01).abs() < 1e-15);
+        let eps = 1e-9;
+        assert!((huber_cost(HUBER_PX + eps) - huber_cost(HUBER_PX - eps)).abs() < 1e-9);
+        assert!((huber_cost(3.0) - HUBER_PX * (3.0 - 0.5 * HUBER_PX)).abs() < 1e-15);
+        assert_eq!(huber_weight(0.2), 1.0);
+        assert!((huber_weight(0.6) - 0.5).abs() < 1e-15);
+    }
+}

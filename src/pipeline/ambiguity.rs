@@ -1,0 +1,151 @@
+//! One view carrying the fit (the other's edges few, or its end lost) leaves depth
+//! along that view's rays to the other's remnant: the bend mirrored through that
+//! view's image plane can fit nearly as well. It is fitted too; if it does better it
+//! is the answer, if about as well the frame is ambiguous.
+
+use super::measure::ViewMeasure;
+use super::refine::Refinement;
+use super::Pipeline;
+use crate::model::{arc_point, Configuration};
+use crate::vision::rig::View;
+use nalgebra::Vector3;
+
+/// A view carries the fit alone when the other has under this share of its edges.
+const CARRYING_SHARE: f64 = 0.5;
+/// The mirrored bend is clearly worse when its robust RMS exceeds the fit's by
+/// this factor; within it, the frame is ambiguous.
+const MIRROR_CLEAR: f64 = 1.15;
+/// ... and only when the two tips lie this far apart (mm): closer, both answers
+/// are about the same shape.
+const MIRROR_APART_MM: f64 = 3.0;
+
+/// The fit after the mirror check.
+pub(super) struct Checked {
+    pub refinement: Option<Refinement>,
+    pub ambiguous: bool,
+}
+
+impl Pipeline {
+    /// Fits the mirrored bend when one view carries the fit; keeps the better of the
+    /// two and says whether they are too close to tell apart.
+    pub(super) fn check_mirror(
+        &self,
+        refined: Option<Refinement>,
+        measures: &[ViewMeasure],
+    ) -> Checked {
+        let unchanged = Checked {
+            refinement: refined,
+            ambiguous: false,
+        };
+        let Some(fit) = refined else {
+            return unchanged;
+        };
+        let Some(view) = carrying_view(measures) else {
+            return unchanged;
+        };
+        let q = fit.configuration;
+        // The refit is the mirror if its tip lies on the other side of that view's
+        // image plane (it may instead fall back to `q`, or to another length on the
+        // same side: not this ambiguity).
+        let depth = |c: &Configuration| self.depth_from_base_mm(c, view);
+        let distinct = |m: &Refinement| {
+            let (a, b) = (depth(&q), depth(&m.configuration));
+            a * b < 0.0 && (a - b).abs() > MIRROR_APART_MM
+        };
+        let refit = self
+            .mirrored(&q, view)
+            .and_then(|m| self.refine(m, measures));
+        match refit.filter(distinct) {
+            Some(m) if m.rms_px < fit.rms_px => Checked {
+                refinement: Some(m),
+                ambiguous: m.rms_px > fit.rms_px / MIRROR_CLEAR,
+            },
+            Some(m) => Checked {
+                refinement: Some(fit),
+                ambiguous: m.rms_px < fit.rms_px * MIRROR_CLEAR,
+            },
+            None => unchanged,
+        }
+    }
+
+    /// How far the tip of `q` lies off the base axis along `view`'s optical axis
+    /// (mm; + away from the camera; the axis's own component left out, so that a
+    /// bend and its mirror get opposite signs).
+    fn depth_from_base_mm(&self, q: &Configuration, view: View) -> f64 {
+        self.rig.cam_from_base(view).map_or(0.0, |pose| {
+            let axis = pose.rotation.matrix().transpose() * Vector3::z();
+            let tip = arc_point(q, q.length_mm);
+            tip.x * axis.x + tip.y * axis.y
+        })
+    }
+
+    /// `q` with its bend mirrored through the image plane of `view` (the plane
+    /// through the base axis across that camera's view direction): the tip as far
+    /// behind that plane as it was in front.
+    fn mirrored(&self, q: &Configuration, view: View) -> Option<Configuration> {
+        let pose = self.rig.cam_from_base(view).ok()?;
+        // The camera's optical axis in the base frame, in the base's xy-plane.
+        let axis = pose.rotation.matrix().transpose() * Vector3::z();
+        if axis.x.hypot(axis.y) < 0.1 {
+            return None;
+        }
+        let phi_view = axis.y.atan2(axis.x);
+        let phi =
+            (2.0 * phi_view + std::f64::consts::PI - q.phi_rad).rem_euclid(std::f64::consts::TAU);
+        let m = Configuration { phi_rad: phi, ..*q };
+        // A bend across the view (or hardly a bend) mirrors onto itself: no second
+        // answer to fear.
+        let apart = (arc_point(&m, m.length_mm) - arc_point(q, q.length_mm)).norm();
+        (apart > MIRROR_APART_MM).then_some(m)
+    }
+}
+
+/// The view that carries the fit alone, if one does: the other has under
+/// [`CARRYING_SHARE`] of its edges, or the other's end is lost.
+fn carrying_view(measures: &[ViewMeasure]) -> Option<View> {
+    let n = [measures[0].edges.len(), measures[1].edges.len()];
+    let (big, small) = if n[0] >= n[1] { (0, 1) } else { (1, 0) };
+    let few = (n[small] as f64) < CARRYING_SHARE * n[big] as f64;
+    let lost_end = measures[big].tip.is_some() && measures[small].tip.is_none();
+    (few || lost_end).then_some(View::BOTH[big])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::measure::WeightedEdge;
+    use nalgebra::Vector2;
+
+    fn view_with(edges: usize, tip: bool) -> ViewMeasure {
+        ViewMeasure {
+            edges: vec![
+                WeightedEdge {
+                    px: Vector2::zeros(),
+                    side: 1.0,
+                    sqrt_weight: 1.0
+                };
+                edges
+            ],
+            tip: tip.then(Vector2::zeros),
+            tip_near: false,
+            tip_sw: 1.0,
+            g90: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_view_carries_the_fit_with_most_edges_or_the_only_end() {
+        assert_eq!(
+            carrying_view(&[view_with(100, true), view_with(100, true)]),
+            None
+        );
+        assert_eq!(
+            carrying_view(&[view_with(100, true), view_with(40, true)]),
+            Some(View::Left)
+        );
+        assert_eq!(
+            carrying_view(&[view_with(90, false), view_with(100, true)]),
+            Some(View::Right)
+        );
+    }
+}

@@ -1,0 +1,178 @@
+//! The uncertainty of a fit: the residuals' scatter, which thousands of edges
+//! average away, plus what a bias common to one view's edges or to its tip would
+//! move the solution by (shading leaves such a bias on the outline, and it does
+//! not average away); and its propagation to (θ, ϕ, Lc) and to the tensions.
+
+use super::image_model::TIP_WEIGHT;
+use super::measure::ViewMeasure;
+use crate::model::{Configuration, LoadModel};
+use nalgebra::{Matrix3, Vector3};
+
+/// Edge (and tip) bias allowed for in the reported uncertainty (px): what the edge
+/// model leaves of shading's pull on the outline (0.05–0.3 px on the twin's looks).
+/// At 0.1 px, 2-SD intervals hold 90–100 % of the θ and Lc errors on all six
+/// rendered recordings (without it: 15–63 %).
+pub const EDGE_BIAS_PX: f64 = 0.1;
+
+/// Covariance of the parameters (kx, ky, Lc) that a bias of [`EDGE_BIAS_PX`] common
+/// to one view's edges (inwards, or to one side) or to its tip would cause: each
+/// pattern Δr moves the solution by (JᵀWJ)⁻¹ JᵀW Δr, and their spreads add.
+/// `inverse_normal` is (JᵀWJ)⁻¹; `jacobian` and `weights` are per residual, in the
+/// order the image model writes them (each view's edges, then its tip).
+pub fn systematic(
+    inverse_normal: &Matrix3<f64>,
+    jacobian: &[Vector3<f64>],
+    weights: &[f64],
+    measures: &[ViewMeasure],
+) -> Matrix3<f64> {
+    let mut sys = Matrix3::zeros();
+    let mut at = 0;
+    for m in measures {
+        let (mut inwards, mut sideways) = (Vector3::zeros(), Vector3::zeros());
+        for (k, e) in m.edges.iter().enumerate() {
+            let i = at + k;
+            let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
+            inwards += jacobian[i] * (weights[i] * towards_axis * e.sqrt_weight * EDGE_BIAS_PX);
+            sideways += jacobian[i] * (weights[i] * e.sqrt_weight * EDGE_BIAS_PX);
+        }
+        at += m.edges.len();
+        // A shading bias moves an end by b σ²/a: the dimmer the end, the further
+        // (in px, 1/tip_sw times an edge's), though it counts for less.
+        let tip = m.tip.map(|_| {
+            at += 1;
+            jacobian[at - 1] * (weights[at - 1] * TIP_WEIGHT.sqrt() * EDGE_BIAS_PX)
+        });
+        for g in [Some(inwards), Some(sideways), tip].into_iter().flatten() {
+            let dx = inverse_normal * g;
+            sys += dx * dx.transpose();
+        }
+    }
+    sys
+}
+
+/// The Jacobian of (θ, ϕ, Lc) with respect to (kx, ky, Lc) = (θ cos ϕ, θ sin ϕ, Lc):
+/// θ = |k|, ϕ = atan2(ky, kx).
+pub fn polar_jacobian(x: &Vector3<f64>, q: &Configuration) -> Matrix3<f64> {
+    let th = q.theta_rad.max(1e-9);
+    Matrix3::new(
+        x[0] / th,
+        x[1] / th,
+        0.0,
+        -x[1] / (th * th),
+        x[0] / (th * th),
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    )
+}
+
+/// Each tension's SD from the covariance of (θ, ϕ, Lc), through the load model's
+/// Jacobian at `q`.
+pub fn tension_sd_n(
+    model: &LoadModel,
+    q: &Configuration,
+    cov: &Matrix3<f64>,
+    tendons: usize,
+) -> Vec<f64> {
+    let j = model.jacobian(q);
+    (0..tendons)
+        .map(|i| {
+            let g = Vector3::new(
+                j.dtension_dtheta_n_per_rad[i],
+                j.dtension_dphi_n_per_rad[i],
+                j.dtension_dlength_n_per_mm[i],
+            );
+            (g.transpose() * cov * g)[(0, 0)].max(0.0).sqrt()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Robot;
+
+    #[test]
+    fn the_polar_jacobian_matches_numeric_differentiation() {
+        let x = Vector3::new(0.3, -0.4, 150.0);
+        let polar = |x: &Vector3<f64>| Vector3::new(x[0].hypot(x[1]), x[1].atan2(x[0]), x[2]);
+        let q = Configuration {
+            theta_rad: 0.5,
+            phi_rad: (-0.4f64).atan2(0.3),
+            length_mm: 150.0,
+        };
+        let j = polar_jacobian(&x, &q);
+        for k in 0..3 {
+            let mut xp = x;
+            xp[k] += 1e-7;
+            let col = (polar(&xp) - polar(&x)) / 1e-7;
+            assert!(
+                (col - j.column(k)).amax() < 1e-6,
+                "column {k}: {col} vs {}",
+                j.column(k)
+            );
+        }
+    }
+
+    #[test]
+    fn tension_sds_follow_the_model_jacobian_numerically() {
+        // The SD of a tension under a length-only variance is |∂T/∂L| · σ_L; check the
+        // derivative against the model's own tensions differenced numerically.
+        let model = LoadModel::new(Robot::paper(4));
+        let q = Configuration::from_degrees(40.0, 20.0, 158.0);
+        let sd_l = 0.2;
+        let cov = Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, sd_l * sd_l));
+        let sd = tension_sd_n(&model, &q, &cov, 4);
+        let h = 1e-4;
+        let up = model
+            .tensions(&Configuration {
+                length_mm: q.length_mm + h,
+                ..q
+            })
+            .unwrap();
+        let down = model.tensions(&q).unwrap();
+        for i in 0..4 {
+            let want = ((up[i] - down[i]) / h).abs() * sd_l;
+            assert!(
+                (sd[i] - want).abs() < 1e-4 * want.max(1.0),
+                "tendon {i}: {} vs {want}",
+                sd[i]
+            );
+        }
+    }
+
+    #[test]
+    fn a_common_edge_bias_moves_an_offset_like_parameter_by_the_bias() {
+        // One view, residuals that all move one-for-one with parameter 0 and are on
+        // one side: a 0.1 px bias to that side moves it by 0.1 (its SD term).
+        use super::super::measure::WeightedEdge;
+        use nalgebra::Vector2;
+        let n = 50;
+        let m = ViewMeasure {
+            edges: (0..n)
+                .map(|_| WeightedEdge {
+                    px: Vector2::zeros(),
+                    side: 1.0,
+                    sqrt_weight: 1.0,
+                })
+                .collect(),
+            tip: None,
+            tip_near: false,
+            tip_sw: 1.0,
+            g90: 1.0,
+        };
+        let jac = vec![Vector3::new(1.0, 0.0, 0.0); n];
+        let w = vec![1.0; n];
+        let normal: Matrix3<f64> = jac.iter().map(|j| j * j.transpose()).sum::<Matrix3<f64>>()
+            + Matrix3::from_diagonal(&Vector3::new(0.0, 1.0, 1.0));
+        let inv = normal.try_inverse().unwrap();
+        let sys = systematic(&inv, &jac, &w, &[m]);
+        // Inwards and sideways patterns each move it by 0.1: variance 2 · 0.01.
+        assert!(
+            (sys[(0, 0)] - 2.0 * EDGE_BIAS_PX * EDGE_BIAS_PX).abs() < 1e-12,
+            "{sys}"
+        );
+        assert_eq!(sys[(1, 1)], 0.0);
+    }
+}

@@ -1,0 +1,512 @@
+//! The ends of the tube, looked for again along the fitted axis: every candidate is
+//! read as the far rim of the end face or, where a view sees the face from its
+//! front, as its near rim; the readings vote for a length; each view keeps the
+//! reading that agrees, or loses its tip. The module reads the images it needs.
+
+use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
+use super::refine::Refinement;
+use super::{Pipeline, PLAUSIBLE_LENGTH};
+use crate::model::{arc_frame, arc_point, Configuration};
+use crate::vision::centreline::{end_candidates, end_gradient, Centreline, GreyView};
+use crate::vision::image::GreyImage;
+use crate::vision::rig::{PoseExt, View};
+use nalgebra::Vector2;
+
+/// A tip residual above this (px) and this many times the other view's is an outlier.
+const TIP_OUTLIER_PX: f64 = 1.5;
+const TIP_OUTLIER_RATIO: f64 = 3.0;
+/// The second end search starts this many tube radii before the fitted tip (clear of
+/// the end face) and reaches this many widths beyond it.
+const END_SEARCH_FROM_RADII: f64 = 2.5;
+const END_SEARCH_REACH_WIDTHS: f64 = 1.5;
+/// Looks at the ends along the fitted axis (again while the length moves by more than
+/// this, mm).
+const END_LOOKS: usize = 3;
+const END_LOOK_AGAIN_MM: f64 = 1.0;
+/// Two views' tips agree when their implied lengths are this close (mm).
+const TIP_AGREE_MM: f64 = 2.0;
+/// A near-rim reading's vote (a far rim's is 1): the far rim is the usual end.
+const NEAR_RIM_VOTE: f64 = 0.9;
+/// A reading's vote falls off as a Gaussian around it, of this width (mm) plus a
+/// fraction of the length change it implies (read off a model that far from it,
+/// the linearised change is that much less certain).
+const TIP_VOTE_MM: f64 = 0.4;
+const TIP_VOTE_PER_MM: f64 = 0.2;
+/// Below this support from either view (a full vote is 1) the views disagree.
+const DISAGREE_SUPPORT: f64 = 0.3;
+/// A near-rim and a far-rim reading this close (mm) are one face's two rims.
+const BOTH_RIMS_MM: f64 = 1.0;
+
+/// One reading of an end candidate: where, as which rim, the length change it
+/// implies (mm) and the candidate's rank in its view's search.
+#[derive(Debug, Clone, Copy)]
+struct TipReading {
+    px: Vector2<f64>,
+    near: bool,
+    dl_mm: f64,
+    rank: usize,
+    /// Found past the trace's one-edge stations: counts only where the other view
+    /// agrees (clutter continuing a tube also ends somewhere).
+    beyond: bool,
+}
+
+impl TipReading {
+    /// Its vote: far rims fully, near rims a little less, later candidates a little
+    /// less again.
+    fn weight(&self) -> f64 {
+        (if self.near { NEAR_RIM_VOTE } else { 1.0 }) - 0.05 * self.rank as f64
+    }
+
+    /// Its vote for the length change `l`.
+    fn vote(&self, l: f64) -> f64 {
+        let width = TIP_VOTE_MM + TIP_VOTE_PER_MM * self.dl_mm.abs();
+        self.weight() * (-0.5 * ((self.dl_mm - l) / width).powi(2)).exp()
+    }
+}
+
+/// What the looks at the ends settled on.
+pub(super) struct Settled {
+    pub refinement: Option<Refinement>,
+    pub measures: Vec<ViewMeasure>,
+}
+
+impl Pipeline {
+    /// Looks at the ends along the fitted axis, refitting after each look that moved
+    /// a tip (the measured centre near the tip can sit off the axis, and off-axis
+    /// lines meet a face-on end face early), then drops a tip that disagrees with the
+    /// fit by far more than the other view's.
+    pub(super) fn settle_ends(
+        &self,
+        views: &[GreyImage; 2],
+        lines: &[Centreline],
+        mut refined: Option<Refinement>,
+        mut measures: Vec<ViewMeasure>,
+    ) -> Settled {
+        let mut looks: Vec<(Option<Refinement>, Vec<ViewMeasure>)> = Vec::new();
+        for _ in 0..END_LOOKS {
+            let Some(fit) = &refined else { break };
+            let q = fit.configuration;
+            if !self.choose_ends(views, lines, &q, &mut measures) {
+                break;
+            }
+            let next = self.refine(q, &measures).or(refined);
+            let moved = next.as_ref().is_some_and(|n| {
+                (n.configuration.length_mm - q.length_mm).abs() > END_LOOK_AGAIN_MM
+            });
+            refined = next;
+            looks.push((refined, measures.clone()));
+            if !moved {
+                break;
+            }
+        }
+        // The looks can alternate between both views' ends and one view's alone (the
+        // length then ill-determined along that view's rays): keep a look with both
+        // views' ends if there is one (two rays fix the tip; a one-view fit through a
+        // wrong end can still report a small variance), then the best-determined.
+        if looks.len() > 1 {
+            let var = |r: &Option<Refinement>| r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]);
+            let tips = |m: &[ViewMeasure]| m.iter().filter(|v| v.tip.is_some()).count();
+            if let Some(best) = looks.into_iter().min_by(|a, b| {
+                tips(&b.1)
+                    .cmp(&tips(&a.1))
+                    .then(var(&a.0).total_cmp(&var(&b.0)))
+            }) {
+                refined = best.0;
+                measures = best.1;
+            }
+        }
+        let refinement = self.drop_outlier_tip(refined, &mut measures);
+        Settled {
+            refinement,
+            measures,
+        }
+    }
+
+    /// A tip that touches clutter (a bright bar continuing the tube) is found too far
+    /// out in that view: with both tips seen, drop one that disagrees with the fit by
+    /// far more than the other, and fit again.
+    fn drop_outlier_tip(
+        &self,
+        refined: Option<Refinement>,
+        measures: &mut [ViewMeasure],
+    ) -> Option<Refinement> {
+        let q = refined.as_ref()?.configuration;
+        let r: Vec<Option<f64>> = View::BOTH
+            .into_iter()
+            .map(|view| {
+                let m = &measures[view.index()];
+                m.tip
+                    .and_then(|t| self.tip_residual_px(&q, view, &t, m.tip_near))
+            })
+            .collect();
+        if let (Some(a), Some(b)) = (r[0], r[1]) {
+            let (worst, other) = if a.abs() > b.abs() { (0, b) } else { (1, a) };
+            let bad = a.abs().max(b.abs());
+            if bad > TIP_OUTLIER_PX && bad > TIP_OUTLIER_RATIO * other.abs() {
+                measures[worst].drop_tip();
+                return self.refine(q, measures).or(refined);
+            }
+        }
+        refined
+    }
+
+    /// Picks each view's end among the candidates found along the fitted axis. The
+    /// readings vote for the length change they imply; each view then takes its
+    /// reading within [`TIP_AGREE_MM`] of the winner, or loses its tip. When no length
+    /// has both views behind it, the longer view's end stands. Returns whether any
+    /// tip changed.
+    fn choose_ends(
+        &self,
+        views: &[GreyImage; 2],
+        lines: &[Centreline],
+        q: &Configuration,
+        measures: &mut [ViewMeasure],
+    ) -> bool {
+        let readings: [Vec<TipReading>; 2] = View::BOTH.map(|view| {
+            let k = view.index();
+            let mut h = self.tip_readings(&views[k], &lines[k], q, view);
+            keep_one_face_reading(&mut h);
+            h
+        });
+        if readings[0].is_empty() && readings[1].is_empty() {
+            return false;
+        }
+        let before: Vec<(Option<Vector2<f64>>, bool)> =
+            measures.iter().map(|m| (m.tip, m.tip_near)).collect();
+        let target = chosen_length_change(&readings);
+        for view in View::BOTH {
+            let k = view.index();
+            self.take_end(
+                view,
+                &views[k],
+                &lines[k],
+                q,
+                &readings[k],
+                target,
+                &mut measures[k],
+            );
+        }
+        measures
+            .iter()
+            .zip(&before)
+            .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1)
+    }
+
+    /// Every reading of every end candidate in one view: the candidates along the
+    /// fitted axis, and the end the trace found past its one-edge stations (beyond
+    /// the reach of a search along this fit's axis, which stopped where the edge
+    /// pairs did); each read as a far rim, and as a near rim where the face is seen
+    /// from its front. A reading that implies a length the body cannot have is no
+    /// end (clutter continuing the tube beyond it, typically).
+    fn tip_readings(
+        &self,
+        img: &GreyImage,
+        line: &Centreline,
+        q: &Configuration,
+        view: View,
+    ) -> Vec<TipReading> {
+        let l0 = self.model.robot().length_mm;
+        let possible = |dl: &f64| {
+            let l = q.length_mm + dl;
+            l >= PLAUSIBLE_LENGTH.0 * l0 && l <= PLAUSIBLE_LENGTH.1 * l0
+        };
+        let g = self.grey_view(*img);
+        let cands = self.end_along_model(&g, view, q, line.width_px, line.background_grey);
+        let face_seen = self.face_rim_gap_px(q, view).is_some_and(|d| d > 1.0);
+        let searched = cands.len();
+        let w = line.width_px;
+        let beyond = line
+            .tip_beyond
+            .filter(|t| cands.iter().all(|c| (c - t).norm() > 0.5 * w));
+        let cands: Vec<Vector2<f64>> = cands.into_iter().chain(beyond).collect();
+        let mut out = Vec::new();
+        for (rank, c) in cands.iter().enumerate() {
+            for near in [false, true] {
+                if near && !face_seen {
+                    continue;
+                }
+                if let Some(dl_mm) = self
+                    .implied_length_change(q, view, c, near)
+                    .filter(possible)
+                {
+                    out.push(TipReading {
+                        px: *c,
+                        near,
+                        dl_mm,
+                        rank,
+                        beyond: rank >= searched,
+                    });
+                }
+            }
+        }
+        out
+    }
+
+    /// Sets one view's tip to its reading nearest the chosen length change `target`
+    /// (its edges then end at that end), or, without one, keeps a traced tip only if
+    /// it agrees; a view left without an end has its edges end where the chosen end
+    /// projects (a trace can run on along clutter continuing the tube until it leaves
+    /// the image).
+    #[allow(clippy::too_many_arguments)]
+    fn take_end(
+        &self,
+        view: View,
+        img: &GreyImage,
+        line: &Centreline,
+        q: &Configuration,
+        readings: &[TipReading],
+        target: f64,
+        m: &mut ViewMeasure,
+    ) {
+        let pick = readings
+            .iter()
+            .filter(|h| (h.dl_mm - target).abs() <= TIP_AGREE_MM)
+            .min_by(|x, y| {
+                let cx = (x.dl_mm - target).abs() + (1.0 - x.weight());
+                let cy = (y.dl_mm - target).abs() + (1.0 - y.weight());
+                cx.total_cmp(&cy)
+            });
+        if let Some(h) = pick {
+            m.tip = Some(h.px);
+            m.tip_near = h.near;
+            // Edges up to a far rim chosen before the traced end (the trace ran on
+            // along clutter); a near rim lies before the face's centre, up to which
+            // the body's silhouette runs: edges as traced.
+            if !h.near {
+                m.edges = view_edges(line, m.g90, Some(h.px), true);
+            }
+            m.tip_sw = self.tip_strength(img, q, view, h.px, m.g90);
+            return;
+        }
+        let agrees = readings.is_empty()
+            && m.tip.is_some_and(|t| {
+                self.implied_length_change(q, view, &t, false)
+                    .is_some_and(|dl| (dl - target).abs() <= TIP_AGREE_MM)
+            });
+        if agrees {
+            return;
+        }
+        m.drop_tip();
+        let chosen = Configuration {
+            length_mm: q.length_mm + target,
+            ..*q
+        };
+        if let Some(end) = self.tip_geometry_in_rig(&chosen, view) {
+            m.edges = view_edges(line, m.g90, Some(end.centre_px), false);
+        }
+    }
+
+    /// √ weight of an end found at `px` in `view`: its gradient along the projected
+    /// axis of `q`, over the view's edge gradient `g90`, squared and clamped as an
+    /// edge's.
+    fn tip_strength(
+        &self,
+        img: &GreyImage,
+        q: &Configuration,
+        view: View,
+        px: Vector2<f64>,
+        g90: f64,
+    ) -> f64 {
+        let g = self.grey_view(*img);
+        let dir = self.tip_geometry_in_rig(q, view).map(|t| t.along);
+        match dir.and_then(|d| end_gradient(&g, px, d)) {
+            Some(grad) => edge_sqrt_weight(grad, g90.max(1e-9)),
+            None => 1.0,
+        }
+    }
+
+    /// Along-axis distance (px) between the far and near rims of the end face in
+    /// `view`, when that camera sees the face from its front; `None` when it does not.
+    fn face_rim_gap_px(&self, q: &Configuration, view: View) -> Option<f64> {
+        let pose = self.rig.cam_from_base(view).ok()?;
+        let tipf = arc_frame(q, q.length_mm);
+        let cam_centre = pose.inverse().translation.vector;
+        if tipf.tangent.dot(&(cam_centre - tipf.point_mm)) <= 0.0 {
+            return None;
+        }
+        let t = self.tip_geometry(q, view, &pose)?;
+        Some(t.beyond_px + t.before_px)
+    }
+
+    /// The end of the tube searched along the projected axis of a fitted arc.
+    fn end_along_model(
+        &self,
+        img: &GreyView,
+        view: View,
+        q: &Configuration,
+        width_px: f64,
+        bg: f64,
+    ) -> Vec<Vector2<f64>> {
+        let Ok(pose) = self.rig.cam_from_base(view) else {
+            return Vec::new();
+        };
+        let cam = self.rig.camera(view);
+        let r = self.model.robot().outer_radius_mm;
+        let s_from = (q.length_mm - END_SEARCH_FROM_RADII * r).max(0.5 * q.length_mm);
+        let (Some(from), Some(end)) = (
+            cam.project(&pose.apply(&arc_point(q, s_from))),
+            cam.project(&pose.apply(&arc_point(q, q.length_mm))),
+        ) else {
+            return Vec::new();
+        };
+        let Some(along) = (end - from).try_normalize(1e-9) else {
+            return Vec::new();
+        };
+        let reach = (end - from).norm() + END_SEARCH_REACH_WIDTHS * width_px;
+        end_candidates(img, from, along, width_px, bg, 0.3 * width_px, reach)
+    }
+
+    /// The change of length (mm) that would put the predicted end of `view` on
+    /// `measured`, to first order.
+    fn implied_length_change(
+        &self,
+        q: &Configuration,
+        view: View,
+        measured: &Vector2<f64>,
+        near: bool,
+    ) -> Option<f64> {
+        const DL: f64 = 0.5;
+        let r0 = self.tip_residual_px(q, view, measured, near)?;
+        let longer = Configuration {
+            length_mm: q.length_mm + DL,
+            ..*q
+        };
+        let r1 = self.tip_residual_px(&longer, view, measured, near)?;
+        let j = (r1 - r0) / DL;
+        (j.abs() > 0.05).then(|| -r0 / j)
+    }
+}
+
+/// A view that shows both rims of a face seen from the front: a candidate whose
+/// near-rim reading agrees with another's far-rim reading is that near rim (never
+/// the far one), and the other is that far rim.
+fn keep_one_face_reading(h: &mut Vec<TipReading>) {
+    let mut near_only: Vec<usize> = Vec::new();
+    let mut far_only: Vec<usize> = Vec::new();
+    for a in h.iter().filter(|a| a.near) {
+        for b in h.iter().filter(|b| !b.near && b.rank != a.rank) {
+            if (a.dl_mm - b.dl_mm).abs() <= BOTH_RIMS_MM {
+                near_only.push(a.rank);
+                far_only.push(b.rank);
+            }
+        }
+    }
+    h.retain(|c| {
+        !((near_only.contains(&c.rank) && !c.near) || (far_only.contains(&c.rank) && c.near))
+    });
+}
+
+/// One view's support for length change `l`: its best reading's vote, plus half the
+/// best vote of another candidate (both rims seen).
+fn support(readings: &[TipReading], l: f64) -> f64 {
+    let Some(first) = readings
+        .iter()
+        .max_by(|a, b| a.vote(l).total_cmp(&b.vote(l)))
+    else {
+        return 0.0;
+    };
+    let second = readings
+        .iter()
+        .filter(|h| h.rank != first.rank)
+        .map(|h| h.vote(l))
+        .fold(0.0, f64::max);
+    first.vote(l) + 0.5 * second
+}
+
+/// The length change both views' readings support best. Every reading votes for the
+/// lengths near its own: where the face is seen its two rims both vote for the true
+/// length, while the near rim misread as the far one gets only the misreadings of
+/// the other view. When both views found ends but no length has both behind it, an
+/// end is far more often lost early (a dim or clutter-masked tip) than found beyond
+/// the tube (a bar of clutter continuing it is cut off by the narrow-span test), so
+/// the longer view's own first reading stands.
+fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> f64 {
+    // Lengths voted on: every reading, and the midpoint of every pair across views.
+    let mut trials: Vec<f64> = readings.iter().flatten().map(|h| h.dl_mm).collect();
+    for a in &readings[0] {
+        for b in &readings[1] {
+            trials.push(0.5 * (a.dl_mm + b.dl_mm));
+        }
+    }
+    let mut best = (f64::MIN, 0.0);
+    for l in trials {
+        let sc = support(&readings[0], l) + support(&readings[1], l);
+        if sc > best.0 + 1e-9 {
+            best = (sc, l);
+        }
+    }
+    let target = best.1;
+    if !readings[0].is_empty()
+        && !readings[1].is_empty()
+        && support(&readings[0], target).min(support(&readings[1], target)) < DISAGREE_SUPPORT
+    {
+        let own = |h: &[TipReading]| {
+            h.iter()
+                .filter(|h| !h.beyond)
+                .max_by(|a, b| a.weight().total_cmp(&b.weight()))
+                .map_or(f64::MIN, |h| h.dl_mm)
+        };
+        return own(&readings[0]).max(own(&readings[1]));
+    }
+    target
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reading(dl_mm: f64, near: bool, rank: usize) -> TipReading {
+        TipReading {
+            px: Vector2::zeros(),
+            near,
+            dl_mm,
+            rank,
+            beyond: false,
+        }
+    }
+
+    #[test]
+    fn the_views_agree_on_the_length_both_support() {
+        // Left: the true end at +0.3 mm and a clutter blob at +6 mm; right: +0.4 mm.
+        let r = [
+            vec![reading(0.3, false, 0), reading(6.0, false, 1)],
+            vec![reading(0.4, false, 0)],
+        ];
+        let l = chosen_length_change(&r);
+        assert!((l - 0.35).abs() < 1e-12, "{l}");
+    }
+
+    #[test]
+    fn without_agreement_the_longer_views_own_end_stands() {
+        // 5 mm apart: no length has both behind it; ends are lost early, not late.
+        let r = [vec![reading(-5.0, false, 0)], vec![reading(0.2, false, 0)]];
+        assert_eq!(chosen_length_change(&r), 0.2);
+    }
+
+    #[test]
+    fn a_face_seen_from_the_front_is_read_as_its_two_rims() {
+        // Candidate 0 read as near rim agrees with candidate 1 read as far rim: 0 is
+        // only the near rim, 1 only the far rim.
+        let mut h = vec![
+            reading(-2.0, false, 0),
+            reading(0.1, true, 0),
+            reading(0.5, false, 1),
+            reading(2.0, true, 1),
+        ];
+        keep_one_face_reading(&mut h);
+        let kept: Vec<(usize, bool)> = h.iter().map(|r| (r.rank, r.near)).collect();
+        assert_eq!(kept, vec![(0, true), (1, false)]);
+    }
+
+    #[test]
+    fn votes_fall_off_with_distance_and_widen_with_the_implied_change() {
+        let near = reading(0.0, false, 0);
+        let far = reading(4.0, false, 0);
+        assert_eq!(near.vote(0.0), 1.0);
+        // One vote width away (0.4 mm at dl = 0): e^−½.
+        assert!((near.vote(0.4) - (-0.5f64).exp()).abs() < 1e-12);
+        // At dl = 4 mm the width is 0.4 + 0.8 = 1.2 mm.
+        assert!((far.vote(5.2) - (-0.5f64).exp()).abs() < 1e-12);
+        assert!((reading(0.0, true, 2).weight() - (NEAR_RIM_VOTE - 0.1)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,342 @@
+//! The image model: where a configuration puts the tube's silhouette and its end in
+//! each view, and the residuals of the measured edges and tips against them.
+
+use super::measure::ViewMeasure;
+use super::Pipeline;
+use crate::model::{arc_frame, arc_point, Configuration};
+use crate::vision::rig::{Pose, PoseExt, View};
+use nalgebra::{Vector2, Vector3};
+
+/// Model samples along the arc for the image residuals.
+pub const MODEL_SAMPLES: usize = 40;
+/// Weight of a tip as sharp as the view's sharp edges, relative to one edge: the tip
+/// is the only measurement of length along the axis. A dimmer end counts for less,
+/// (its gradient / the edges')², see [`ViewMeasure`]'s `tip_sw`.
+pub const TIP_WEIGHT: f64 = 8.0;
+/// Rim points sampled to find the end of the tube's outline (15°: < 0.01 r error).
+const RIM_SAMPLES: usize = 24;
+
+/// The fit's parameters (θ cos ϕ, θ sin ϕ, Lc): the curvature vector form, smooth
+/// at straight.
+pub fn to_params(q: &Configuration) -> Vector3<f64> {
+    Vector3::new(
+        q.theta_rad * q.phi_rad.cos(),
+        q.theta_rad * q.phi_rad.sin(),
+        q.length_mm,
+    )
+}
+
+/// The configuration of parameters `x` (ϕ = 0 when straight).
+pub fn from_params(x: &Vector3<f64>) -> Configuration {
+    let theta = x[0].hypot(x[1]);
+    let phi = if theta > 0.0 {
+        x[1].atan2(x[0]).rem_euclid(std::f64::consts::TAU)
+    } else {
+        0.0
+    };
+    Configuration {
+        theta_rad: theta,
+        phi_rad: phi,
+        length_mm: x[2],
+    }
+}
+
+/// Where the end of the tube appears in one view.
+#[derive(Debug, Clone, Copy)]
+pub struct TipGeometry {
+    /// Projected centre of the end face (px).
+    pub centre_px: Vector2<f64>,
+    /// Projected axis direction there (unit).
+    pub along: Vector2<f64>,
+    /// How far (px) the end face's rim reaches beyond the centre along `along`, and
+    /// before it (the two differ under perspective: the nearer half is imaged larger).
+    pub beyond_px: f64,
+    pub before_px: f64,
+}
+
+impl Pipeline {
+    /// The camera poses (camera from base) of both views.
+    pub(super) fn poses(&self) -> Option<[Pose; 2]> {
+        let (Ok(a), Ok(b)) = (
+            self.rig.cam_from_base(View::Left),
+            self.rig.cam_from_base(View::Right),
+        ) else {
+            return None;
+        };
+        Some([a, b])
+    }
+
+    /// Image residuals of parameters `x`, with their weights' square roots applied.
+    pub(super) fn residuals(
+        &self,
+        x: &Vector3<f64>,
+        measures: &[ViewMeasure],
+        out: &mut Vec<f64>,
+    ) -> bool {
+        let Some(poses) = self.poses() else {
+            return false;
+        };
+        self.residuals_with(&poses, x, measures, out)
+    }
+
+    /// Image residuals (edges, tips; px, weighted) of configuration `q` seen through
+    /// the given camera poses (camera from base) — the base frame registration moves
+    /// the base and calls this.
+    pub(crate) fn residuals_for_base(
+        &self,
+        left_from_base: &Pose,
+        q: &Configuration,
+        measures: &[ViewMeasure],
+        out: &mut Vec<f64>,
+    ) -> bool {
+        let poses = [*left_from_base, self.rig.right_from_left * left_from_base];
+        self.residuals_with(&poses, &to_params(q), measures, out)
+    }
+
+    fn residuals_with(
+        &self,
+        poses: &[Pose; 2],
+        x: &Vector3<f64>,
+        measures: &[ViewMeasure],
+        out: &mut Vec<f64>,
+    ) -> bool {
+        out.clear();
+        let q = from_params(x);
+        if !(q.length_mm > 1.0) {
+            return false;
+        }
+        let frames: Vec<_> = (0..=MODEL_SAMPLES)
+            .map(|i| arc_frame(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
+            .collect();
+        let r_mm = self.model.robot().outer_radius_mm;
+        for (view, m) in View::BOTH.into_iter().zip(measures) {
+            let pose = poses[view.index()];
+            let cam = self.rig.camera(view);
+            let centre_base = pose.inverse().translation.vector;
+            let mut poly = Vec::with_capacity(frames.len());
+            // Silhouette lines: axis ± r across the viewing ray, projected.
+            let mut sil: [Vec<Vector2<f64>>; 2] = [
+                Vec::with_capacity(frames.len()),
+                Vec::with_capacity(frames.len()),
+            ];
+            for f in &frames {
+                let p = &f.point_mm;
+                let Some(px) = cam.project(&pose.apply(p)) else {
+                    return false;
+                };
+                poly.push(px);
+                let t = f.tangent;
+                let u = t.cross(&(p - centre_base));
+                let un = u.norm();
+                if un < 1e-12 {
+                    return false;
+                }
+                let u = u / un;
+                let (Some(ea), Some(eb)) = (
+                    cam.project(&pose.apply(&(p + u * r_mm))),
+                    cam.project(&pose.apply(&(p - u * r_mm))),
+                ) else {
+                    return false;
+                };
+                sil[0].push(ea);
+                sil[1].push(eb);
+            }
+            // Which projected silhouette lies on which side of the projected axis.
+            let k = poly.len() / 2;
+            let along = poly[k + 1] - poly[k - 1];
+            let s0 = along.x * (sil[0][k].y - poly[k].y) - along.y * (sil[0][k].x - poly[k].x);
+            let (neg, pos) = if s0 < 0.0 { (0, 1) } else { (1, 0) };
+            let mut hints = [0usize; 2];
+            for e in &m.edges {
+                let which = if e.side < 0.0 { 0 } else { 1 };
+                let line = &sil[if which == 0 { neg } else { pos }];
+                out.push(signed_distance_hint(line, &e.px, &mut hints[which]) * e.sqrt_weight);
+            }
+            if let Some(t) = m.tip {
+                // Along the axis only: across it the edges already constrain the arc, and
+                // the measured tip's lateral position is as uncertain as the axis direction.
+                let Some(r) = self.tip_residual_pose(&q, view, &pose, &t, m.tip_near) else {
+                    return false;
+                };
+                out.push(r * TIP_WEIGHT.sqrt() * m.tip_sw);
+            }
+        }
+        true
+    }
+
+    /// [`Self::tip_residual_pose`] through the rig's own pose of `view`.
+    pub(super) fn tip_residual_px(
+        &self,
+        q: &Configuration,
+        view: View,
+        measured: &Vector2<f64>,
+        near: bool,
+    ) -> Option<f64> {
+        let pose = self.rig.cam_from_base(view).ok()?;
+        self.tip_residual_pose(q, view, &pose, measured, near)
+    }
+
+    /// Where the end of `q` appears in `view` seen through `pose`.
+    pub(super) fn tip_geometry(
+        &self,
+        q: &Configuration,
+        view: View,
+        pose: &Pose,
+    ) -> Option<TipGeometry> {
+        let cam = self.rig.camera(view);
+        let tipf = arc_frame(q, q.length_mm);
+        let tip_px = cam.project(&pose.apply(&tipf.point_mm))?;
+        let before = cam.project(&pose.apply(&arc_point(
+            q,
+            q.length_mm * (1.0 - 1.0 / MODEL_SAMPLES as f64),
+        )))?;
+        let dir = (tip_px - before).try_normalize(1e-12)?;
+        let r_mm = self.model.robot().outer_radius_mm;
+        let (mut beyond, mut before) = (0.0f64, 0.0f64);
+        for k in 0..RIM_SAMPLES {
+            let a = k as f64 / RIM_SAMPLES as f64 * std::f64::consts::TAU;
+            let rim = tipf.point_mm + (tipf.normal * a.cos() + tipf.binormal * a.sin()) * r_mm;
+            if let Some(px) = cam.project(&pose.apply(&rim)) {
+                let d = (px - tip_px).dot(&dir);
+                beyond = beyond.max(d);
+                before = before.max(-d);
+            }
+        }
+        Some(TipGeometry {
+            centre_px: tip_px,
+            along: dir,
+            beyond_px: beyond,
+            before_px: before,
+        })
+    }
+
+    /// [`Self::tip_geometry`] through the rig's own pose of `view`.
+    pub(super) fn tip_geometry_in_rig(&self, q: &Configuration, view: View) -> Option<TipGeometry> {
+        let pose = self.rig.cam_from_base(view).ok()?;
+        self.tip_geometry(q, view, &pose)
+    }
+
+    /// Measured minus predicted end along the projected tip direction (px): the far
+    /// rim (where the outline ends, whether the face is seen face-on, edge-on or from
+    /// behind) or, for `near`, the near rim of a face seen from the front.
+    fn tip_residual_pose(
+        &self,
+        q: &Configuration,
+        view: View,
+        pose: &Pose,
+        measured: &Vector2<f64>,
+        near: bool,
+    ) -> Option<f64> {
+        let g = self.tip_geometry(q, view, pose)?;
+        let predicted = if near {
+            g.centre_px - g.along * g.before_px
+        } else {
+            g.centre_px + g.along * g.beyond_px
+        };
+        Some((measured - predicted).dot(&g.along))
+    }
+}
+
+/// Signed distance from `p` to a polyline (positive on its left), searching near
+/// `hint` (the segment of the previous, neighbouring point) and updating it; points
+/// come ordered along the curve, so the search stays local — and widens while the
+/// nearest segment is at its edge (after a gap in the points, a fixed window would
+/// measure them against a segment behind them).
+pub fn signed_distance_hint(poly: &[Vector2<f64>], p: &Vector2<f64>, hint: &mut usize) -> f64 {
+    const BACK: usize = 1;
+    const AHEAD: usize = 3;
+    let n = poly.len().saturating_sub(1);
+    let seg = |j: usize| -> Option<(f64, f64)> {
+        let (a, b) = (poly[j], poly[j + 1]);
+        let d = b - a;
+        let l2 = d.norm_squared();
+        if l2 < 1e-18 {
+            return None;
+        }
+        let t = ((p - a).dot(&d) / l2).clamp(0.0, 1.0);
+        let v = p - (a + d * t);
+        let dist = v.norm();
+        let sign = if d.x * v.y - d.y * v.x >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        Some((dist, sign * dist))
+    };
+    let (mut lo, mut hi) = if *hint == 0 {
+        (0, n)
+    } else {
+        (hint.saturating_sub(BACK), (*hint + AHEAD).min(n))
+    };
+    let mut best = (f64::MAX, 0.0, *hint);
+    let consider = |j: usize, best: &mut (f64, f64, usize)| {
+        if let Some((dist, signed)) = seg(j) {
+            if dist < best.0 {
+                *best = (dist, signed, j);
+            }
+        }
+    };
+    for j in lo..hi {
+        consider(j, &mut best);
+    }
+    // The nearest segment at the window's edge: the point may lie beyond it (after
+    // a gap in the edges); widen the window that way while it gets nearer.
+    while best.2 + 1 == hi && hi < n {
+        let before = best.0;
+        consider(hi, &mut best);
+        hi += 1;
+        if best.0 >= before {
+            break;
+        }
+    }
+    while best.2 == lo && lo > 0 {
+        let before = best.0;
+        lo -= 1;
+        consider(lo, &mut best);
+        if best.0 >= before {
+            break;
+        }
+    }
+    *hint = best.2.max(1);
+    best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_round_trip_and_straight_has_phi_zero() {
+        let q = Configuration::from_degrees(37.0, 250.0, 151.0);
+        let back = from_params(&to_params(&q));
+        assert!((back.theta_rad - q.theta_rad).abs() < 1e-15);
+        assert!((back.phi_rad - q.phi_rad).abs() < 1e-12);
+        assert_eq!(from_params(&Vector3::new(0.0, 0.0, 160.0)).phi_rad, 0.0);
+    }
+
+    #[test]
+    fn signed_distance_to_a_polyline_is_exact_and_follows_hints_past_gaps() {
+        // A quarter circle of radius 100 sampled every 1°; points 2 px inside/outside.
+        let poly: Vec<Vector2<f64>> = (0..=90)
+            .map(|d| {
+                let a = (d as f64).to_radians();
+                Vector2::new(100.0 * a.cos(), 100.0 * a.sin())
+            })
+            .collect();
+        let mut hint = 0;
+        for d in [5.5f64, 6.5, 40.5, 80.5] {
+            // The jump from 6.5° to 40.5° is a gap the search must widen across.
+            let a = d.to_radians();
+            let inside = Vector2::new(98.0 * a.cos(), 98.0 * a.sin());
+            let got = signed_distance_hint(&poly, &inside, &mut hint);
+            // Chord sagitta at 1° spacing: 100 (1 − cos 0.5°) ≈ 0.0038 px.
+            assert!((got.abs() - 2.0).abs() < 0.005, "at {d}°: {got}");
+            // The polyline runs counter-clockwise: inside lies on its left.
+            assert!(got > 0.0, "at {d}°: {got}");
+            assert!(
+                (hint as f64 - d.floor()).abs() <= 1.0,
+                "hint {hint} at {d}°"
+            );
+        }
+    }
+}

@@ -1,0 +1,310 @@
+//! One stereo frame → one estimate. The stages, in order:
+//! 1. trace both centrelines from the projected base ([`crate::vision::centreline`]);
+//! 2. measure: the weighted tube edges and ends the fit uses ([`measure`]);
+//! 3. start: triangulate the centrelines and pick a starting bend ([`start`]);
+//! 4. refine θ, ϕ, Lc against both images with the robust solver ([`refine`],
+//!    residuals from [`image_model`]);
+//! 5. look at the ends again along the fitted axis and refit ([`ends`]);
+//! 6. check the mirrored bend when one view carries the fit ([`ambiguity`]);
+//! 7. the estimate: tensions and their SDs from the covariance ([`estimate`],
+//!    [`covariance`]).
+
+mod ambiguity;
+mod covariance;
+mod ends;
+mod estimate;
+mod image_model;
+mod measure;
+mod refine;
+mod start;
+
+pub use estimate::{Estimate, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
+pub use measure::ViewMeasure;
+
+use crate::model::{Configuration, LoadModel};
+use crate::vision::centreline::{trace, Centreline, GreyView, Polarity, TraceFailure};
+use crate::vision::image::GreyImage;
+use crate::vision::rig::{PoseExt, Rig, View};
+use estimate::{MeasuredFrame, StageMarks};
+use nalgebra::{Vector2, Vector3};
+use std::time::Instant;
+
+/// Trace starts this far below the base, clear of the mount's lower face.
+const START_BELOW_BASE_MM: f64 = 4.0;
+/// Station spacing along the tube (px).
+const STEP_PX: f64 = 3.0;
+const MAX_STATIONS: usize = 400;
+/// Fitted lengths outside this fraction of L0 are not taken: compressing the paper's
+/// catheter by 20 % takes ~130 N of total tendon pull, stretching it is impossible
+/// for tendons that only pull; a fit out there has latched onto something else.
+const PLAUSIBLE_LENGTH: (f64, f64) = (0.8, 1.03);
+/// A fit whose robust RMS exceeds this is rejected rather than reported.
+pub const MAX_FIT_RMS_PX: f64 = 2.0;
+
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PipelineOptions {
+    pub polarity: Polarity,
+}
+
+/// Where a view's trace starts: the projected point just below the base, the
+/// projected axis direction there, and the tube's expected width (px).
+#[derive(Debug, Clone, Copy)]
+struct TraceStart {
+    at_px: Vector2<f64>,
+    along: Vector2<f64>,
+    width_px: f64,
+}
+
+/// The pipeline for one rig and robot; everything per-rig is computed once.
+pub struct Pipeline {
+    rig: Rig,
+    model: LoadModel,
+    options: PipelineOptions,
+    starts: [TraceStart; 2],
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("{0}")]
+    Rig(String),
+}
+
+impl Pipeline {
+    pub fn new(
+        rig: Rig,
+        model: LoadModel,
+        options: PipelineOptions,
+    ) -> Result<Self, PipelineError> {
+        let start = |view: View| -> Result<TraceStart, PipelineError> {
+            let pose = rig
+                .cam_from_base(view)
+                .map_err(|e| PipelineError::Rig(e.to_string()))?;
+            let cam = rig.camera(view);
+            let a = pose.apply(&Vector3::new(0.0, 0.0, START_BELOW_BASE_MM));
+            let b = pose.apply(&Vector3::new(0.0, 0.0, START_BELOW_BASE_MM + 2.0));
+            let (Some(pa), Some(pb)) = (cam.project(&a), cam.project(&b)) else {
+                return Err(PipelineError::Rig(format!(
+                    "the catheter base is behind camera {}",
+                    view.index()
+                )));
+            };
+            Ok(TraceStart {
+                at_px: pa,
+                along: (pb - pa).normalize(),
+                width_px: 2.0 * model.robot().outer_radius_mm * cam.fx() / a.z,
+            })
+        };
+        let starts = [start(View::Left)?, start(View::Right)?];
+        Ok(Pipeline {
+            rig,
+            model,
+            options,
+            starts,
+        })
+    }
+
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+    pub fn model(&self) -> &LoadModel {
+        &self.model
+    }
+
+    /// Runs on two grey images.
+    pub fn process(&self, left: GreyImage, right: GreyImage) -> Estimate {
+        self.run(left, right, None)
+    }
+
+    /// [`Self::process`], and for an `ok` frame what its final fit used: the tube
+    /// edges and the ends chosen among the candidates (not the traced ones, which
+    /// clutter touching the tip can carry too far) — for the base registration.
+    pub(crate) fn process_measured(
+        &self,
+        left: GreyImage,
+        right: GreyImage,
+    ) -> (Estimate, Option<Vec<ViewMeasure>>) {
+        let mut kept = Vec::new();
+        let e = self.run(left, right, Some(&mut kept));
+        let m = (e.status == Status::Ok).then_some(kept);
+        (e, m)
+    }
+
+    /// The stages in order; `kept` receives what an `ok` frame's final fit used.
+    fn run(
+        &self,
+        left: GreyImage,
+        right: GreyImage,
+        kept: Option<&mut Vec<ViewMeasure>>,
+    ) -> Estimate {
+        let t0 = Instant::now();
+        let views = [left, right];
+        if !self.sizes_match(&left, &right) {
+            return Estimate::without_shape(Status::SizeMismatch);
+        }
+        let lines = match self.trace_pair(&views) {
+            Ok(l) => l,
+            Err(TraceFailure::NoCatheter) => {
+                return Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed())
+            }
+            Err(TraceFailure::BaseNotInView) => {
+                return Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed())
+            }
+        };
+        let segment = t0.elapsed();
+        let centrelines = [lines[0].points.clone(), lines[1].points.clone()];
+        if lines[0].tip.is_none() && lines[1].tip.is_none() {
+            return Estimate::traced(Status::TipNotVisible, centrelines).with_total(t0.elapsed());
+        }
+        let measures = measure::measure(&lines);
+        let Some(tri) = self.triangulate_centreline(&lines) else {
+            return Estimate::without_shape(Status::FitFailed);
+        };
+        let stereo = t0.elapsed();
+        let q0 = self.best_start(tri.arc.map(|f| f.configuration), &measures);
+        let refined = self.refine(q0, &measures);
+        let settled = self.settle_ends(&views, &lines, refined, measures);
+        let measures = settled.measures;
+        let checked = self.check_mirror(settled.refinement, &measures);
+        let fit = t0.elapsed();
+        let marks = StageMarks {
+            segment,
+            stereo,
+            fit,
+        };
+        let Some(refinement) = checked.refinement else {
+            return Estimate::traced(Status::FitFailed, centrelines).with_total(t0.elapsed());
+        };
+        let rejected =
+            if refinement.rms_px > MAX_FIT_RMS_PX || !self.plausible(&refinement.configuration) {
+                Some(Status::FitFailed)
+            } else if checked.ambiguous {
+                Some(Status::Ambiguous)
+            } else {
+                None
+            };
+        if let Some(status) = rejected {
+            let mut e = Estimate::traced(status, centrelines);
+            e.rms_px = Some(refinement.rms_px);
+            return e.with_total(t0.elapsed());
+        }
+        if let Some(k) = kept {
+            k.clone_from(&measures);
+        }
+        let e = Estimate::measured(
+            &self.model,
+            MeasuredFrame {
+                refinement,
+                tip_seen: [measures[0].tip.is_some(), measures[1].tip.is_some()],
+                triangulated: tri.points.len(),
+                rms_3d_mm: tri.arc.map(|f| f.rms_mm),
+                centrelines,
+            },
+        );
+        if e.status == Status::Ok {
+            e.with_timings(&marks, t0.elapsed())
+        } else {
+            e.with_total(t0.elapsed())
+        }
+    }
+
+    /// Both images have the rig's size.
+    fn sizes_match(&self, left: &GreyImage, right: &GreyImage) -> bool {
+        left.width == right.width
+            && left.height == right.height
+            && left.width == self.rig.image_width as usize
+            && left.height == self.rig.image_height as usize
+    }
+
+    /// A grey image as the tracer reads it.
+    fn grey_view<'a>(&self, img: GreyImage<'a>) -> GreyView<'a> {
+        GreyView {
+            data: img.data,
+            w: img.width,
+            h: img.height,
+            polarity: self.options.polarity,
+        }
+    }
+
+    /// Traces the centreline in both views from the projected base.
+    fn trace_pair(&self, views: &[GreyImage; 2]) -> Result<Vec<Centreline>, TraceFailure> {
+        let mut lines = Vec::with_capacity(2);
+        for (img, start) in views.iter().zip(&self.starts) {
+            let g = self.grey_view(*img);
+            lines.push(trace(
+                &g,
+                start.at_px,
+                start.along,
+                start.width_px,
+                STEP_PX,
+                MAX_STATIONS,
+            )?);
+        }
+        Ok(lines)
+    }
+
+    /// Traces both views (from the rig's base frame) and returns what the fit uses.
+    pub(crate) fn measure_pair(
+        &self,
+        left: GreyImage,
+        right: GreyImage,
+    ) -> Option<Vec<ViewMeasure>> {
+        let lines = self.trace_pair(&[left, right]).ok()?;
+        Some(measure::measure(&lines))
+    }
+
+    /// Physically possible for this robot: bends up to 180°, lengths within what the
+    /// body can be compressed to or stretched by.
+    fn plausible(&self, q: &Configuration) -> bool {
+        let l0 = self.model.robot().length_mm;
+        q.theta_rad.is_finite()
+            && q.theta_rad <= std::f64::consts::PI
+            && q.length_mm >= PLAUSIBLE_LENGTH.0 * l0
+            && q.length_mm <= PLAUSIBLE_LENGTH.1 * l0
+    }
+
+    /// Diagnostic: traces both views and reports, per view, how a known configuration
+    /// fits that view's edges and tip — for checking a rig or a known pose.
+    pub fn diagnose(
+        &self,
+        left: GreyImage,
+        right: GreyImage,
+        q: &Configuration,
+    ) -> Option<[ViewDiagnosis; 2]> {
+        let measures = self.measure_pair(left, right)?;
+        let one = |view: View| {
+            let only: Vec<ViewMeasure> = View::BOTH
+                .iter()
+                .map(|v| {
+                    let m = &measures[v.index()];
+                    if *v == view {
+                        m.edges_only()
+                    } else {
+                        m.nothing()
+                    }
+                })
+                .collect();
+            let mut r = Vec::new();
+            self.residuals(&image_model::to_params(q), &only, &mut r);
+            let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len().max(1) as f64).sqrt();
+            ViewDiagnosis {
+                edge_rms_px: rms,
+                tip_residual_px: measures[view.index()]
+                    .tip
+                    .and_then(|t| self.tip_residual_px(q, view, &t, false)),
+                edges: r.len(),
+            }
+        };
+        Some([one(View::Left), one(View::Right)])
+    }
+}
+
+/// How a known configuration fits one view (see [`Pipeline::diagnose`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewDiagnosis {
+    /// RMS of the weighted edge residuals (px).
+    pub edge_rms_px: f64,
+    /// The traced tip's residual along the axis (px), if a tip was traced.
+    pub tip_residual_px: Option<f64>,
+    /// Edge residuals counted.
+    pub edges: usize,
+}

@@ -1,0 +1,95 @@
+//! Refinement of (θ cos ϕ, θ sin ϕ, Lc) against both images with the shared robust
+//! solver, and the covariance of the result.
+
+use super::covariance::{polar_jacobian, systematic};
+use super::image_model::{from_params, to_params};
+use super::measure::ViewMeasure;
+use super::Pipeline;
+use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, Termination};
+use crate::model::Configuration;
+use nalgebra::Matrix3;
+
+const GN_ITERATIONS: usize = 12;
+/// Gauss–Newton steps with a freshly computed Jacobian before it is held (fresh
+/// again every third).
+const FRESH_JACOBIAN_STEPS: usize = 2;
+/// Steps below these (rad of curvature vector, mm) end the iterations: 0.0006° and
+/// 0.1 µm, far below what the images resolve.
+const STOP: [f64; 3] = [1e-5, 1e-5, 1e-4];
+/// Forward-difference steps (rad, rad, mm).
+const STEPS: [f64; 3] = [1e-6, 1e-6, 1e-4];
+/// Fewer residuals than this leave the three parameters undetermined.
+const MIN_RESIDUALS: usize = 6;
+
+const OPTIONS: LsqOptions = LsqOptions {
+    max_iterations: GN_ITERATIONS,
+    steps: &STEPS,
+    stop: &STOP,
+    held: &[],
+    damping: Damping {
+        relative: 1e-6,
+        absolute: 1e-12,
+    },
+    refresh: JacobianRefresh::Held {
+        fresh_steps: FRESH_JACOBIAN_STEPS,
+        every: 3,
+    },
+    min_residuals: MIN_RESIDUALS,
+};
+
+/// A refined fit.
+#[derive(Debug, Clone, Copy)]
+pub struct Refinement {
+    pub configuration: Configuration,
+    /// Robust RMS image residual (px).
+    pub rms_px: f64,
+    /// Covariance of (θ, ϕ, Lc) from the residuals' scatter.
+    pub scatter: Matrix3<f64>,
+    /// Residuals the fit used.
+    pub residuals: usize,
+    /// Covariance of (θ, ϕ, Lc) an edge or tip bias of
+    /// [`super::covariance::EDGE_BIAS_PX`] would add.
+    pub systematic: Matrix3<f64>,
+}
+
+impl Refinement {
+    /// The reported covariance of (θ, ϕ, Lc): scatter plus systematic.
+    pub fn covariance(&self) -> Matrix3<f64> {
+        self.scatter + self.systematic
+    }
+}
+
+impl Pipeline {
+    /// Robust Gauss–Newton from `q0`; `None` when the model leaves the images, the
+    /// residuals are too few, or the normal equations are singular.
+    pub(super) fn refine(&self, q0: Configuration, measures: &[ViewMeasure]) -> Option<Refinement> {
+        let report = lsq::solve(to_params(&q0), &OPTIONS, |x, out| {
+            self.residuals(x, measures, out)
+        })
+        .ok()?;
+        if report.termination == Termination::MaxIterations {
+            tracing::trace!(iterations = report.iterations, "refinement still moving");
+        }
+        let n = report.residuals.len();
+        let s2 = report.scatter_variance(3);
+        let rms = report
+            .last_step_rms
+            .min((s2 * (n as f64 - 3.0).max(1.0) / n as f64).sqrt());
+        let inv = report.normal.try_inverse()?;
+        let cov_x = inv * s2;
+        if report.jacobian.len() != n {
+            return None;
+        }
+        let sys = systematic(&inv, &report.jacobian, &report.weights, measures);
+        let x = report.x;
+        let q = from_params(&x);
+        let t = polar_jacobian(&x, &q);
+        Some(Refinement {
+            configuration: q,
+            rms_px: rms,
+            scatter: t * cov_x * t.transpose(),
+            residuals: n,
+            systematic: t * sys * t.transpose(),
+        })
+    }
+}

@@ -1,0 +1,132 @@
+//! What a registration reports: the frame found, its uncertainty, the residuals per
+//! recording, how the solver stopped, and how well each bent recording alone agrees
+//! with its tendon through the new frame.
+
+use super::params::Params;
+use super::solve::{median, wrap, Bend};
+use super::BentFrames;
+use crate::fit::lsq::{LsqReport, Termination};
+use crate::model::{LoadModel, Robot};
+use crate::pipeline::{Pipeline, PipelineOptions};
+use crate::vision::rig::{Pose, Rig};
+use nalgebra::{DMatrix, Dyn};
+use serde::Serialize;
+
+/// One bent recording's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct BentReport {
+    pub tendon: usize,
+    pub frames: usize,
+    pub rms_px: f64,
+    pub theta_deg: f64,
+    pub length_mm: f64,
+    /// This recording fitted alone through the registered frame: its ϕ minus the
+    /// pulled tendon's (deg), 0 when the recordings agree.
+    pub phi_alone_deg: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Registration {
+    #[serde(skip)]
+    pub left_from_base: Pose,
+    pub base_point_mm: [f64; 3],
+    /// Columns of base_R: x (towards tendon 1), y, z (rest axis towards the tip).
+    pub axes: [[f64; 3]; 3],
+    pub rest_frames: usize,
+    pub rest_rms_px: f64,
+    pub rest_length_mm: f64,
+    pub bent: Vec<BentReport>,
+    /// 1σ of the base point (mm) and of the axes' directions (deg), from the fit.
+    pub base_point_sd_mm: f64,
+    pub axes_sd_deg: f64,
+    /// Whether the solver's steps fell below their thresholds (else it ran out of
+    /// iterations, and the frame may still be moving), and how many it took.
+    pub converged: bool,
+    pub iterations: usize,
+}
+
+fn rms(s: &[f64]) -> f64 {
+    (s.iter().map(|x| x * x).sum::<f64>() / s.len().max(1) as f64).sqrt()
+}
+
+/// Each bent recording fitted alone through the registered frame: the median of
+/// its ϕ minus its tendon's (deg), NaN where none of its frames is measured.
+pub(super) fn agreement(
+    rig: &Rig,
+    robot: &Robot,
+    base: &Pose,
+    bends: &[Bend],
+    bent: &[BentFrames],
+) -> Vec<f64> {
+    let mut rig2 = rig.clone();
+    rig2.left_from_base = Some(*base);
+    let alone = Pipeline::new(
+        rig2,
+        LoadModel::new(robot.clone()),
+        PipelineOptions::default(),
+    )
+    .ok();
+    bends
+        .iter()
+        .zip(bent)
+        .map(|(b, frames)| {
+            alone.as_ref().map_or(f64::NAN, |p| {
+                let phis = frames
+                    .frames
+                    .iter()
+                    .filter_map(|f| p.process(f.left.view(), f.right.view()).phi_deg)
+                    .map(|ph| wrap(ph.to_radians() - b.phi_rad).to_degrees())
+                    .collect();
+                median(phis, f64::NAN)
+            })
+        })
+        .collect()
+}
+
+impl Registration {
+    /// `ends`: where each recording's block of residuals ends (rest first);
+    /// `cov`: the parameters' covariance; `agree`: [`agreement`] per bend.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn new(
+        base: Pose,
+        params: &Params,
+        report: &LsqReport<Dyn>,
+        ends: &[usize],
+        cov: &DMatrix<f64>,
+        rest_frames: usize,
+        bends: &[Bend],
+        agree: &[f64],
+    ) -> Registration {
+        let r = &report.residuals;
+        let bent = bends
+            .iter()
+            .zip(&params.bends)
+            .enumerate()
+            .map(|(k, (b, bp))| BentReport {
+                tendon: b.tendon,
+                frames: b.frames(),
+                rms_px: rms(&r[ends[k]..ends[k + 1]]),
+                theta_deg: bp.theta_rad.abs().to_degrees(),
+                length_mm: bp.length_mm,
+                phi_alone_deg: agree[k],
+            })
+            .collect();
+        let t = base.translation.vector;
+        let c = |i: usize| base.rotation.matrix().column(i).into_owned();
+        let (x, y, z) = (c(0), c(1), c(2));
+        let var = |range: std::ops::Range<usize>| range.map(|k| cov[(k, k)]).sum::<f64>();
+        Registration {
+            left_from_base: base,
+            base_point_mm: [t.x, t.y, t.z],
+            axes: [[x.x, x.y, x.z], [y.x, y.y, y.z], [z.x, z.y, z.z]],
+            rest_frames,
+            rest_rms_px: rms(&r[..ends[0]]),
+            rest_length_mm: params.rest_length_mm,
+            bent,
+            base_point_sd_mm: var(Params::TRANSLATION_RANGE).max(0.0).sqrt(),
+            axes_sd_deg: var(Params::ROTATION_RANGE).max(0.0).sqrt().to_degrees(),
+            converged: report.termination == Termination::Converged,
+            iterations: report.iterations,
+        }
+    }
+}

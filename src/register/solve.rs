@@ -1,0 +1,262 @@
+//! One registration pass: each recording measured through the current guess, then
+//! every frame's residuals minimised at once by the shared solver.
+
+use super::params::{BendParams, Params};
+use super::report::{agreement, Registration};
+use super::{BentFrames, RegisterError, RestLength};
+use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions};
+use crate::model::{Configuration, LoadModel, Robot};
+use crate::pipeline::{Pipeline, PipelineOptions, Status, ViewMeasure};
+use crate::vision::image::StereoFrame;
+use crate::vision::rig::{Pose, Rig};
+use nalgebra::DVector;
+use std::f64::consts::{PI, TAU};
+
+const ITERATIONS: usize = 25;
+
+pub(super) fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(TAU) - PI
+}
+
+pub(super) fn median(mut v: Vec<f64>, default: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(default)
+}
+
+/// One recording's measurements: what each frame's fit used (or, for a frame the
+/// pipeline cannot measure through the guess, its traced edges and ends), and the
+/// pipeline's own shapes of the measured frames.
+struct Measured {
+    views: Vec<Vec<ViewMeasure>>,
+    shapes: Vec<Configuration>,
+}
+
+fn measure(
+    pipe: &Pipeline,
+    robot: &Robot,
+    frames: &[StereoFrame],
+    what: &str,
+) -> Result<Measured, RegisterError> {
+    let mut views = Vec::new();
+    let mut shapes = Vec::new();
+    for f in frames {
+        let (lv, rv) = (f.left.view(), f.right.view());
+        // An `ok` frame brings the ends its fit chose; another its traced ones.
+        let (e, fitted) = pipe.process_measured(lv, rv);
+        if let Some(m) = fitted.or_else(|| pipe.measure_pair(lv, rv)) {
+            if e.status == Status::Ok {
+                shapes.push(Configuration::from_degrees(
+                    e.theta_deg.unwrap_or(0.0),
+                    e.phi_deg.unwrap_or(0.0),
+                    e.length_mm.unwrap_or(robot.length_mm),
+                ));
+            }
+            views.push(m);
+        }
+    }
+    if views.is_empty() {
+        return Err(RegisterError::Input(format!(
+            "the {what} recording has no frame where the catheter is found near the guessed base"
+        )));
+    }
+    Ok(Measured { views, shapes })
+}
+
+/// A bent recording as the fit sees it.
+pub(super) struct Bend {
+    pub tendon: usize,
+    /// The pulled tendon's direction: the bend's ϕ.
+    pub phi_rad: f64,
+    measured: Measured,
+    /// The median θ the pipeline measured through the guess.
+    theta0_rad: f64,
+}
+
+impl Bend {
+    pub fn frames(&self) -> usize {
+        self.measured.views.len()
+    }
+}
+
+fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend>, RegisterError> {
+    if bent.is_empty() {
+        return Err(RegisterError::Input(
+            "at least one bent recording is needed".into(),
+        ));
+    }
+    let mut out = Vec::new();
+    for b in bent {
+        let tendon = b.tendon;
+        if tendon < 1 || tendon > robot.tendons {
+            return Err(RegisterError::Input(format!(
+                "the bent tendon must be 1..{}, got {tendon}",
+                robot.tendons
+            )));
+        }
+        // Pulling tendon k alone bends the catheter towards it: ϕ = β_k.
+        let phi_rad = robot.tendon_angle_rad(tendon - 1);
+        let measured = measure(pipe, robot, b.frames, &format!("bent (tendon {tendon})"))?;
+        let theta0_rad = median(measured.shapes.iter().map(|q| q.theta_rad).collect(), 0.0);
+        if theta0_rad < 5f64.to_radians() {
+            return Err(RegisterError::Input(format!("the bent recording for tendon {tendon} is bent by only {:.1}°: pull it further (≥ 20° is best)", theta0_rad.to_degrees())));
+        }
+        out.push(Bend {
+            tendon,
+            phi_rad,
+            measured,
+            theta0_rad,
+        });
+    }
+    Ok(out)
+}
+
+/// The start: the guess, turned about z so that the first bend lies at its tendon;
+/// the rest length held at L0 or started at the measured median; each bend at its
+/// measured median θ and Lc.
+fn start(robot: &Robot, rest: &Measured, bends: &[Bend], rest_length: RestLength) -> Params {
+    let first = &bends[0];
+    let turn0 = median(
+        first
+            .measured
+            .shapes
+            .iter()
+            .map(|q| wrap(q.phi_rad - first.phi_rad))
+            .collect(),
+        0.0,
+    );
+    Params {
+        rotation: nalgebra::Vector3::new(0.0, 0.0, turn0),
+        translation_mm: nalgebra::Vector3::zeros(),
+        rest_length_mm: match rest_length {
+            RestLength::Known => robot.length_mm,
+            RestLength::Fitted => median(
+                rest.shapes.iter().map(|q| q.length_mm).collect(),
+                robot.length_mm,
+            ),
+        },
+        bends: bends
+            .iter()
+            .map(|b| BendParams {
+                theta_rad: b.theta0_rad,
+                length_mm: median(
+                    b.measured.shapes.iter().map(|q| q.length_mm).collect(),
+                    robot.length_mm,
+                ),
+            })
+            .collect(),
+    }
+}
+
+/// Every frame's residuals through the parameters `v`, rest first, then each bend;
+/// `ends` receives where each recording's block ends.
+fn residuals(
+    pipe: &Pipeline,
+    guess: &Pose,
+    rest: &Measured,
+    bends: &[Bend],
+    v: &DVector<f64>,
+    all: &mut Vec<f64>,
+    ends: &mut Vec<usize>,
+) -> bool {
+    let p = Params::unpack(v);
+    let base = p.base(guess);
+    all.clear();
+    ends.clear();
+    let mut buf = Vec::new();
+    let q_rest = Configuration {
+        theta_rad: 0.0,
+        phi_rad: 0.0,
+        length_mm: p.rest_length_mm,
+    };
+    for m in &rest.views {
+        if !pipe.residuals_for_base(&base, &q_rest, m, &mut buf) {
+            return false;
+        }
+        all.extend_from_slice(&buf);
+    }
+    ends.push(all.len());
+    for (b, bp) in bends.iter().zip(&p.bends) {
+        let q = Configuration {
+            theta_rad: bp.theta_rad.abs(),
+            phi_rad: b.phi_rad,
+            length_mm: bp.length_mm,
+        };
+        for m in &b.measured.views {
+            if !pipe.residuals_for_base(&base, &q, m, &mut buf) {
+                return false;
+            }
+            all.extend_from_slice(&buf);
+        }
+        ends.push(all.len());
+    }
+    true
+}
+
+pub(super) fn register_once(
+    rig: &Rig,
+    robot: &Robot,
+    rest: &[StereoFrame],
+    bent: &[BentFrames],
+    rest_length: RestLength,
+) -> Result<Registration, RegisterError> {
+    let guess = rig
+        .left_from_base
+        .ok_or_else(|| RegisterError::Input("the rig has no base frame to start from: give a rough one (--guess-base-mm, --guess-axis)".into()))?;
+    let pipe = Pipeline::new(
+        rig.clone(),
+        LoadModel::new(robot.clone()),
+        PipelineOptions::default(),
+    )
+    .map_err(|e| RegisterError::Input(e.to_string()))?;
+    let rest_m = measure(&pipe, robot, rest, "rest")?;
+    let bends = bends(&pipe, robot, bent)?;
+    let x0 = start(robot, &rest_m, &bends, rest_length).pack();
+    let (steps, stop) = (Params::steps(bends.len()), Params::stop(bends.len()));
+    let held = Params::held(bends.len(), rest_length == RestLength::Known);
+    let options = LsqOptions {
+        max_iterations: ITERATIONS,
+        steps: &steps,
+        stop: &stop,
+        held: &held,
+        damping: Damping {
+            relative: 1e-4,
+            absolute: 1e-9,
+        },
+        refresh: JacobianRefresh::Always,
+        min_residuals: 1,
+    };
+    let mut ends = Vec::new();
+    let report = lsq::solve(x0, &options, |v, out| {
+        residuals(&pipe, &guess, &rest_m, &bends, v, out, &mut ends)
+    })
+    .map_err(|e| match e {
+        LsqError::ModelFailed => RegisterError::Input(
+            "the model left the images during registration: is the starting frame close?".into(),
+        ),
+        other => RegisterError::Solver(other),
+    })?;
+    // The solver's last evaluation was at its answer: `ends` belong to it.
+    let params = Params::unpack(&report.x);
+    let np = report.x.len();
+    let s2 = report.scatter_variance(np);
+    let mut normal = report.normal.clone();
+    for k in (0..np).filter(|k| held[*k]) {
+        normal[(k, k)] = 1.0;
+    }
+    let cov = normal
+        .try_inverse()
+        .map(|c| c * s2)
+        .unwrap_or_else(|| nalgebra::DMatrix::zeros(np, np));
+    let base = params.base(&guess);
+    let agree = agreement(rig, robot, &base, &bends, bent);
+    Ok(Registration::new(
+        base,
+        &params,
+        &report,
+        &ends,
+        &cov,
+        rest_m.views.len(),
+        &bends,
+        &agree,
+    ))
+}

@@ -1,0 +1,243 @@
+//! The end of the tube along its axis: where the axis profile returns to the
+//! background (or the strongest falling edge), cut back where something narrower
+//! than the tube continues it.
+
+use super::edge::{shading_corrected, MIN_EDGE_GRADIENT, SHADING_SIGMA_PX};
+use super::profile::{derivative, extreme, parabola_offset, smooth, GreyView, PROFILE_STEP_PX};
+use nalgebra::Vector2;
+
+/// How far beyond the last centre the end face is searched (tube widths): a face
+/// seen face-on extends about one width beyond the body's end.
+pub(crate) const TIP_REACH_WIDTHS: f64 = 2.2;
+/// The end edge is where the axis profile returns to within this fraction of the
+/// tube–background contrast of the background (low enough that a dim end face seen
+/// face-on still counts as tube).
+const TIP_BACKGROUND_FRACTION: f64 = 0.04;
+/// The end edge found there needs only this gradient (grey/px): that an edge is
+/// there is already known; a dim end face against the background is a weak one.
+const TIP_MIN_GRADIENT: f64 = 1.5;
+/// ... but never less than this many grey levels (well above smoothed noise).
+const TIP_BACKGROUND_GREY: f64 = 5.0;
+/// Background must continue this far (px) beyond the end.
+const TIP_BACKGROUND_RUN_PX: f64 = 4.0;
+
+/// The end of the tube along the axis profile `p` (sample 0 is `back` px before the
+/// last centre): walking out from the last centre, the first place from which the
+/// profile stays at the background `bg` for a few px; the edge itself is the
+/// half-level crossing between the level just inside and the background. An end face
+/// seen face-on may be far dimmer than the body: the body–face boundary is an edge
+/// too, but not the end, so "background" is judged in grey levels, not relative to
+/// the body's contrast.
+fn end_edge(p: &[f64], back: f64, bg: f64) -> Option<f64> {
+    if !bg.is_finite() || p.len() < 8 {
+        return None;
+    }
+    let centre = ((back / PROFILE_STEP_PX) as usize).min(p.len() - 1);
+    let body = p[..=centre].iter().cloned().fold(f64::MIN, f64::max);
+    let limit = TIP_BACKGROUND_GREY.max(TIP_BACKGROUND_FRACTION * (body - bg).abs());
+    let run = (TIP_BACKGROUND_RUN_PX / PROFILE_STEP_PX) as usize;
+    let is_bg = |k: usize| (p[k] - bg).abs() <= limit;
+    let first_bg = (centre..p.len().saturating_sub(run)).find(|&k| (k..k + run).all(is_bg))?;
+    // The edge: the last significant gradient extremum (either sign) before the
+    // background starts — not the strongest, which may be the body–face boundary.
+    let d = derivative(p);
+    let (lo, hi) = (
+        first_bg
+            .saturating_sub((4.0 / PROFILE_STEP_PX) as usize)
+            .max(1),
+        (first_bg + 2).min(d.len() - 1),
+    );
+    let thr = TIP_MIN_GRADIENT * PROFILE_STEP_PX;
+    let (mut bi, mut bv) = (lo, 0.0);
+    for k in (lo..hi).rev() {
+        let v = d[k].abs();
+        if v >= thr && v >= d[k - 1].abs() && v >= d[k + 1].abs() {
+            bi = k;
+            bv = v;
+            break;
+        }
+    }
+    if bv / PROFILE_STEP_PX < TIP_MIN_GRADIENT {
+        return None;
+    }
+    let pos = bi as f64 + parabola_offset(d[bi - 1].abs(), bv, d[bi + 1].abs());
+    // A tube brighter than the background falls into it at the end: the shading
+    // behind that step pulls its gradient peak inwards as at the tube's edges.
+    if d[bi] < 0.0 {
+        return Some(shading_corrected(
+            &d,
+            pos,
+            bv,
+            false,
+            SHADING_SIGMA_PX / PROFILE_STEP_PX,
+        ));
+    }
+    Some(pos)
+}
+
+/// The strongest gradient (grey/px) across an end found at `at`, along the axis
+/// direction `along`: within 1 px of it on a profile from 3 px inside to 3 px beyond.
+pub fn end_gradient(img: &GreyView, at: Vector2<f64>, along: Vector2<f64>) -> Option<f64> {
+    const HALF_PX: f64 = 3.0;
+    let n = (2.0 * HALF_PX / PROFILE_STEP_PX) as usize + 1;
+    let prof: Vec<f64> = (0..n)
+        .map(|k| img.sample(at + along * (k as f64 * PROFILE_STEP_PX - HALF_PX)))
+        .collect::<Option<_>>()?;
+    let d = derivative(&smooth(&prof));
+    let mid = n / 2;
+    let reach = (1.0 / PROFILE_STEP_PX) as usize;
+    d[mid - reach..=mid + reach]
+        .iter()
+        .map(|v| v.abs() / PROFILE_STEP_PX)
+        .reduce(f64::max)
+}
+
+/// Width of the span that differs from the background, across the axis at `c`
+/// (px), or `None` when the line leaves the image.
+fn span_px(
+    img: &GreyView,
+    c: Vector2<f64>,
+    across: Vector2<f64>,
+    width: f64,
+    bg: f64,
+    limit: f64,
+) -> Option<f64> {
+    let half = width;
+    let inside =
+        |t: f64| -> Option<bool> { img.sample(c + across * t).map(|v| (v - bg).abs() > limit) };
+    if !inside(0.0)? {
+        return Some(0.0);
+    }
+    let mut a = 0.0;
+    while a < half && inside(-(a + 1.0))? {
+        a += 1.0;
+    }
+    let mut b = 0.0;
+    while b < half && inside(b + 1.0)? {
+        b += 1.0;
+    }
+    Some(a + b + 1.0)
+}
+
+/// Probe for the tube's width this far (tube widths) inside a found end, and call a
+/// span narrower than this fraction of the tube not tube.
+const END_PROBE_WIDTHS: f64 = 0.35;
+const NARROW_WIDTHS: f64 = 0.6;
+
+/// Outcome of an end-face search along an axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EndSearch {
+    Found(Vector2<f64>),
+    /// The search line leaves the image: the end may be outside it.
+    OutOfImage,
+    NotFound,
+}
+
+/// End candidates along an axis: the end found by [`find_end`], and the strongest
+/// falling edge on the axis if it lies elsewhere. A dim end face seen face-on and a
+/// dim blob of clutter beyond the tip look alike on one axis profile; the other view
+/// decides between them.
+pub fn end_candidates(
+    img: &GreyView,
+    from: Vector2<f64>,
+    along: Vector2<f64>,
+    width: f64,
+    bg: f64,
+    back: f64,
+    reach: f64,
+) -> Vec<Vector2<f64>> {
+    let mut out = Vec::new();
+    if let EndSearch::Found(t) = find_end(img, from, along, width, bg, back, reach) {
+        out.push(t);
+    }
+    let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
+    let prof: Option<Vec<f64>> = (0..n)
+        .map(|k| img.sample(from + along * (-back + k as f64 * PROFILE_STEP_PX)))
+        .collect();
+    if let Some(prof) = prof {
+        let d = derivative(&smooth(&prof));
+        if let Some((i, g)) = extreme(&d, 1, d.len() - 1, false) {
+            let t = from + along * (-back + i * PROFILE_STEP_PX);
+            if g >= MIN_EDGE_GRADIENT && out.iter().all(|o| (o - t).norm() > 1.0) {
+                out.push(t);
+            }
+        }
+    }
+    out
+}
+
+/// Searches the tube's end along `along` from `from` (a point on the axis inside the
+/// tube), `back` px behind it to `reach` px beyond; `bg` is the local background.
+pub fn find_end(
+    img: &GreyView,
+    from: Vector2<f64>,
+    along: Vector2<f64>,
+    width: f64,
+    bg: f64,
+    back: f64,
+    reach: f64,
+) -> EndSearch {
+    let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
+    let across = Vector2::new(-along.y, along.x);
+    let mut prof = Vec::with_capacity(n);
+    for k in 0..n {
+        let t = -back + k as f64 * PROFILE_STEP_PX;
+        let mut acc = 0.0;
+        // Close to the axis: the end outline is curved, lines far off it end early.
+        for o in [-0.08, 0.0, 0.08] {
+            match img.sample(from + along * t + across * (o * width)) {
+                Some(v) => acc += v,
+                None => return EndSearch::OutOfImage,
+            }
+        }
+        prof.push(acc / 3.0);
+    }
+    let prof = smooth(&prof);
+    let d = derivative(&prof);
+    // Fallback when the profile never settles to the background (clutter beyond the
+    // tip): the strongest falling edge.
+    let end = end_edge(&prof, back, bg).or_else(|| {
+        extreme(&d, 1, d.len() - 1, false)
+            .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
+            .map(|(i, _)| i)
+    });
+    let body = prof[..((back / PROFILE_STEP_PX) as usize).min(prof.len() - 1) + 1]
+        .iter()
+        .cloned()
+        .fold(f64::MIN, f64::max);
+    let limit = TIP_BACKGROUND_GREY.max(TIP_BACKGROUND_FRACTION * (body - bg).abs());
+    let at = |i: f64| from + along * (-back + i * PROFILE_STEP_PX);
+    match end {
+        Some(i) => {
+            // Something narrower than the tube continuing its axis (a bar of clutter
+            // touching the tip) is not tube: if the span just inside the found end is
+            // narrow, the end is where the span first became narrow.
+            let probe = at(i) - along * (END_PROBE_WIDTHS * width);
+            if span_px(img, probe, across, width, bg, limit)
+                .is_some_and(|w| w < NARROW_WIDTHS * width)
+            {
+                let mut t = 0.0;
+                while t < reach + back {
+                    let c = from + along * (t - back);
+                    if span_px(img, c, across, width, bg, limit)
+                        .is_some_and(|w| w < NARROW_WIDTHS * width)
+                    {
+                        // The end edge near there, on the axis profile.
+                        let k = (t / PROFILE_STEP_PX) as usize;
+                        let lo = k
+                            .saturating_sub((0.5 * width / PROFILE_STEP_PX) as usize)
+                            .max(1);
+                        let hi = (k + (0.4 * width / PROFILE_STEP_PX) as usize).min(d.len() - 1);
+                        if let Some((j, _)) = extreme(&d, lo, hi, false) {
+                            return EndSearch::Found(at(j));
+                        }
+                        return EndSearch::Found(c);
+                    }
+                    t += 1.0;
+                }
+            }
+            EndSearch::Found(at(i))
+        }
+        None => EndSearch::NotFound,
+    }
+}

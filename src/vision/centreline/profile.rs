@@ -1,0 +1,124 @@
+//! Intensity profiles of a grey image: bilinear samples, averaged lines across an
+//! axis, binomial smoothing, central differences and sub-pixel extrema.
+
+use nalgebra::Vector2;
+
+/// Profile sample spacing (px).
+pub(crate) const PROFILE_STEP_PX: f64 = 0.5;
+/// Parallel profile lines averaged per station, offsets along the axis (px).
+const PROFILE_LINES: [f64; 3] = [-1.0, 0.0, 1.0];
+
+/// Which way the catheter differs from its background.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Polarity {
+    #[default]
+    Bright,
+    Dark,
+}
+
+/// A grey image borrowed as bytes (row-major, `w × h`).
+pub struct GreyView<'a> {
+    pub data: &'a [u8],
+    pub w: usize,
+    pub h: usize,
+    pub polarity: Polarity,
+}
+
+impl GreyView<'_> {
+    pub fn sample(&self, p: Vector2<f64>) -> Option<f64> {
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.x < (self.w - 1) as f64 && p.y < (self.h - 1) as f64) {
+            return None;
+        }
+        let (x, y) = (p.x as usize, p.y as usize);
+        let (a, b) = (p.x - x as f64, p.y - y as f64);
+        let i = y * self.w + x;
+        let g = |k: usize| self.data[k] as f64;
+        let v = g(i) * (1.0 - a) * (1.0 - b)
+            + g(i + 1) * a * (1.0 - b)
+            + g(i + self.w) * (1.0 - a) * b
+            + g(i + self.w + 1) * a * b;
+        Some(if self.polarity == Polarity::Dark {
+            255.0 - v
+        } else {
+            v
+        })
+    }
+
+    /// Averaged, smoothed profile across `dir_across` at `centre`, from −half to +half.
+    pub(crate) fn profile(
+        &self,
+        centre: Vector2<f64>,
+        along: Vector2<f64>,
+        across: Vector2<f64>,
+        half: f64,
+    ) -> Option<Vec<f64>> {
+        let n = (2.0 * half / PROFILE_STEP_PX).round() as usize + 1;
+        let mut out = Vec::with_capacity(n);
+        for k in 0..n {
+            let t = -half + k as f64 * PROFILE_STEP_PX;
+            let mut acc = 0.0;
+            for o in PROFILE_LINES {
+                acc += self.sample(centre + across * t + along * o)?;
+            }
+            out.push(acc / PROFILE_LINES.len() as f64);
+        }
+        Some(smooth(&out))
+    }
+}
+
+/// [1 4 6 4 1]/16 binomial smoothing (σ ≈ 1 sample = 0.5 px).
+pub(crate) fn smooth(v: &[f64]) -> Vec<f64> {
+    let n = v.len();
+    (0..n)
+        .map(|i| {
+            let g = |d: isize| v[(i as isize + d).clamp(0, n as isize - 1) as usize];
+            (g(-2) + 4.0 * g(-1) + 6.0 * g(0) + 4.0 * g(1) + g(2)) / 16.0
+        })
+        .collect()
+}
+
+/// Index of the extreme of the derivative in `lo..hi`, refined by a parabola; returns
+/// (position in samples, derivative per px).
+pub(crate) fn extreme(d: &[f64], lo: usize, hi: usize, maximum: bool) -> Option<(f64, f64)> {
+    if hi <= lo + 2 || hi > d.len() {
+        return None;
+    }
+    let sign = if maximum { 1.0 } else { -1.0 };
+    let (mut bi, mut bv) = (lo, f64::MIN);
+    for (i, v) in d.iter().enumerate().take(hi).skip(lo) {
+        if sign * v > bv {
+            bv = sign * v;
+            bi = i;
+        }
+    }
+    if bi == 0 || bi + 1 >= d.len() {
+        return Some((bi as f64, bv / PROFILE_STEP_PX));
+    }
+    let off = parabola_offset(sign * d[bi - 1], bv, sign * d[bi + 1]);
+    Some((bi as f64 + off, bv / PROFILE_STEP_PX))
+}
+
+/// Sub-pixel offset (−0.5…0.5 samples) of the peak of `a, b, c` by a parabola.
+pub(crate) fn parabola_offset(a: f64, b: f64, c: f64) -> f64 {
+    let den = a - 2.0 * b + c;
+    if den.abs() > 1e-12 {
+        (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
+/// Central differences (per sample); 0 at both ends.
+pub(crate) fn derivative(p: &[f64]) -> Vec<f64> {
+    let n = p.len();
+    (0..n)
+        .map(|i| {
+            if i == 0 || i + 1 == n {
+                0.0
+            } else {
+                (p[i + 1] - p[i - 1]) / 2.0
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,450 @@
+//! The trace: station after station along the tube from the projected base, each a
+//! profile across the predicted axis whose two edges (or, where one is lost, one
+//! edge) place the next centre; then the end search past the last station.
+
+use super::edge::{tube_edge, MIN_EDGE_GRADIENT};
+use super::end::{find_end, EndSearch, TIP_REACH_WIDTHS};
+use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
+use super::{BeyondStation, Centreline, Edge, TraceFailure};
+use nalgebra::Vector2;
+
+/// A pair is lopsided when its weaker edge has less than this fraction of the
+/// stronger's gradient and lies more than this fraction of the width (and twice as
+/// far as the stronger) off its predicted place: the stronger edge then places the
+/// station alone.
+const LOPSIDED_GRADIENT: f64 = 0.35;
+const LOPSIDED_OFFSET: f64 = 0.1;
+/// One-edge stations: at most this many in a row, the edge within this fraction of
+/// the width of where it is predicted.
+const MAX_SINGLE_RUN: usize = 100;
+const SINGLE_EDGE_TOL_WIDTHS: f64 = 0.15;
+/// Each edge of a pair within this fraction of the width of its predicted place.
+const PAIR_EDGE_TOL_WIDTHS: f64 = 0.22;
+/// Accepted width relative to the running width: a tube changes width slowly.
+const WIDTH_RANGE: (f64, f64) = (0.6, 1.5);
+/// Largest change of the running width per station (fraction).
+const WIDTH_DRIFT: f64 = 0.01;
+/// The walk from a gradient peak to the outline ends this far (tube widths) outside
+/// the edge's predicted place.
+const OUTER_REACH_WIDTHS: f64 = 0.1;
+/// Stations near the base that set the tube's reference contrast, and the fraction of
+/// it below which the tube's end is taken as faded.
+const FADE_REFERENCE_STATIONS: usize = 10;
+const FADE_FRACTION: f64 = 0.2;
+/// Stations without edges skipped in a row (the mount's face below the base, a
+/// highlight or a crossing clutter edge along the body) before the trace ends.
+const MAX_MISSES: usize = 2;
+
+/// An edge found in a profile: position (samples) and gradient (grey/px).
+type Found = (f64, f64);
+
+/// What one profile across the predicted axis shows.
+enum Station {
+    /// Both edges, each near its place, a tube's width apart: positions (samples),
+    /// width (px) and gradients.
+    Pair {
+        a: f64,
+        b: f64,
+        width_px: f64,
+        ga: f64,
+        gb: f64,
+    },
+    /// One edge where predicted: position (samples), gradient, and its side (−1 the
+    /// edge before the centre, +1 after).
+    Single {
+        at: f64,
+        gradient: f64,
+        side: f64,
+    },
+    Miss,
+}
+
+/// A profile's frame: where its samples lie and where the edges are predicted.
+struct Profile {
+    samples: Vec<f64>,
+    /// Half its length (px): sample 0 lies `half` before the predicted centre.
+    half: f64,
+    /// The predicted centre and half-width (samples).
+    mid: f64,
+    half_w: f64,
+}
+
+/// The trace so far.
+struct TraceState {
+    points: Vec<Vector2<f64>>,
+    widths: Vec<f64>,
+    edges: Vec<[Edge; 2]>,
+    /// Running tube width (px).
+    width: f64,
+    along: Vector2<f64>,
+    /// The heading after the last station with both edges: the end search from that
+    /// station looks along it, not along where one-edge stations turned after it.
+    along_paired: Vector2<f64>,
+    pos: Vector2<f64>,
+    left_image: bool,
+    misses: usize,
+    last_bg: f64,
+    /// Tube minus background grey at every paired station.
+    contrasts: Vec<f64>,
+    singles_run: usize,
+}
+
+/// Traces from `start` (just below the base, px) along `dir` (unit) with the
+/// expected tube width `width_px`; `step_px` between stations.
+pub fn trace(
+    img: &GreyView,
+    start: Vector2<f64>,
+    dir: Vector2<f64>,
+    width_px: f64,
+    step_px: f64,
+    max_stations: usize,
+) -> Result<Centreline, TraceFailure> {
+    if img.sample(start).is_none() {
+        return Err(TraceFailure::BaseNotInView);
+    }
+    let along = dir.normalize();
+    let mut s = TraceState {
+        points: Vec::new(),
+        widths: Vec::new(),
+        edges: Vec::new(),
+        width: width_px,
+        along,
+        along_paired: along,
+        pos: start,
+        left_image: false,
+        misses: 0,
+        last_bg: f64::NAN,
+        contrasts: Vec::new(),
+        singles_run: 0,
+    };
+    for _ in 0..max_stations {
+        let across = Vector2::new(-s.along.y, s.along.x);
+        // Edges sit at ±w/2; ±0.85 w leaves room for the prediction to be off by a third of the width.
+        let half = s.width * 0.85;
+        let Some(samples) = img.profile(s.pos, s.along, across, half) else {
+            s.left_image = true;
+            break;
+        };
+        let p = Profile {
+            mid: (samples.len() / 2) as f64,
+            half_w: s.width / 2.0 / PROFILE_STEP_PX,
+            samples,
+            half,
+        };
+        match s.classify(&p) {
+            Station::Single { at, gradient, side } => {
+                s.place_single(&p, across, at, gradient, side, step_px)
+            }
+            Station::Pair {
+                a,
+                b,
+                width_px,
+                ga,
+                gb,
+            } => s.place_pair(&p, across, (a, ga), (b, gb), width_px, step_px),
+            Station::Miss => {
+                s.misses += 1;
+                if s.misses > MAX_MISSES {
+                    break;
+                }
+                s.pos += s.along * step_px;
+            }
+        }
+    }
+    s.finish(img, step_px)
+}
+
+impl TraceState {
+    /// Reads one profile: a pair of edges where both are predicted (rising edge
+    /// before the centre, falling after it for a bright tube; each the significant
+    /// extremum nearest its place, so that a shading ramp inside a side-lit tube is
+    /// not taken for its edge), else one edge where predicted, else nothing.
+    fn classify(&self, p: &Profile) -> Station {
+        let d = derivative(&p.samples);
+        let (mid, half_w, width) = (p.mid, p.half_w, self.width);
+        // How far outside its predicted place an edge may be taken (samples).
+        let reach = OUTER_REACH_WIDTHS * width / PROFILE_STEP_PX;
+        let near_a = tube_edge(&d, mid - half_w, reach, true);
+        let near_b = tube_edge(&d, mid + half_w, reach, false);
+        let pair = near_a.zip(near_b).and_then(|((a, ga), (b, gb))| {
+            let w = (b - a) * PROFILE_STEP_PX;
+            // Once the trace is under way, each edge near where it is predicted: an
+            // edge of clutter beside the tube would otherwise widen it step by step.
+            let tol = PAIR_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
+            let placed = self.points.len() < 3
+                || ((a - (mid - half_w)).abs() <= tol && (b - (mid + half_w)).abs() <= tol);
+            let good = ga >= MIN_EDGE_GRADIENT
+                && gb >= MIN_EDGE_GRADIENT
+                && placed
+                && w >= WIDTH_RANGE.0 * width
+                && w <= WIDTH_RANGE.1 * width;
+            good.then_some((a, b, w, ga, gb))
+        });
+        let lopsided = pair.is_some_and(|(a, b, _, ga, gb)| lopsided(p, width, (a, ga), (b, gb)));
+        match pair.filter(|_| !lopsided) {
+            Some((a, b, width_px, ga, gb)) => Station::Pair {
+                a,
+                b,
+                width_px,
+                ga,
+                gb,
+            },
+            None if self.singles_run < MAX_SINGLE_RUN => single(p, width, near_a, near_b, lopsided)
+                .map_or(Station::Miss, |(f, side)| Station::Single {
+                    at: f.0,
+                    gradient: f.1,
+                    side,
+                }),
+            None => Station::Miss,
+        }
+    }
+
+    /// A one-edge station: the centre half the running width inside the edge found;
+    /// the lost edge is placed where the width puts it, with gradient 0.
+    fn place_single(
+        &mut self,
+        p: &Profile,
+        across: Vector2<f64>,
+        t: f64,
+        g: f64,
+        side: f64,
+        step_px: f64,
+    ) {
+        self.misses = 0;
+        self.singles_run += 1;
+        let at = -p.half + t * PROFILE_STEP_PX;
+        let centre = self.pos + across * (at - side * self.width / 2.0);
+        let found = Edge {
+            px: self.pos + across * at,
+            gradient: g,
+            side,
+        };
+        let lost = Edge {
+            px: centre + across * (-side * self.width / 2.0),
+            gradient: 0.0,
+            side: -side,
+        };
+        self.points.push(centre);
+        self.edges.push(if side < 0.0 {
+            [found, lost]
+        } else {
+            [lost, found]
+        });
+        self.widths.push(self.width);
+        self.along = heading(&self.points, self.along);
+        self.pos = centre + self.along * step_px;
+    }
+
+    /// A station with both edges: the centre at their midpoint; the local background
+    /// and the tube's contrast are read off the profile; the running width follows
+    /// the measured one slowly.
+    fn place_pair(
+        &mut self,
+        p: &Profile,
+        across: Vector2<f64>,
+        (a, ga): Found,
+        (b, gb): Found,
+        w: f64,
+        step_px: f64,
+    ) {
+        self.singles_run = 0;
+        self.misses = 0;
+        let prof = &p.samples;
+        let c = -p.half + (a + b) / 2.0 * PROFILE_STEP_PX;
+        let centre = self.pos + across * c;
+        let nprof = prof.len();
+        self.last_bg =
+            (prof[..3].iter().sum::<f64>() + prof[nprof - 3..].iter().sum::<f64>()) / 6.0;
+        // Mean over the middle half of the tube (not its centre sample alone, which a
+        // specular highlight can dominate).
+        let (ia, ib) = ((a + (b - a) * 0.25) as usize, (a + (b - a) * 0.75) as usize);
+        let inner = &prof[ia.min(nprof - 1)..=ib.min(nprof - 1)];
+        self.contrasts
+            .push(inner.iter().sum::<f64>() / inner.len() as f64 - self.last_bg);
+        self.points.push(centre);
+        self.edges.push([
+            Edge {
+                px: self.pos + across * (-p.half + a * PROFILE_STEP_PX),
+                gradient: ga,
+                side: -1.0,
+            },
+            Edge {
+                px: self.pos + across * (-p.half + b * PROFILE_STEP_PX),
+                gradient: gb,
+                side: 1.0,
+            },
+        ]);
+        self.widths.push(w);
+        // A tube's image width changes slowly (perspective only): clutter touching an
+        // edge must not widen it step by step.
+        self.width = (0.8 * self.width + 0.2 * w).clamp(
+            self.width * (1.0 - WIDTH_DRIFT),
+            self.width * (1.0 + WIDTH_DRIFT),
+        );
+        self.along = heading(&self.points, self.along);
+        self.along_paired = self.along;
+        self.pos = centre + self.along * step_px;
+    }
+
+    /// The trace ends on a station with both edges: one-edge stations after the last
+    /// of those may follow clutter beyond the tip. They are kept aside: a limb the
+    /// light leaves as dark as the background also ends in one-edge stations, and
+    /// there they are the tube, with its end beyond them. Then the end face is
+    /// searched past the last centre, and past the kept-aside stations.
+    fn finish(mut self, img: &GreyView, step_px: f64) -> Result<Centreline, TraceFailure> {
+        let mut beyond = Vec::new();
+        while self
+            .edges
+            .last()
+            .is_some_and(|e| e[0].gradient == 0.0 || e[1].gradient == 0.0)
+        {
+            if let (Some(centre), Some(edges), Some(width_px)) =
+                (self.points.pop(), self.edges.pop(), self.widths.pop())
+            {
+                beyond.push(BeyondStation {
+                    centre,
+                    edges,
+                    width_px,
+                });
+            }
+        }
+        beyond.reverse();
+        if self.points.len() < 3 {
+            return Err(TraceFailure::NoCatheter);
+        }
+        let last = self.points[self.points.len() - 1];
+        let mut tip = None;
+        let mut tip_beyond = None;
+        // A tube that fades into its background towards the end (lit from behind, or
+        // turning away from the light) has no end we can trust: its outline dissolves
+        // before the tube does.
+        if !self.left_image && !faded(&self.contrasts) {
+            let (width, bg) = (self.width, self.last_bg);
+            let back = width * 0.8;
+            let reach = width * TIP_REACH_WIDTHS + step_px;
+            match find_end(img, last, self.along_paired, width, bg, back, reach) {
+                EndSearch::Found(t) => tip = Some(t),
+                EndSearch::OutOfImage => self.left_image = true,
+                EndSearch::NotFound => {}
+            }
+            if let Some(b) = beyond.last() {
+                if let EndSearch::Found(t) =
+                    find_end(img, b.centre, self.along, width, bg, back, reach)
+                {
+                    tip_beyond = Some(t);
+                }
+            }
+        }
+        Ok(Centreline {
+            points: self.points,
+            widths_px: self.widths,
+            edges: self.edges,
+            beyond,
+            tip_beyond,
+            tip,
+            left_image: self.left_image,
+            background_grey: self.last_bg,
+            width_px: self.width,
+        })
+    }
+}
+
+/// A pair whose weak edge is a fraction of the strong one and lies off its
+/// predicted place while the strong one does not: the weak edge is a shading ramp or
+/// noise beside a limb the light leaves as dark as the background, and the midpoint
+/// would drag the trace off the tube; the strong edge places the station alone.
+/// (Both off alike: the width is still being learnt.)
+fn lopsided(p: &Profile, width: f64, (a, ga): Found, (b, gb): Found) -> bool {
+    let off_a = (a - (p.mid - p.half_w)).abs() * PROFILE_STEP_PX;
+    let off_b = (b - (p.mid + p.half_w)).abs() * PROFILE_STEP_PX;
+    let (weak_off, strong_off) = if ga < gb {
+        (off_a, off_b)
+    } else {
+        (off_b, off_a)
+    };
+    ga.min(gb) < LOPSIDED_GRADIENT * ga.max(gb)
+        && weak_off > LOPSIDED_OFFSET * width
+        && weak_off > 2.0 * strong_off
+}
+
+/// No pair: one edge where predicted still places the station (the other lost
+/// against clutter as bright as the tube, or reversed by it, or a limb the light
+/// leaves as dark as the background) — from the first station on: there the
+/// prediction is the calibrated base's own projection. Both there but not a tube's
+/// width apart: the stronger of a lopsided pair, else the one nearer its place.
+/// Returns the edge and its side (−1 before the centre, +1 after).
+fn single(
+    p: &Profile,
+    width: f64,
+    near_a: Option<Found>,
+    near_b: Option<Found>,
+    lopsided: bool,
+) -> Option<(Found, f64)> {
+    let (mid, half_w) = (p.mid, p.half_w);
+    let tol = SINGLE_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
+    let a = near_a.filter(|(a, g)| *g >= MIN_EDGE_GRADIENT && (a - (mid - half_w)).abs() <= tol);
+    let b = near_b.filter(|(b, g)| *g >= MIN_EDGE_GRADIENT && (b - (mid + half_w)).abs() <= tol);
+    match (a, b) {
+        (Some(a), Some(b)) => {
+            let a_first = if lopsided {
+                a.1 >= b.1
+            } else {
+                (a.0 - (mid - half_w)).abs() <= (b.0 - (mid + half_w)).abs()
+            };
+            Some(if a_first { (a, -1.0) } else { (b, 1.0) })
+        }
+        (Some(a), None) => Some((a, -1.0)),
+        (None, Some(b)) => Some((b, 1.0)),
+        (None, None) => None,
+    }
+}
+
+/// The tube's contrast at its last three paired stations has fallen below
+/// [`FADE_FRACTION`] of its median over the first [`FADE_REFERENCE_STATIONS`].
+fn faded(contrasts: &[f64]) -> bool {
+    let k = contrasts.len();
+    let mut first: Vec<f64> = contrasts[..k.min(FADE_REFERENCE_STATIONS)].to_vec();
+    first.sort_by(f64::total_cmp);
+    let reference = first.get(first.len() / 2).copied().unwrap_or(0.0);
+    let end = contrasts[k.saturating_sub(3)..].iter().sum::<f64>() / k.min(3).max(1) as f64;
+    reference > 0.0 && end < FADE_FRACTION * reference
+}
+
+/// The trace's direction: from the centre three stations back to the newest one
+/// (steadier than the last step), or `along` while there are too few.
+fn heading(points: &[Vector2<f64>], along: Vector2<f64>) -> Vector2<f64> {
+    let k = points.len();
+    if k < 4 {
+        return along;
+    }
+    (points[k - 1] - points[k - 4])
+        .try_normalize(1e-9)
+        .unwrap_or(along)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tube_that_loses_its_contrast_towards_the_end_has_faded() {
+        let steady: Vec<f64> = vec![40.0; 30];
+        assert!(!faded(&steady));
+        let mut fading = steady.clone();
+        fading.extend([10.0, 6.0, 5.0, 4.0]);
+        assert!(faded(&fading));
+    }
+
+    #[test]
+    fn heading_is_the_direction_over_three_stations() {
+        let pts: Vec<Vector2<f64>> = (0..5)
+            .map(|i| Vector2::new(i as f64, 2.0 * i as f64))
+            .collect();
+        let h = heading(&pts, Vector2::new(1.0, 0.0));
+        assert!((h - Vector2::new(1.0, 2.0).normalize()).norm() < 1e-12);
+        assert_eq!(
+            heading(&pts[..3], Vector2::new(1.0, 0.0)),
+            Vector2::new(1.0, 0.0)
+        );
+    }
+}

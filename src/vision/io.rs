@@ -1,0 +1,150 @@
+//! Image files and buffers through OpenCV: decoding to grey (by luminance or by
+//! colour), and the annotated overlay the service serves as JPEG.
+
+use super::colour::{to_grey, GreyFrom};
+use super::image::GreyFrame;
+use nalgebra::Vector2;
+use opencv::core::{Mat, Point, Scalar, Vector};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc};
+use std::path::Path;
+
+/// Why an image cannot be used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ImageError {
+    #[error("the image file is missing")]
+    Missing,
+    #[error("the image cannot be decoded")]
+    Unreadable,
+}
+
+/// Reads an image file as grey, made from a colour one as `how` says.
+pub fn read_grey(path: &Path, how: GreyFrom) -> Result<GreyFrame, ImageError> {
+    if !path.exists() {
+        return Err(ImageError::Missing);
+    }
+    let flags = if how.needs_colour() {
+        imgcodecs::IMREAD_COLOR
+    } else {
+        imgcodecs::IMREAD_GRAYSCALE
+    };
+    let m = imgcodecs::imread(&path.display().to_string(), flags)
+        .map_err(|_| ImageError::Unreadable)?;
+    grey_from_mat(&m, how).ok_or(ImageError::Unreadable)
+}
+
+/// Decodes an encoded image (PNG, JPEG, …) held in memory as grey.
+pub fn decode_grey(bytes: &[u8]) -> Result<GreyFrame, ImageError> {
+    let buf = Vector::<u8>::from_slice(bytes);
+    let m = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_GRAYSCALE)
+        .map_err(|_| ImageError::Unreadable)?;
+    mat_to_grey(&m).ok_or(ImageError::Unreadable)
+}
+
+/// The grey image of a decoded frame (grey or BGR) made as `how` says; a grey frame
+/// read by luminance is taken as it is (no conversion, one copy).
+pub fn grey_from_mat(m: &Mat, how: GreyFrom) -> Option<GreyFrame> {
+    if how == GreyFrom::Luminance && m.channels() == 1 {
+        return mat_to_grey(m);
+    }
+    mat_to_grey(&to_grey(m, how).ok()?)
+}
+
+/// Bytes of a grey `Mat` (copied when not continuous).
+pub fn mat_to_grey(m: &Mat) -> Option<GreyFrame> {
+    if m.empty() || m.channels() != 1 {
+        return None;
+    }
+    let m = if m.is_continuous() {
+        m.clone()
+    } else {
+        m.try_clone().ok()?
+    };
+    Some(GreyFrame {
+        data: m.data_bytes().ok()?.to_vec(),
+        width: m.cols() as usize,
+        height: m.rows() as usize,
+    })
+}
+
+/// A polyline to draw on an overlay, in BGR.
+pub struct OverlayLine<'a> {
+    pub points_px: &'a [Vector2<f64>],
+    pub bgr: [f64; 3],
+}
+
+/// The grey image in colour with the given polylines drawn on it, as JPEG.
+pub fn overlay_jpeg(grey: &GreyFrame, lines: &[OverlayLine]) -> opencv::Result<Vec<u8>> {
+    let m = Mat::new_rows_cols_with_data(grey.height as i32, grey.width as i32, &grey.data)?
+        .try_clone()?;
+    let mut img = Mat::default();
+    imgproc::cvt_color_def(&m, &mut img, imgproc::COLOR_GRAY2BGR)?;
+    for l in lines.iter().filter(|l| l.points_px.len() >= 2) {
+        let v: Vector<Point> = l
+            .points_px
+            .iter()
+            .map(|p| Point::new(p.x.round() as i32, p.y.round() as i32))
+            .collect();
+        let all: Vector<Vector<Point>> = Vector::from_iter([v]);
+        let c = Scalar::new(l.bgr[0], l.bgr[1], l.bgr[2], 0.0);
+        imgproc::polylines(&mut img, &all, false, c, 1, imgproc::LINE_AA, 0)?;
+    }
+    let mut out = Vector::<u8>::new();
+    imgcodecs::imencode(
+        ".jpg",
+        &img,
+        &mut out,
+        &Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 85]),
+    )?;
+    Ok(out.to_vec())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_png_round_trips_and_garbage_is_unreadable() {
+        let frame = GreyFrame {
+            data: (0..64 * 48).map(|i| (i % 251) as u8).collect(),
+            width: 64,
+            height: 48,
+        };
+        let m = Mat::new_rows_cols_with_data(48, 64, &frame.data)
+            .unwrap()
+            .try_clone()
+            .unwrap();
+        let mut png = Vector::<u8>::new();
+        imgcodecs::imencode_def(".png", &m, &mut png).unwrap();
+        assert_eq!(decode_grey(png.as_slice()).unwrap(), frame);
+        assert_eq!(decode_grey(b"not an image"), Err(ImageError::Unreadable));
+        assert_eq!(
+            read_grey(Path::new("/nonexistent/x.png"), GreyFrom::Luminance),
+            Err(ImageError::Missing)
+        );
+    }
+
+    #[test]
+    fn the_overlay_is_a_jpeg_of_the_frames_size() {
+        let frame = GreyFrame {
+            data: vec![90; 80 * 60],
+            width: 80,
+            height: 60,
+        };
+        let pts = [Vector2::new(10.0, 10.0), Vector2::new(70.0, 50.0)];
+        let jpg = overlay_jpeg(
+            &frame,
+            &[OverlayLine {
+                points_px: &pts,
+                bgr: [0.0, 220.0, 0.0],
+            }],
+        )
+        .unwrap();
+        assert_eq!(&jpg[..2], &[0xFF, 0xD8]);
+        let back = imgcodecs::imdecode(&Vector::from_slice(&jpg), imgcodecs::IMREAD_COLOR).unwrap();
+        assert_eq!((back.cols(), back.rows()), (80, 60));
+        // The green line passes through the middle: green well above red there.
+        let px = back.at_2d::<opencv::core::Vec3b>(30, 40).unwrap();
+        assert!(px[1] as i32 > px[2] as i32 + 60, "{px:?}");
+    }
+}
