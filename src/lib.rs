@@ -8,6 +8,14 @@
 //! ## Entry points
 //! - [`model`]: robot parameters, tensions, forward statics, slack avoidance,
 //!   Jacobian, kinematics, tendon-count design. Depends on nalgebra only.
+//! - [`pipeline::Pipeline::process`]: one stereo pair of grey images → one
+//!   [`pipeline::Estimate`] (status, shape, SDs, tensions, timings).
+//! - [`vision::Rig::load`] / [`vision::calibrate::calibrate_stereo`]: rigs from files
+//!   or chessboard photos; [`register::register_base`]: the catheter's base frame.
+//! - [`source`]: recordings, videos and live sources of stereo frames.
+//! - [`eval::accuracy`]: errors against ground truth, gross-error rate, SD coverage.
+//! - [`twin::StereoRenderer`]: synthetic stereo recordings with exact truth.
+//! - [`server::serve`]: the HTTP/WebSocket service. Layers: `ARCHITECTURE.md`.
 //!
 //! ## Conventions
 //! - Base frame: origin at the centre of the base section, `z` along the rest axis
@@ -18,6 +26,7 @@
 //! - Tensions are positive when a tendon pulls; a configuration that needs a push is
 //!   reported as slack, never clamped.
 
+pub mod eval;
 pub mod fit;
 pub mod model;
 pub mod pipeline;

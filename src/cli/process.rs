@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use tendonscope::eval::{accuracy, Distribution, Measurement};
 use tendonscope::model::{LoadModel, Robot};
 use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
 use tendonscope::source::recording::{read_pair_as, Recording};
@@ -251,106 +252,39 @@ fn setup_files(
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))
 }
 
-/// Errors against the truth, as the bars in the issues state them.
-#[derive(Debug, Default, Clone, serde::Serialize)]
-pub struct ErrorStats {
-    pub frames: usize,
-    pub theta_mean_deg: f64,
-    pub theta_median_deg: f64,
-    pub theta_max_deg: f64,
-    pub phi_mean_deg: f64,
-    pub phi_median_deg: f64,
-    pub phi_max_deg: f64,
-    pub length_mean_mm: f64,
-    pub length_median_mm: f64,
-    pub length_max_mm: f64,
-    pub tension_mean_n: f64,
-    pub tension_max_n: f64,
-}
-
-fn stats(v: &mut [f64]) -> (f64, f64, f64) {
-    if v.is_empty() {
-        return (0.0, 0.0, 0.0);
-    }
-    v.sort_by(f64::total_cmp);
-    (
-        v.iter().sum::<f64>() / v.len() as f64,
-        v[v.len() / 2],
-        v[v.len() - 1],
-    )
-}
-
-pub fn error_stats(
-    pipe: &Pipeline,
-    truth: &[Option<tendonscope::model::Configuration>],
-    results: &[Estimate],
-) -> ErrorStats {
-    let (mut th, mut ph, mut lc, mut tn) = (vec![], vec![], vec![], vec![]);
-    for (t, e) in truth.iter().zip(results) {
-        let (Some(t), Status::Ok) = (t, e.status) else {
-            continue;
-        };
-        let (Some(et), Some(el)) = (e.theta_deg, e.length_mm) else {
-            continue;
-        };
-        th.push((et - t.theta_deg()).abs());
-        lc.push((el - t.length_mm).abs());
-        if t.theta_deg() >= 10.0 {
-            if let Some(ep) = e.phi_deg {
-                ph.push(((ep - t.phi_deg() + 540.0).rem_euclid(360.0) - 180.0).abs());
-            }
-        }
-        if let (Ok(tt), Some(et)) = (pipe.model().tensions(t), &e.tensions_n) {
-            for (a, b) in tt.iter().zip(et) {
-                tn.push((a - b).abs());
-            }
-        }
-    }
-    let n = th.len();
-    let (a, b, c) = stats(&mut th);
-    let (d, e_, f) = stats(&mut ph);
-    let (g, h, i) = stats(&mut lc);
-    let (j, _, k) = stats(&mut tn);
-    ErrorStats {
-        frames: n,
-        theta_mean_deg: a,
-        theta_median_deg: b,
-        theta_max_deg: c,
-        phi_mean_deg: d,
-        phi_median_deg: e_,
-        phi_max_deg: f,
-        length_mean_mm: g,
-        length_median_mm: h,
-        length_max_mm: i,
-        tension_mean_n: j,
-        tension_max_n: k,
-    }
-}
-
+/// The accuracy summary against the recording's truth.
 fn print_errors(
     pipe: &Pipeline,
     truth: &[Option<tendonscope::model::Configuration>],
     results: &[Estimate],
 ) {
-    let s = error_stats(pipe, truth, results);
+    let measured: Vec<Measurement> = results.iter().map(Measurement::from).collect();
+    let s = accuracy(pipe.model(), truth, &measured);
     println!(
-        "errors against truth.csv over {} ok frames (mean / median / max):",
+        "errors against truth.csv over {} ok frames (mean / median / p95 / max):",
         s.frames
     );
-    println!(
-        "  θ            {:.3} / {:.3} / {:.3} deg",
-        s.theta_mean_deg, s.theta_median_deg, s.theta_max_deg
+    let row = |name: &str, d: &Distribution, unit: &str| {
+        println!(
+            "  {name:<13}{:.3} / {:.3} / {:.3} / {:.3} {unit}",
+            d.mean, d.median, d.p95, d.max
+        )
+    };
+    row("θ", &s.theta_deg, "deg");
+    row("ϕ (θ ≥ 10°)", &s.phi_deg, "deg");
+    row("Lc", &s.length_mm, "mm");
+    row(
+        "tension",
+        &s.tension_n,
+        "N (vs the model at the true shape)",
     );
     println!(
-        "  ϕ (θ ≥ 10°)  {:.3} / {:.3} / {:.3} deg",
-        s.phi_mean_deg, s.phi_median_deg, s.phi_max_deg
-    );
-    println!(
-        "  Lc           {:.3} / {:.3} / {:.3} mm",
-        s.length_mean_mm, s.length_median_mm, s.length_max_mm
-    );
-    println!(
-        "  tension      {:.3} mean, {:.3} max N (vs the model at the true shape)",
-        s.tension_mean_n, s.tension_max_n
+        "  gross errors (> 1° or 1 mm): {} of {} ({:.1} %), {} within 3 SD; within 2 SD: θ {:.0} %, Lc {:.0} %",
+        s.gross,
+        s.frames,
+        100.0 * s.gross_rate(),
+        s.gross_covered_3sd,
+        100.0 * s.theta_covered_2sd,
+        100.0 * s.length_covered_2sd
     );
 }

@@ -180,60 +180,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let look = a.look.appearance();
     let start = std::time::Instant::now();
     if let Some(count) = a.chessboard {
-        let spec = ChessboardSpec {
-            square_mm: a.square_mm,
-            ..ChessboardSpec::default()
-        };
-        let dir = &a.out;
-        for s in ["left", "right"] {
-            std::fs::create_dir_all(dir.join(s))
-                .with_context(|| format!("cannot create {}", dir.join(s).display()))?;
-        }
-        let dist = rig
-            .left_from_base
-            .map(|b| b.translation.vector.norm())
-            .unwrap_or(400.0);
-        let mut poses_csv = csv::Writer::from_path(dir.join("board_poses.csv"))?;
-        poses_csv.write_record([
-            "pair", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22", "tx_mm",
-            "ty_mm", "tz_mm",
-        ])?;
-        let bar = progress(count as u64);
-        for (i, pose) in board_poses(&spec, count, look.seed, dist)
-            .iter()
-            .enumerate()
-        {
-            let v = render_chessboard_pair(&rig, &spec, pose, &look, i as u64)?;
-            for (side, img) in ["left", "right"].iter().zip(v.images.iter()) {
-                let p = dir
-                    .join(side)
-                    .join(format!("{i:06}.{}", format.extension()));
-                opencv::imgcodecs::imwrite(&p.display().to_string(), img, &format.params())?;
-            }
-            let r = pose.rotation.matrix();
-            let mut record = vec![i.to_string()];
-            record.extend((0..9).map(|k| r[(k / 3, k % 3)].to_string()));
-            record.extend(
-                [0, 1, 2]
-                    .map(|k| pose.translation.vector[k])
-                    .map(|v| v.to_string()),
-            );
-            poses_csv.write_record(&record)?;
-            bar.inc(1);
-        }
-        bar.finish_and_clear();
-        poses_csv.flush()?;
-        std::fs::write(
-            dir.join("board.txt"),
-            format!(
-                "inner_corners: {}x{}\nsquare_mm: {}\n",
-                spec.cols, spec.rows, spec.square_mm
-            ),
-        )?;
-        rig.save(dir.join("rig.yaml"))?;
+        render_chessboards(&a, &rig, &look, format, count)?;
         eprintln!(
             "rendered {count} chessboard pairs into {} in {:.2} s",
-            dir.display(),
+            a.out.display(),
             start.elapsed().as_secs_f64()
         );
         return Ok(ExitCode::SUCCESS);
@@ -266,6 +216,68 @@ pub fn run(a: Args) -> Result<ExitCode> {
         1e3 * secs / frames.len().max(1) as f64
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// `render --chessboard COUNT`: board pairs, their poses, the board and the rig.
+fn render_chessboards(
+    a: &Args,
+    rig: &Rig,
+    look: &tendonscope::twin::Appearance,
+    format: ImageFormat,
+    count: usize,
+) -> Result<()> {
+    let spec = ChessboardSpec {
+        square_mm: a.square_mm,
+        ..ChessboardSpec::default()
+    };
+    let dir = &a.out;
+    for s in ["left", "right"] {
+        std::fs::create_dir_all(dir.join(s))
+            .with_context(|| format!("cannot create {}", dir.join(s).display()))?;
+    }
+    let dist = rig
+        .left_from_base
+        .map(|b| b.translation.vector.norm())
+        .unwrap_or(400.0);
+    let mut poses_csv = csv::Writer::from_path(dir.join("board_poses.csv"))?;
+    poses_csv.write_record([
+        "pair", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22", "tx_mm", "ty_mm",
+        "tz_mm",
+    ])?;
+    let bar = progress(count as u64);
+    for (i, pose) in board_poses(&spec, count, look.seed, dist)
+        .iter()
+        .enumerate()
+    {
+        let v = render_chessboard_pair(rig, &spec, pose, look, i as u64)?;
+        for (side, img) in ["left", "right"].iter().zip(v.images.iter()) {
+            let p = dir
+                .join(side)
+                .join(format!("{i:06}.{}", format.extension()));
+            opencv::imgcodecs::imwrite(&p.display().to_string(), img, &format.params())?;
+        }
+        let r = pose.rotation.matrix();
+        let mut record = vec![i.to_string()];
+        record.extend((0..9).map(|k| r[(k / 3, k % 3)].to_string()));
+        record.extend(
+            [0, 1, 2]
+                .map(|k| pose.translation.vector[k])
+                .map(|v| v.to_string()),
+        );
+        poses_csv.write_record(&record)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    poses_csv.flush()?;
+    std::fs::write(
+        dir.join("board.txt"),
+        format!(
+            "inner_corners: {}x{}\nsquare_mm: {}\n",
+            spec.cols, spec.rows, spec.square_mm
+        ),
+    )?;
+    rig.save(dir.join("rig.yaml"))?;
+    Ok(())
 }
 
 pub fn progress(n: u64) -> ProgressBar {

@@ -218,6 +218,45 @@ impl StereoRenderer {
         })
     }
 
+    /// The pixel box (x0, y0, x1, y1, inclusive, 3 px of margin) of the mount's
+    /// projection, if it has one.
+    fn mount_box_px(
+        &self,
+        project: &dyn Fn(&Vector3<f64>) -> Option<(Vector2<f64>, f64)>,
+        w: usize,
+        h: usize,
+    ) -> Option<(usize, usize, usize, usize)> {
+        let mut mount_box = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for k in 0..24 {
+            let a = k as f64 / 24.0 * std::f64::consts::TAU;
+            for z in [0.0, -self.mount.height_mm] {
+                let p = Vector3::new(
+                    a.cos() * self.mount.radius_mm,
+                    a.sin() * self.mount.radius_mm,
+                    z,
+                );
+                if let Some((px, _)) = project(&p) {
+                    mount_box = (
+                        mount_box.0.min(px.x),
+                        mount_box.1.min(px.y),
+                        mount_box.2.max(px.x),
+                        mount_box.3.max(px.y),
+                    );
+                }
+            }
+        }
+        if mount_box.0 >= mount_box.2 {
+            return None;
+        }
+        let (ax, ay) = (
+            (mount_box.0 - 3.0).floor().max(0.0) as usize,
+            (mount_box.1 - 3.0).floor().max(0.0) as usize,
+        );
+        let bx = ((mount_box.2 + 3.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
+        let by = ((mount_box.3 + 3.0).ceil().min(h as f64 - 1.0)).max(0.0) as usize;
+        Some((ax, ay, bx, by))
+    }
+
     fn render_view(
         &self,
         side: usize,
@@ -281,32 +320,7 @@ impl StereoRenderer {
             }
         }
         // The mount's box (its segment index is irrelevant: u16::MAX marks "no tube").
-        let mut mount_box = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for k in 0..24 {
-            let a = k as f64 / 24.0 * std::f64::consts::TAU;
-            for z in [0.0, -self.mount.height_mm] {
-                let p = Vector3::new(
-                    a.cos() * self.mount.radius_mm,
-                    a.sin() * self.mount.radius_mm,
-                    z,
-                );
-                if let Some((px, _)) = project(&p) {
-                    mount_box = (
-                        mount_box.0.min(px.x),
-                        mount_box.1.min(px.y),
-                        mount_box.2.max(px.x),
-                        mount_box.3.max(px.y),
-                    );
-                }
-            }
-        }
-        if mount_box.0 < mount_box.2 {
-            let (ax, ay) = (
-                (mount_box.0 - 3.0).floor().max(0.0) as usize,
-                (mount_box.1 - 3.0).floor().max(0.0) as usize,
-            );
-            let bx = ((mount_box.2 + 3.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
-            let by = ((mount_box.3 + 3.0).ceil().min(h as f64 - 1.0)).max(0.0) as usize;
+        if let Some((ax, ay, bx, by)) = self.mount_box_px(&project, w, h) {
             roi = (roi.0.min(ax), roi.1.min(ay), roi.2.max(bx), roi.3.max(by));
         }
         if roi.0 <= roi.2 && roi.1 <= roi.3 {
@@ -415,75 +429,86 @@ fn make_background(
         }
     }
     if look.background == Background::Cluttered {
-        // Clutter drawn on a float layer: blobs, bars and lines of varied grey, then
-        // softened as an out-of-focus background would be.
-        let mut layer = Mat::new_rows_cols_with_data(h as i32, w as i32, &out)?.try_clone()?;
-        let shapes = rng.gen_range(8..14);
-        for _ in 0..shapes {
-            let g = level + rng.gen_range(-45.0..85.0);
-            let c = Scalar::all(g);
-            let centre = Point::new(rng.gen_range(0..w as i32), rng.gen_range(0..h as i32));
-            match rng.gen_range(0..3) {
-                0 => {
-                    let axes = Size::new(rng.gen_range(8..60), rng.gen_range(8..60));
-                    imgproc::ellipse(
-                        &mut layer,
-                        centre,
-                        axes,
-                        rng.gen_range(0.0..180.0),
-                        0.0,
-                        360.0,
-                        c,
-                        -1,
-                        imgproc::LINE_8,
-                        0,
-                    )?;
-                }
-                1 => {
-                    let end = Point::new(
-                        centre.x + rng.gen_range(-200..200),
-                        centre.y + rng.gen_range(-200..200),
-                    );
-                    imgproc::line(
-                        &mut layer,
-                        centre,
-                        end,
-                        c,
-                        rng.gen_range(6..20),
-                        imgproc::LINE_8,
-                        0,
-                    )?;
-                }
-                _ => {
-                    let end = Point::new(
-                        centre.x + rng.gen_range(-300..300),
-                        centre.y + rng.gen_range(-300..300),
-                    );
-                    imgproc::line(
-                        &mut layer,
-                        centre,
-                        end,
-                        c,
-                        rng.gen_range(1..3),
-                        imgproc::LINE_8,
-                        0,
-                    )?;
-                }
-            }
-        }
-        let mut soft = Mat::default();
-        imgproc::gaussian_blur(
-            &layer,
-            &mut soft,
-            Size::new(0, 0),
-            1.8,
-            1.8,
-            BORDER_REPLICATE,
-        )?;
-        debug_assert_eq!(soft.typ(), CV_32F);
-        out.copy_from_slice(soft.data_typed::<f32>()?);
+        draw_clutter(&mut out, w, h, level, rng)?;
     }
     Ok(out)
+}
+
+/// Clutter drawn on a float layer: blobs, bars and lines of varied grey, then
+/// softened as an out-of-focus background would be.
+fn draw_clutter(
+    out: &mut [f32],
+    w: usize,
+    h: usize,
+    level: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<(), RenderError> {
+    let mut layer = Mat::new_rows_cols_with_data(h as i32, w as i32, &*out)?.try_clone()?;
+    let shapes = rng.gen_range(8..14);
+    for _ in 0..shapes {
+        let g = level + rng.gen_range(-45.0..85.0);
+        let c = Scalar::all(g);
+        let centre = Point::new(rng.gen_range(0..w as i32), rng.gen_range(0..h as i32));
+        match rng.gen_range(0..3) {
+            0 => {
+                let axes = Size::new(rng.gen_range(8..60), rng.gen_range(8..60));
+                imgproc::ellipse(
+                    &mut layer,
+                    centre,
+                    axes,
+                    rng.gen_range(0.0..180.0),
+                    0.0,
+                    360.0,
+                    c,
+                    -1,
+                    imgproc::LINE_8,
+                    0,
+                )?;
+            }
+            1 => {
+                let end = Point::new(
+                    centre.x + rng.gen_range(-200..200),
+                    centre.y + rng.gen_range(-200..200),
+                );
+                imgproc::line(
+                    &mut layer,
+                    centre,
+                    end,
+                    c,
+                    rng.gen_range(6..20),
+                    imgproc::LINE_8,
+                    0,
+                )?;
+            }
+            _ => {
+                let end = Point::new(
+                    centre.x + rng.gen_range(-300..300),
+                    centre.y + rng.gen_range(-300..300),
+                );
+                imgproc::line(
+                    &mut layer,
+                    centre,
+                    end,
+                    c,
+                    rng.gen_range(1..3),
+                    imgproc::LINE_8,
+                    0,
+                )?;
+            }
+        }
+    }
+    let mut soft = Mat::default();
+    imgproc::gaussian_blur(
+        &layer,
+        &mut soft,
+        Size::new(0, 0),
+        1.8,
+        1.8,
+        BORDER_REPLICATE,
+    )?;
+    debug_assert_eq!(soft.typ(), CV_32F);
+    out.copy_from_slice(soft.data_typed::<f32>()?);
+    Ok(())
 }
 
 /// Fills `img` inside `roi` (x0, y0, x1, y1 inclusive) from `sample(u, v)` →

@@ -92,6 +92,40 @@ fn find_corners(img: &Mat, board: Size) -> Result<Option<Vector<Point2f>>, openc
     Ok(Some(corners))
 }
 
+/// A left/right pair matched by name.
+struct NamedPair {
+    key: String,
+    left: PathBuf,
+    right: PathBuf,
+}
+
+/// Both boards' corners, when both images show the board.
+type Corners = Option<(Vector<Point2f>, Vector<Point2f>)>;
+
+/// What detection found in one pair: its image size, the corners, and why not.
+struct Detection {
+    size: Size,
+    corners: Corners,
+    why_not: String,
+}
+
+/// The pairs with a board in both images, their corners and the common image size.
+struct Boards {
+    size: Size,
+    used: Vec<PairReport>,
+    left: Vector<Vector<Point2f>>,
+    right: Vector<Vector<Point2f>>,
+}
+
+/// One camera's calibration: RMS, intrinsics, distortion and the board poses.
+struct MonoCalibration {
+    rms_px: f64,
+    k: Mat,
+    d: Mat,
+    rvecs: Vector<Mat>,
+    tvecs: Vector<Mat>,
+}
+
 /// Calibrates a stereo rig. `progress` is called once per image pair processed.
 pub fn calibrate_stereo(
     left: &[PathBuf],
@@ -112,6 +146,114 @@ pub fn calibrate_stereo(
     if cols < 2 || rows < 2 || !(square_mm > 0.0) {
         return Err(CalibError::Input(format!("board must be at least 2x2 inner corners with a positive square size, got {cols}x{rows}, {square_mm} mm")));
     }
+    let (pairs, mut skipped) = match_pairs(left, right, allow_unpaired)?;
+    let board = Size::new(cols as i32, rows as i32);
+    let detected: Vec<Result<Detection, String>> = pairs
+        .par_iter()
+        .map(|p| {
+            let out = detect(p, board);
+            progress();
+            out
+        })
+        .collect();
+    let mut boards = collect_boards(&pairs, detected, &mut skipped)?;
+    if boards.used.len() < MIN_PAIRS {
+        return Err(CalibError::Input(format!(
+            "only {} usable pair(s) (at least {MIN_PAIRS} needed); skipped: {}",
+            boards.used.len(),
+            skipped
+                .iter()
+                .map(|(a, b)| format!("{a} ({b})"))
+                .collect::<Vec<_>>()
+                .join("; ")
+        )));
+    }
+    let object: Vector<Point3f> = (0..rows)
+        .flat_map(|j| {
+            (0..cols).map(move |i| {
+                Point3f::new(
+                    (i as f64 * square_mm) as f32,
+                    (j as f64 * square_mm) as f32,
+                    0.0,
+                )
+            })
+        })
+        .collect();
+    let objects: Vector<Vector<Point3f>> = (0..boards.used.len()).map(|_| object.clone()).collect();
+    let crit = TermCriteria::new(
+        TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
+        100,
+        1e-9,
+    )?;
+    let mut mono_l = calibrate_mono(&objects, &boards.left, boards.size, crit)?;
+    let mut mono_r = calibrate_mono(&objects, &boards.right, boards.size, crit)?;
+    per_pair_rms(&mut boards, &object, &mono_l, &mono_r)?;
+    flag_outliers(&mut boards.used);
+    let (mut r, mut t, mut e, mut f) = (
+        Mat::default(),
+        Mat::default(),
+        Mat::default(),
+        Mat::default(),
+    );
+    let rms_s = calib3d::stereo_calibrate(
+        &objects,
+        &boards.left,
+        &boards.right,
+        &mut mono_l.k,
+        &mut mono_l.d,
+        &mut mono_r.k,
+        &mut mono_r.d,
+        boards.size,
+        &mut r,
+        &mut t,
+        &mut e,
+        &mut f,
+        calib3d::CALIB_FIX_INTRINSIC,
+        crit,
+    )?;
+    let m = |x: &Mat| to_dmatrix(x);
+    let camera = |k: &Mat, d: &Mat| -> Result<Camera, CalibError> {
+        let k = m(k)?;
+        let d = m(d)?;
+        Camera::new(
+            Matrix3::from_fn(|i, j| k[(i, j)]),
+            &d.iter().cloned().collect::<Vec<_>>(),
+        )
+        .map_err(CalibError::Input)
+    };
+    let rr = m(&r)?;
+    let tt = m(&t)?;
+    let rig = Rig {
+        image_width: boards.size.width as u32,
+        image_height: boards.size.height as u32,
+        left: camera(&mono_l.k, &mono_l.d)?,
+        right: camera(&mono_r.k, &mono_r.d)?,
+        right_from_left: pose(
+            Matrix3::from_fn(|i, j| rr[(i, j)]),
+            Vector3::new(tt[0], tt[1], tt[2]),
+        ),
+        left_from_base: None,
+        rms_left_px: Some(mono_l.rms_px),
+        rms_right_px: Some(mono_r.rms_px),
+        rms_stereo_px: Some(rms_s),
+    };
+    Ok(CalibReport {
+        rig,
+        used: boards.used,
+        skipped,
+        rms_left_px: mono_l.rms_px,
+        rms_right_px: mono_r.rms_px,
+        rms_stereo_px: rms_s,
+    })
+}
+
+/// Left and right files paired by [`pair_key`]; unpaired names are refused unless
+/// `allow_unpaired`, then listed as skipped.
+fn match_pairs(
+    left: &[PathBuf],
+    right: &[PathBuf],
+    allow_unpaired: bool,
+) -> Result<(Vec<NamedPair>, Vec<(String, String)>), CalibError> {
     let mut skipped = Vec::new();
     let rmap: BTreeMap<String, &PathBuf> = right.iter().map(|p| (pair_key(p), p)).collect();
     let lmap: BTreeMap<String, &PathBuf> = left.iter().map(|p| (pair_key(p), p)).collect();
@@ -139,9 +281,15 @@ pub fn calibrate_stereo(
             skipped.iter().map(|(a, b)| format!("{a}: {b}")).collect::<Vec<_>>().join("; ")
         )));
     }
-    let pairs: Vec<(String, PathBuf, PathBuf)> = lmap
+    let pairs: Vec<NamedPair> = lmap
         .iter()
-        .filter_map(|(k, l)| rmap.get(k).map(|r| (k.clone(), (*l).clone(), (*r).clone())))
+        .filter_map(|(k, l)| {
+            rmap.get(k).map(|r| NamedPair {
+                key: k.clone(),
+                left: (*l).clone(),
+                right: (*r).clone(),
+            })
+        })
         .collect();
     if pairs.is_empty() {
         return Err(CalibError::Input(format!(
@@ -150,212 +298,169 @@ pub fn calibrate_stereo(
             right.len()
         )));
     }
-    let board = Size::new(cols as i32, rows as i32);
-    type Detected = Result<(Size, Option<(Vector<Point2f>, Vector<Point2f>)>, String), String>;
-    let detected: Vec<Detected> = pairs
-        .par_iter()
-        .map(|(_, l, r)| {
-            let out = (|| -> Detected {
-                let li = read_grey(l).map_err(|e| format!("{}: {e}", l.display()))?;
-                let ri = read_grey(r).map_err(|e| format!("{}: {e}", r.display()))?;
-                let (ls, rs) = (
-                    li.size().map_err(|e| e.to_string())?,
-                    ri.size().map_err(|e| e.to_string())?,
-                );
-                if ls != rs {
-                    return Err(format!(
-                        "{} is {}x{} but {} is {}x{}",
-                        l.display(),
-                        ls.width,
-                        ls.height,
-                        r.display(),
-                        rs.width,
-                        rs.height
-                    ));
-                }
-                let lc = find_corners(&li, board).map_err(|e| e.to_string())?;
-                let rc = find_corners(&ri, board).map_err(|e| e.to_string())?;
-                let why = match (&lc, &rc) {
-                    (None, None) => "board not found in either image",
-                    (None, _) => "board not found in the left image",
-                    (_, None) => "board not found in the right image",
-                    _ => "",
-                };
-                Ok((ls, lc.zip(rc), why.to_string()))
-            })();
-            progress();
-            out
-        })
-        .collect();
+    Ok((pairs, skipped))
+}
+
+/// Reads one pair and finds the board in both images.
+fn detect(p: &NamedPair, board: Size) -> Result<Detection, String> {
+    let (l, r) = (&p.left, &p.right);
+    let li = read_grey(l).map_err(|e| format!("{}: {e}", l.display()))?;
+    let ri = read_grey(r).map_err(|e| format!("{}: {e}", r.display()))?;
+    let (ls, rs) = (
+        li.size().map_err(|e| e.to_string())?,
+        ri.size().map_err(|e| e.to_string())?,
+    );
+    if ls != rs {
+        return Err(format!(
+            "{} is {}x{} but {} is {}x{}",
+            l.display(),
+            ls.width,
+            ls.height,
+            r.display(),
+            rs.width,
+            rs.height
+        ));
+    }
+    let lc = find_corners(&li, board).map_err(|e| e.to_string())?;
+    let rc = find_corners(&ri, board).map_err(|e| e.to_string())?;
+    let why = match (&lc, &rc) {
+        (None, None) => "board not found in either image",
+        (None, _) => "board not found in the left image",
+        (_, None) => "board not found in the right image",
+        _ => "",
+    };
+    Ok(Detection {
+        size: ls,
+        corners: lc.zip(rc),
+        why_not: why.to_string(),
+    })
+}
+
+/// The pairs whose boards were found, all of one image size (a pair of two sizes,
+/// or of a size other than the earlier pairs', is refused); the others skipped.
+fn collect_boards(
+    pairs: &[NamedPair],
+    detected: Vec<Result<Detection, String>>,
+    skipped: &mut Vec<(String, String)>,
+) -> Result<Boards, CalibError> {
     let mut size: Option<Size> = None;
     let mut used = Vec::new();
     let (mut img_l, mut img_r): (Vector<Vector<Point2f>>, Vector<Vector<Point2f>>) =
         (Vector::new(), Vector::new());
-    for ((key, l, r), d) in pairs.iter().zip(detected) {
-        match d {
+    for (p, d) in pairs.iter().zip(detected) {
+        let d = match d {
             Err(e) => {
                 if e.contains(" is ") && e.contains(" but ") {
                     return Err(CalibError::Input(format!("images differ in size: {e}")));
                 }
-                skipped.push((key.clone(), e));
+                skipped.push((p.key.clone(), e));
+                continue;
             }
-            Ok((s, found, why)) => {
-                if let Some(prev) = size {
-                    if prev != s {
-                        return Err(CalibError::Input(format!(
-                            "images differ in size: {} is {}x{}, earlier images are {}x{}",
-                            l.display(),
-                            s.width,
-                            s.height,
-                            prev.width,
-                            prev.height
-                        )));
-                    }
-                }
-                size = Some(s);
-                match found {
-                    Some((a, b)) => {
-                        img_l.push(a);
-                        img_r.push(b);
-                        used.push(PairReport {
-                            key: key.clone(),
-                            left: l.clone(),
-                            right: r.clone(),
-                            rms_left_px: 0.0,
-                            rms_right_px: 0.0,
-                            outlier: false,
-                        });
-                    }
-                    None => skipped.push((format!("{} / {}", l.display(), r.display()), why)),
-                }
+            Ok(d) => d,
+        };
+        if let Some(prev) = size {
+            if prev != d.size {
+                return Err(CalibError::Input(format!(
+                    "images differ in size: {} is {}x{}, earlier images are {}x{}",
+                    p.left.display(),
+                    d.size.width,
+                    d.size.height,
+                    prev.width,
+                    prev.height
+                )));
             }
         }
+        size = Some(d.size);
+        match d.corners {
+            Some((a, b)) => {
+                img_l.push(a);
+                img_r.push(b);
+                used.push(PairReport {
+                    key: p.key.clone(),
+                    left: p.left.clone(),
+                    right: p.right.clone(),
+                    rms_left_px: 0.0,
+                    rms_right_px: 0.0,
+                    outlier: false,
+                });
+            }
+            None => skipped.push((
+                format!("{} / {}", p.left.display(), p.right.display()),
+                d.why_not,
+            )),
+        }
     }
-    if used.len() < MIN_PAIRS {
-        return Err(CalibError::Input(format!(
-            "only {} usable pair(s) (at least {MIN_PAIRS} needed); skipped: {}",
-            used.len(),
-            skipped
-                .iter()
-                .map(|(a, b)| format!("{a} ({b})"))
-                .collect::<Vec<_>>()
-                .join("; ")
-        )));
-    }
-    let size = size.ok_or_else(|| CalibError::Input("no image size".into()))?;
-    let object: Vector<Point3f> = (0..rows)
-        .flat_map(|j| {
-            (0..cols).map(move |i| {
-                Point3f::new(
-                    (i as f64 * square_mm) as f32,
-                    (j as f64 * square_mm) as f32,
-                    0.0,
-                )
-            })
-        })
-        .collect();
-    let objects: Vector<Vector<Point3f>> = (0..used.len()).map(|_| object.clone()).collect();
-    let crit = TermCriteria::new(
-        TermCriteria_Type::COUNT as i32 + TermCriteria_Type::EPS as i32,
-        100,
-        1e-9,
+    Ok(Boards {
+        size: size.unwrap_or_default(),
+        used,
+        left: img_l,
+        right: img_r,
+    })
+}
+
+fn calibrate_mono(
+    objects: &Vector<Vector<Point3f>>,
+    pts: &Vector<Vector<Point2f>>,
+    size: Size,
+    crit: TermCriteria,
+) -> Result<MonoCalibration, opencv::Error> {
+    let (mut k, mut d) = (Mat::default(), Mat::default());
+    let (mut rvecs, mut tvecs): (Vector<Mat>, Vector<Mat>) = (Vector::new(), Vector::new());
+    let rms_px = calib3d::calibrate_camera(
+        objects, pts, size, &mut k, &mut d, &mut rvecs, &mut tvecs, 0, crit,
     )?;
-    let mono = |pts: &Vector<Vector<Point2f>>| -> Result<(f64, Mat, Mat, Vector<Mat>, Vector<Mat>), opencv::Error> {
-        let (mut k, mut d) = (Mat::default(), Mat::default());
-        let (mut rv, mut tv): (Vector<Mat>, Vector<Mat>) = (Vector::new(), Vector::new());
-        let rms = calib3d::calibrate_camera(&objects, pts, size, &mut k, &mut d, &mut rv, &mut tv, 0, crit)?;
-        Ok((rms, k, d, rv, tv))
+    Ok(MonoCalibration {
+        rms_px,
+        k,
+        d,
+        rvecs,
+        tvecs,
+    })
+}
+
+/// Each pair's reprojection RMS in each camera from the mono solves.
+fn per_pair_rms(
+    boards: &mut Boards,
+    object: &Vector<Point3f>,
+    mono_l: &MonoCalibration,
+    mono_r: &MonoCalibration,
+) -> Result<(), opencv::Error> {
+    let rms_of = |m: &MonoCalibration, pts: &Vector<Vector<Point2f>>, i: usize| {
+        let mut proj: Vector<Point2f> = Vector::new();
+        calib3d::project_points_def(
+            object,
+            &m.rvecs.get(i)?,
+            &m.tvecs.get(i)?,
+            &m.k,
+            &m.d,
+            &mut proj,
+        )?;
+        let meas = pts.get(i)?;
+        let ss: f64 = proj
+            .iter()
+            .zip(meas.iter())
+            .map(|(a, b)| ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)) as f64)
+            .sum();
+        Ok::<f64, opencv::Error>((ss / proj.len() as f64).sqrt())
     };
-    let (rms_l, mut k1, mut d1, rv1, tv1) = mono(&img_l)?;
-    let (rms_r, mut k2, mut d2, rv2, tv2) = mono(&img_r)?;
-    // Per-pair reprojection errors from the mono solves.
-    for (i, p) in used.iter_mut().enumerate() {
-        for (side, (k, d, rv, tv, pts)) in [
-            (&k1, &d1, &rv1, &tv1, &img_l),
-            (&k2, &d2, &rv2, &tv2, &img_r),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let mut proj: Vector<Point2f> = Vector::new();
-            calib3d::project_points_def(&object, &rv.get(i)?, &tv.get(i)?, k, d, &mut proj)?;
-            let meas = pts.get(i)?;
-            let ss: f64 = proj
-                .iter()
-                .zip(meas.iter())
-                .map(|(a, b)| ((a.x - b.x).powi(2) + (a.y - b.y).powi(2)) as f64)
-                .sum();
-            let rms = (ss / proj.len() as f64).sqrt();
-            if side == 0 {
-                p.rms_left_px = rms;
-            } else {
-                p.rms_right_px = rms;
-            }
-        }
+    for i in 0..boards.used.len() {
+        boards.used[i].rms_left_px = rms_of(mono_l, &boards.left, i)?;
+        boards.used[i].rms_right_px = rms_of(mono_r, &boards.right, i)?;
     }
+    Ok(())
+}
+
+/// Flags pairs whose worse camera's RMS exceeds [`OUTLIER_FACTOR`] × the median.
+fn flag_outliers(used: &mut [PairReport]) {
     let mut worst: Vec<f64> = used
         .iter()
         .map(|p| p.rms_left_px.max(p.rms_right_px))
         .collect();
     worst.sort_by(f64::total_cmp);
-    let median = worst[worst.len() / 2];
-    for p in &mut used {
+    let Some(median) = worst.get(worst.len() / 2).copied() else {
+        return;
+    };
+    for p in used {
         p.outlier = p.rms_left_px.max(p.rms_right_px) > OUTLIER_FACTOR * median;
     }
-    let (mut r, mut t, mut e, mut f) = (
-        Mat::default(),
-        Mat::default(),
-        Mat::default(),
-        Mat::default(),
-    );
-    let rms_s = calib3d::stereo_calibrate(
-        &objects,
-        &img_l,
-        &img_r,
-        &mut k1,
-        &mut d1,
-        &mut k2,
-        &mut d2,
-        size,
-        &mut r,
-        &mut t,
-        &mut e,
-        &mut f,
-        calib3d::CALIB_FIX_INTRINSIC,
-        crit,
-    )?;
-    let m = |x: &Mat| to_dmatrix(x);
-    let camera = |k: &Mat, d: &Mat| -> Result<Camera, CalibError> {
-        let k = m(k)?;
-        let d = m(d)?;
-        Camera::new(
-            Matrix3::from_fn(|i, j| k[(i, j)]),
-            &d.iter().cloned().collect::<Vec<_>>(),
-        )
-        .map_err(CalibError::Input)
-    };
-    let rr = m(&r)?;
-    let tt = m(&t)?;
-    let rig = Rig {
-        image_width: size.width as u32,
-        image_height: size.height as u32,
-        left: camera(&k1, &d1)?,
-        right: camera(&k2, &d2)?,
-        right_from_left: pose(
-            Matrix3::from_fn(|i, j| rr[(i, j)]),
-            Vector3::new(tt[0], tt[1], tt[2]),
-        ),
-        left_from_base: None,
-        rms_left_px: Some(rms_l),
-        rms_right_px: Some(rms_r),
-        rms_stereo_px: Some(rms_s),
-    };
-    Ok(CalibReport {
-        rig,
-        used,
-        skipped,
-        rms_left_px: rms_l,
-        rms_right_px: rms_r,
-        rms_stereo_px: rms_s,
-    })
 }

@@ -5,7 +5,7 @@ pub mod calibrate;
 pub mod camera;
 pub mod centreline;
 pub mod colour;
-pub mod cvt;
+pub(crate) mod cvt;
 pub mod image;
 pub mod io;
 pub mod rig;

@@ -121,143 +121,21 @@ impl Rig {
     }
 
     pub fn load(path: impl AsRef<Path>) -> Result<Self, RigError> {
-        let path = path.as_ref();
-        let shown = path.display().to_string();
-        if !path.exists() {
-            return Err(RigError::Open {
-                path: shown,
-                reason: "no such file".into(),
-            });
-        }
-        let fs = FileStorage::new(&shown, FileStorage_Mode::READ as i32, "").map_err(|e| {
-            RigError::Open {
-                path: shown.clone(),
-                reason: e.to_string(),
-            }
-        })?;
-        if !fs.is_opened().unwrap_or(false) {
-            return Err(RigError::Open {
-                path: shown,
-                reason: "FileStorage could not parse it".into(),
-            });
-        }
-        let field = |field: &'static str, reason: String| RigError::Field {
-            path: shown.clone(),
-            field,
-            reason,
-        };
-        let node = |name: &'static str| -> Result<Option<FileNode>, RigError> {
-            let n = fs.get(name).map_err(|e| field(name, e.to_string()))?;
-            if n.is_none().unwrap_or(true) {
-                Ok(None)
-            } else {
-                Ok(Some(n))
-            }
-        };
-        let required =
-            |name: &'static str| node(name)?.ok_or_else(|| field(name, "is missing".into()));
-        let int = |name: &'static str| -> Result<u32, RigError> {
-            let n = required(name)?;
-            let v = n.to_i32().map_err(|e| field(name, e.to_string()))?;
-            if v <= 0 {
-                return Err(field(name, format!("must be a positive integer, got {v}")));
-            }
-            Ok(v as u32)
-        };
-        let matrix = |name: &'static str, rows: usize, cols: usize| -> Result<Vec<f64>, RigError> {
-            let m = required(name)?
-                .mat()
-                .map_err(|e| field(name, format!("is not a matrix: {e}")))?;
-            let d = to_dmatrix(&m).map_err(|e| field(name, e.to_string()))?;
-            let ok = (d.nrows() == rows && d.ncols() == cols)
-                || (cols == 1 && d.nrows() * d.ncols() == rows);
-            if !ok {
-                return Err(field(
-                    name,
-                    format!("must be {rows}x{cols}, got {}x{}", d.nrows(), d.ncols()),
-                ));
-            }
-            if d.iter().any(|v| !v.is_finite()) {
-                return Err(field(name, "has non-finite values".into()));
-            }
-            // Row-major values.
-            Ok((0..d.nrows())
-                .flat_map(|r| (0..d.ncols()).map(move |c| (r, c)))
-                .map(|(r, c)| d[(r, c)])
-                .collect())
-        };
-        let vector_any = |name: &'static str| -> Result<Vec<f64>, RigError> {
-            let m = required(name)?
-                .mat()
-                .map_err(|e| field(name, format!("is not a matrix: {e}")))?;
-            let d = to_dmatrix(&m).map_err(|e| field(name, e.to_string()))?;
-            if d.nrows() != 1 && d.ncols() != 1 {
-                return Err(field(
-                    name,
-                    format!(
-                        "must be a row or column vector, got {}x{}",
-                        d.nrows(),
-                        d.ncols()
-                    ),
-                ));
-            }
-            Ok(d.iter().cloned().collect())
-        };
-        let rotation = |name: &'static str| -> Result<Matrix3<f64>, RigError> {
-            let v = matrix(name, 3, 3)?;
-            let r = Matrix3::from_row_slice(&v);
-            let err = (r.transpose() * r - Matrix3::identity()).amax();
-            if err > ROTATION_TOLERANCE || r.determinant() < 0.0 {
-                return Err(field(
-                    name,
-                    format!(
-                        "is not a rotation (|RᵀR − I| = {err:.2e}, det = {:.4})",
-                        r.determinant()
-                    ),
-                ));
-            }
-            Ok(r)
-        };
-        let camera = |kname: &'static str, dname: &'static str| -> Result<Camera, RigError> {
-            let k = Matrix3::from_row_slice(&matrix(kname, 3, 3)?);
-            let d = vector_any(dname)?;
-            Camera::new(k, &d).map_err(|e| {
-                field(
-                    if e.contains("distortion") {
-                        dname
-                    } else {
-                        kname
-                    },
-                    e,
-                )
-            })
-        };
-        let optional_real = |name: &'static str| -> Result<Option<f64>, RigError> {
-            match node(name)? {
-                None => Ok(None),
-                Some(n) => n.real().map(Some).map_err(|e| field(name, e.to_string())),
-            }
-        };
-        let image_width = int("image_width")?;
-        let image_height = int("image_height")?;
-        let left = camera("K1", "D1")?;
-        let right = camera("K2", "D2")?;
-        let r = rotation("R")?;
-        let t = matrix("T", 3, 1)?;
-        let right_from_left = pose(r, Vector3::new(t[0], t[1], t[2]));
-        let left_from_base = match (node("base_R")?, node("base_t")?) {
+        let f = RigFile::open(path.as_ref())?;
+        let image_width = f.positive_int("image_width")?;
+        let image_height = f.positive_int("image_height")?;
+        let left = f.camera("K1", "D1")?;
+        let right = f.camera("K2", "D2")?;
+        let right_from_left = pose(f.rotation("R")?, f.vector3("T")?);
+        let left_from_base = match (f.node("base_R")?, f.node("base_t")?) {
             (None, None) => None,
             (Some(_), None) => {
-                return Err(field("base_t", "is missing while base_R is present".into()))
+                return Err(f.field("base_t", "is missing while base_R is present".into()))
             }
             (None, Some(_)) => {
-                return Err(field("base_R", "is missing while base_t is present".into()))
+                return Err(f.field("base_R", "is missing while base_t is present".into()))
             }
-            (Some(_), Some(_)) => {
-                let r = rotation("base_R")?;
-                let t = matrix("base_t", 3, 1)?;
-                Some(pose(r, Vector3::new(t[0], t[1], t[2])))
-            }
+            (Some(_), Some(_)) => Some(pose(f.rotation("base_R")?, f.vector3("base_t")?)),
         };
         Ok(Rig {
             image_width,
@@ -266,9 +144,9 @@ impl Rig {
             right,
             right_from_left,
             left_from_base,
-            rms_left_px: optional_real("rms_left_px")?,
-            rms_right_px: optional_real("rms_right_px")?,
-            rms_stereo_px: optional_real("rms_stereo_px")?,
+            rms_left_px: f.optional_real("rms_left_px")?,
+            rms_right_px: f.optional_real("rms_right_px")?,
+            rms_stereo_px: f.optional_real("rms_stereo_px")?,
         })
     }
 
@@ -330,5 +208,161 @@ impl Rig {
         }
         fs.release().map_err(werr)?;
         Ok(())
+    }
+}
+
+/// A rig file opened through FileStorage; every reader names its field in errors.
+struct RigFile {
+    fs: FileStorage,
+    shown: String,
+}
+
+impl RigFile {
+    fn open(path: &Path) -> Result<RigFile, RigError> {
+        let shown = path.display().to_string();
+        if !path.exists() {
+            return Err(RigError::Open {
+                path: shown,
+                reason: "no such file".into(),
+            });
+        }
+        let fs = FileStorage::new(&shown, FileStorage_Mode::READ as i32, "").map_err(|e| {
+            RigError::Open {
+                path: shown.clone(),
+                reason: e.to_string(),
+            }
+        })?;
+        if !fs.is_opened().unwrap_or(false) {
+            return Err(RigError::Open {
+                path: shown,
+                reason: "FileStorage could not parse it".into(),
+            });
+        }
+        Ok(RigFile { fs, shown })
+    }
+
+    fn field(&self, field: &'static str, reason: String) -> RigError {
+        RigError::Field {
+            path: self.shown.clone(),
+            field,
+            reason,
+        }
+    }
+
+    fn node(&self, name: &'static str) -> Result<Option<FileNode>, RigError> {
+        let n = self
+            .fs
+            .get(name)
+            .map_err(|e| self.field(name, e.to_string()))?;
+        if n.is_none().unwrap_or(true) {
+            Ok(None)
+        } else {
+            Ok(Some(n))
+        }
+    }
+
+    fn required(&self, name: &'static str) -> Result<FileNode, RigError> {
+        self.node(name)?
+            .ok_or_else(|| self.field(name, "is missing".into()))
+    }
+
+    fn positive_int(&self, name: &'static str) -> Result<u32, RigError> {
+        let v = self
+            .required(name)?
+            .to_i32()
+            .map_err(|e| self.field(name, e.to_string()))?;
+        if v <= 0 {
+            return Err(self.field(name, format!("must be a positive integer, got {v}")));
+        }
+        Ok(v as u32)
+    }
+
+    fn dmatrix(&self, name: &'static str) -> Result<nalgebra::DMatrix<f64>, RigError> {
+        let m = self
+            .required(name)?
+            .mat()
+            .map_err(|e| self.field(name, format!("is not a matrix: {e}")))?;
+        to_dmatrix(&m).map_err(|e| self.field(name, e.to_string()))
+    }
+
+    /// A `rows × cols` matrix (a column vector may also be stored as a row), finite,
+    /// as row-major values.
+    fn matrix(&self, name: &'static str, rows: usize, cols: usize) -> Result<Vec<f64>, RigError> {
+        let d = self.dmatrix(name)?;
+        let ok = (d.nrows() == rows && d.ncols() == cols)
+            || (cols == 1 && d.nrows() * d.ncols() == rows);
+        if !ok {
+            return Err(self.field(
+                name,
+                format!("must be {rows}x{cols}, got {}x{}", d.nrows(), d.ncols()),
+            ));
+        }
+        if d.iter().any(|v| !v.is_finite()) {
+            return Err(self.field(name, "has non-finite values".into()));
+        }
+        Ok((0..d.nrows())
+            .flat_map(|r| (0..d.ncols()).map(move |c| (r, c)))
+            .map(|(r, c)| d[(r, c)])
+            .collect())
+    }
+
+    fn vector3(&self, name: &'static str) -> Result<Vector3<f64>, RigError> {
+        let t = self.matrix(name, 3, 1)?;
+        Ok(Vector3::new(t[0], t[1], t[2]))
+    }
+
+    fn vector_any(&self, name: &'static str) -> Result<Vec<f64>, RigError> {
+        let d = self.dmatrix(name)?;
+        if d.nrows() != 1 && d.ncols() != 1 {
+            return Err(self.field(
+                name,
+                format!(
+                    "must be a row or column vector, got {}x{}",
+                    d.nrows(),
+                    d.ncols()
+                ),
+            ));
+        }
+        Ok(d.iter().cloned().collect())
+    }
+
+    fn rotation(&self, name: &'static str) -> Result<Matrix3<f64>, RigError> {
+        let r = Matrix3::from_row_slice(&self.matrix(name, 3, 3)?);
+        let err = (r.transpose() * r - Matrix3::identity()).amax();
+        if err > ROTATION_TOLERANCE || r.determinant() < 0.0 {
+            return Err(self.field(
+                name,
+                format!(
+                    "is not a rotation (|RᵀR − I| = {err:.2e}, det = {:.4})",
+                    r.determinant()
+                ),
+            ));
+        }
+        Ok(r)
+    }
+
+    fn camera(&self, kname: &'static str, dname: &'static str) -> Result<Camera, RigError> {
+        let k = Matrix3::from_row_slice(&self.matrix(kname, 3, 3)?);
+        let d = self.vector_any(dname)?;
+        Camera::new(k, &d).map_err(|e| {
+            self.field(
+                if e.contains("distortion") {
+                    dname
+                } else {
+                    kname
+                },
+                e,
+            )
+        })
+    }
+
+    fn optional_real(&self, name: &'static str) -> Result<Option<f64>, RigError> {
+        match self.node(name)? {
+            None => Ok(None),
+            Some(n) => n
+                .real()
+                .map(Some)
+                .map_err(|e| self.field(name, e.to_string())),
+        }
     }
 }

@@ -45,43 +45,25 @@ struct Errors {
     length_covered: f64,
 }
 
-fn errors(results: &[Vec<String>], truth: &[Vec<String>]) -> Errors {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
+fn errors(results_csv: &str, rec: &std::path::Path) -> Errors {
+    use tendonscope::eval::{accuracy, read_results_csv};
+    use tendonscope::model::{LoadModel, Robot};
     let model = LoadModel::new(Robot::paper(4));
-    let f = |s: &String| s.parse::<f64>().unwrap();
-    let (mut th, mut ph, mut l, mut t) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut th_in, mut l_in) = (0usize, 0usize);
-    for (r, tr) in results.iter().zip(truth) {
-        if r[2] != "ok" {
-            continue;
-        }
-        // theta_sd_deg and length_sd_mm follow the 3 × 4 tension columns.
-        th_in += usize::from((f(&r[3]) - f(&tr[2])).abs() <= 2.0 * f(&r[18]));
-        l_in += usize::from((f(&r[5]) - f(&tr[4])).abs() <= 2.0 * f(&r[20]));
-        let q = Configuration::from_degrees(f(&tr[2]), f(&tr[3]), f(&tr[4]));
-        th.push((f(&r[3]) - f(&tr[2])).abs());
-        if f(&tr[2]) >= 10.0 {
-            let d = (f(&r[4]) - f(&tr[3])).rem_euclid(360.0);
-            ph.push(d.min(360.0 - d));
-        }
-        l.push((f(&r[5]) - f(&tr[4])).abs());
-        let expected = model.tensions(&q).unwrap();
-        for (i, e) in expected.iter().enumerate() {
-            t.push((f(&r[6 + i]) - e).abs());
-        }
-    }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let max = |v: &[f64]| v.iter().cloned().fold(0.0, f64::max);
+    let truth = tendonscope::source::recording::Recording::open(rec)
+        .unwrap()
+        .truth
+        .unwrap();
+    let a = accuracy(&model, &truth, &read_results_csv(results_csv).unwrap());
     Errors {
-        ok: th.len(),
-        theta_mean: mean(&th),
-        theta_max: max(&th),
-        phi_mean: mean(&ph),
-        length_mean: mean(&l),
-        length_max: max(&l),
-        tension_mean: mean(&t),
-        theta_covered: th_in as f64 / th.len().max(1) as f64,
-        length_covered: l_in as f64 / th.len().max(1) as f64,
+        ok: a.frames,
+        theta_mean: a.theta_deg.mean,
+        theta_max: a.theta_deg.max,
+        phi_mean: a.phi_deg.mean,
+        length_mean: a.length_mm.mean,
+        length_max: a.length_mm.max,
+        tension_mean: a.tension_n.mean,
+        theta_covered: a.theta_covered_2sd,
+        length_covered: a.length_covered_2sd,
     }
 }
 
@@ -166,15 +148,11 @@ fn assert_within(name: &str, e: &Errors, bars: &Bars) {
     }
 }
 
-fn truth_rows(rec: &str) -> Vec<Vec<String>> {
-    rows(&std::fs::read_to_string(crate::crate_path(&format!("{rec}/truth.csv"))).unwrap())
-}
-
 #[test]
 fn paper_grid_and_sweep_meet_the_shape_bars() {
     for (rec, min_ok) in [("fixtures/paper-grid", 25), ("fixtures/sweep", 200)] {
         let (csv, summary) = run_process(rec, &[]);
-        let e = errors(&rows(&csv), &truth_rows(rec));
+        let e = errors(&csv, &crate::crate_path(rec));
         assert!(e.ok >= min_ok, "{rec}: {} ok: {summary}", e.ok);
         assert_bars(rec, &e, 1.0);
         assert_covered(rec, &e);
@@ -262,7 +240,11 @@ fn hard_recording_gives_every_frame_a_row_and_a_reason() {
     for i in [3, 4, 5] {
         assert_eq!(r[i][2], "ok", "frame {i}: {:?}", r[i]);
     }
-    assert_bars("hard", &errors(&r, &truth_rows("fixtures/hard")), 2.0);
+    assert_bars(
+        "hard",
+        &errors(&csv, &crate::crate_path("fixtures/hard")),
+        2.0,
+    );
 }
 
 #[test]
@@ -413,10 +395,8 @@ fn measure_look(dir: &std::path::Path) -> Errors {
 fn measure_rendered(dir: &std::path::Path, frames: usize) -> Errors {
     let (csv, summary) = run_process(dir.to_str().unwrap(), &[]);
     eprintln!("{summary}");
-    let r = rows(&csv);
-    assert_eq!(r.len(), frames);
-    let truth = rows(&std::fs::read_to_string(dir.join("truth.csv")).unwrap());
-    errors(&r, &truth)
+    assert_eq!(rows(&csv).len(), frames);
+    errors(&csv, dir)
 }
 
 /// A rendered look: every frame `ok`, the bars met, the SDs honest.
@@ -684,13 +664,13 @@ fn a_catheter_seen_by_its_colour() {
     assert_eq!(shape(&grey), shape(&blue));
     // The catheter's grey level ≈ 215 under full light: (R, G, B) = (128, 40, 215).
     let (near, _) = run_process(rec, &["--colour", "128,40,215"]);
-    let e = errors(&rows(&near), &truth_rows("fixtures/paper-grid"));
+    let e = errors(&near, &crate::crate_path("fixtures/paper-grid"));
     assert_eq!(e.ok, 25);
     assert_bars("paper-grid by colour", &e, 1.0);
     // By luminance the catheter is the darker (half the default's contrast, the
     // clutter reversed): `--polarity dark` finds it as well.
     let (dark, _) = run_process(rec, &["--polarity", "dark"]);
-    let e = errors(&rows(&dark), &truth_rows("fixtures/paper-grid"));
+    let e = errors(&dark, &crate::crate_path("fixtures/paper-grid"));
     assert_eq!(e.ok, 25);
     assert_bars("paper-grid, darker in luminance", &e, 1.0);
     // A malformed colour names the flag.
