@@ -14,6 +14,7 @@ mod plot;
 mod process;
 mod register;
 mod render;
+mod rig;
 mod serve;
 mod tensions;
 
@@ -38,9 +39,11 @@ enum Command {
     Render(render::Args),
     /// Write a synthetic rig.yaml (the bundled default rig, or one given by its numbers).
     MakeRig(render::MakeRigArgs),
+    /// Build rig.yaml from other calibrations (two world→camera poses).
+    Rig(rig::Args),
     /// Calibrate a stereo rig from chessboard photos and write rig.yaml.
     Calibrate(calibrate::Args),
-    /// Register the catheter's base frame from a rest and a bent-towards-tendon-1 recording.
+    /// Register the catheter's base frame from a rest recording and bent-by-one-tendon recordings.
     RegisterBase(register::Args),
     /// Process a stereo recording into θ, ϕ, Lc and tensions per frame.
     Process(process::Args),
@@ -85,6 +88,7 @@ pub fn run() -> Result<ExitCode> {
         Command::Design(a) => design::run(a),
         Command::Render(a) => render::run(a),
         Command::MakeRig(a) => render::make_rig(a),
+        Command::Rig(a) => rig::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::RegisterBase(a) => register::run(a),
         Command::Process(a) => process::run(a),

@@ -8,8 +8,12 @@ use opencv::core::{FileNode, FileStorage, FileStorage_Mode};
 use opencv::prelude::*;
 use std::path::Path;
 
-/// A rotation read from a file must be orthonormal to this tolerance.
-const ROTATION_TOLERANCE: f64 = 1e-5;
+/// A rotation read from a file must be orthonormal to this tolerance (|RᵀR − I|,
+/// largest element): real calibrations often store one at float precision
+/// (≈ 1e-7 … 1e-4); such a matrix is replaced by the nearest rotation, with a warning.
+const ROTATION_TOLERANCE: f64 = 1e-3;
+/// Closer than this it is a rotation stored at double precision, taken as it is.
+const ROTATION_EXACT: f64 = 1e-9;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
@@ -147,6 +151,32 @@ impl Rig {
             rms_left_px: f.optional_real("rms_left_px")?,
             rms_right_px: f.optional_real("rms_right_px")?,
             rms_stereo_px: f.optional_real("rms_stereo_px")?,
+        })
+    }
+
+    /// A rig from a file of two per-camera calibrations with world→camera poses
+    /// (OpenCV FileStorage: `image_width`, `image_height`, `K1`, `D1`, `R1`, `T1`,
+    /// `K2`, `D2`, `R2`, `T2`; `x_cam = R x_world + T`, mm): `R = R2 R1ᵀ`,
+    /// `T = T2 − R T1`, and the base frame is the world frame (origin and axes), to
+    /// be refined by `register-base`.
+    pub fn load_world_poses(path: impl AsRef<Path>) -> Result<Self, RigError> {
+        let f = RigFile::open(path.as_ref())?;
+        let image_width = f.positive_int("image_width")?;
+        let image_height = f.positive_int("image_height")?;
+        let left = f.camera("K1", "D1")?;
+        let right = f.camera("K2", "D2")?;
+        let left_from_world = pose(f.rotation("R1")?, f.vector3("T1")?);
+        let right_from_world = pose(f.rotation("R2")?, f.vector3("T2")?);
+        Ok(Rig {
+            image_width,
+            image_height,
+            left,
+            right,
+            right_from_left: right_from_world * left_from_world.inverse(),
+            left_from_base: Some(left_from_world),
+            rms_left_px: None,
+            rms_right_px: None,
+            rms_stereo_px: None,
         })
     }
 
@@ -333,12 +363,22 @@ impl RigFile {
             return Err(self.field(
                 name,
                 format!(
-                    "is not a rotation (|RᵀR − I| = {err:.2e}, det = {:.4})",
+                    "is not a rotation (|RᵀR − I| = {err:.2e}, det = {:.4}; up to {ROTATION_TOLERANCE:.0e} is re-orthonormalised)",
                     r.determinant()
                 ),
             ));
         }
-        Ok(r)
+        if err <= ROTATION_EXACT {
+            return Ok(r);
+        }
+        let fixed = nearest_rotation(&r);
+        tracing::warn!(
+            "rig file {}: field `{name}` is not exactly a rotation (|RᵀR − I| = {err:.2e}); \
+             using the nearest rotation (changed by {:.2e})",
+            self.shown,
+            (fixed - r).amax()
+        );
+        Ok(fixed)
     }
 
     fn camera(&self, kname: &'static str, dname: &'static str) -> Result<Camera, RigError> {
@@ -364,5 +404,38 @@ impl RigFile {
                 .map(Some)
                 .map_err(|e| self.field(name, e.to_string())),
         }
+    }
+}
+
+/// The rotation nearest to `m` in the Frobenius norm: U Vᵀ of its SVD.
+pub fn nearest_rotation(m: &Matrix3<f64>) -> Matrix3<f64> {
+    let svd = m.svd(true, true);
+    match (svd.u, svd.v_t) {
+        (Some(u), Some(v_t)) => {
+            let r = u * v_t;
+            if r.determinant() < 0.0 {
+                let flip = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0));
+                u * flip * v_t
+            } else {
+                r
+            }
+        }
+        _ => *m,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rotation_at_float_precision_becomes_the_nearest_rotation() {
+        let r = *Rotation3::from_euler_angles(0.3, -0.2, 1.1).matrix();
+        let noisy = r + Matrix3::from_fn(|i, j| 3e-5 * ((i * 3 + j) as f64 - 4.0) / 4.0);
+        let fixed = nearest_rotation(&noisy);
+        assert!((fixed.transpose() * fixed - Matrix3::identity()).amax() < 1e-12);
+        assert!((fixed.determinant() - 1.0).abs() < 1e-12);
+        // The correction is of the size of the noise.
+        assert!((fixed - r).amax() < 5e-5, "{}", (fixed - r).amax());
     }
 }

@@ -315,3 +315,89 @@ fn broken_rig_files_name_the_field() {
         .to_string()
         .contains("absent.yaml"));
 }
+
+/// An OpenCV FileStorage matrix entry.
+fn cv_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
+    let v: Vec<String> = data.iter().map(|x| format!("{x:e}")).collect();
+    format!(
+        "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n",
+        v.join(", ")
+    )
+}
+
+/// A lab's calibration as per-camera world→camera poses, one rotation stored at
+/// float precision: `rig --from-poses` composes the stereo pose, puts the base at
+/// the world origin, and re-orthonormalises the rotation with a warning; a matrix
+/// far from a rotation is still refused, naming its field.
+#[test]
+fn a_rig_from_two_world_to_camera_poses() {
+    use tendonscope::vision::rig::PoseExt;
+    let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let left_from_world = truth.left_from_base.unwrap();
+    let right_from_world = truth.right_from_left * left_from_world;
+    let row_major =
+        |m: &nalgebra::Matrix3<f64>| -> Vec<f64> { (0..9).map(|k| m[(k / 3, k % 3)]).collect() };
+    let k = |c: &tendonscope::vision::Camera| row_major(&c.k);
+    let d = |c: &tendonscope::vision::Camera| c.dist[..5].to_vec();
+    let write = |r2: &[f64]| {
+        let t1 = left_from_world.translation.vector;
+        let t2 = right_from_world.translation.vector;
+        let mut y = String::from("%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n");
+        y += &cv_matrix("K1", 3, 3, &k(&truth.left));
+        y += &cv_matrix("D1", 1, 5, &d(&truth.left));
+        y += &cv_matrix("R1", 3, 3, &row_major(left_from_world.rotation.matrix()));
+        y += &cv_matrix("T1", 3, 1, &[t1.x, t1.y, t1.z]);
+        y += &cv_matrix("K2", 3, 3, &k(&truth.right));
+        y += &cv_matrix("D2", 1, 5, &d(&truth.right));
+        y += &cv_matrix("R2", 3, 3, r2);
+        y += &cv_matrix("T2", 3, 1, &[t2.x, t2.y, t2.z]);
+        y
+    };
+    let tmp = crate::scratch();
+    let poses = tmp.path().join("poses.yaml");
+    let out = tmp.path().join("rig.yaml");
+    // R2 at float precision: |RᵀR − I| ≈ 1e-7.
+    let r2: Vec<f64> = row_major(right_from_world.rotation.matrix())
+        .iter()
+        .map(|v| *v as f32 as f64)
+        .collect();
+    std::fs::write(&poses, write(&r2)).unwrap();
+    let o = super::cli::bin()
+        .args(["rig", "--from-poses"])
+        .arg(&poses)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("nearest rotation"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let rig = Rig::load(&out).unwrap();
+    // Float precision is ~6e-8 of a unit vector: the stereo pose to that order.
+    let dr =
+        (rig.right_from_left.rotation.matrix() - truth.right_from_left.rotation.matrix()).amax();
+    let dt =
+        (rig.right_from_left.translation.vector - truth.right_from_left.translation.vector).norm();
+    assert!(dr < 1e-6 && dt < 1e-3, "R off by {dr}, T off by {dt} mm");
+    // The base frame is the world frame: the world origin projects where the
+    // truth's base does.
+    let base = rig.left_from_base.unwrap();
+    assert!((base.apply(&Vector3::zeros()) - left_from_world.translation.vector).norm() < 1e-9);
+    // 5e-3 off a rotation: refused, naming R2.
+    let mut bad = r2.clone();
+    bad[0] += 5e-3;
+    std::fs::write(&poses, write(&bad)).unwrap();
+    let o = super::cli::bin()
+        .args(["rig", "--from-poses"])
+        .arg(&poses)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("`R2` is not a rotation"), "{e}");
+}
