@@ -8,6 +8,7 @@ use std::process::ExitCode;
 mod bench;
 mod calibrate;
 mod design;
+mod eval;
 mod image;
 mod loadtest;
 mod plot;
@@ -47,6 +48,8 @@ enum Command {
     RegisterBase(register::Args),
     /// Process a stereo recording into θ, ϕ, Lc and tensions per frame.
     Process(process::Args),
+    /// Accuracy benchmark over randomised looks and rigs (render, register, measure).
+    Eval(eval::Args),
     /// Pipeline speed on one thread over a recording decoded in memory.
     Bench(bench::Args),
     /// Live service: HTTP + WebSocket stream + dashboard.
@@ -93,6 +96,7 @@ pub fn run() -> Result<ExitCode> {
         Command::RegisterBase(a) => register::run(a),
         Command::Process(a) => process::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Eval(a) => eval::run_cli(a),
         Command::Serve(a) => serve::run(a),
         Command::Loadtest(a) => loadtest::run(a),
     }

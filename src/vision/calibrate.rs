@@ -92,6 +92,9 @@ fn find_corners(img: &Mat, board: Size) -> Result<Option<Vector<Point2f>>, openc
     Ok(Some(corners))
 }
 
+/// Files or pairs left out, with the reason.
+type Skipped = Vec<(String, String)>;
+
 /// A left/right pair matched by name.
 struct NamedPair {
     key: String,
@@ -253,7 +256,7 @@ fn match_pairs(
     left: &[PathBuf],
     right: &[PathBuf],
     allow_unpaired: bool,
-) -> Result<(Vec<NamedPair>, Vec<(String, String)>), CalibError> {
+) -> Result<(Vec<NamedPair>, Skipped), CalibError> {
     let mut skipped = Vec::new();
     let rmap: BTreeMap<String, &PathBuf> = right.iter().map(|p| (pair_key(p), p)).collect();
     let lmap: BTreeMap<String, &PathBuf> = left.iter().map(|p| (pair_key(p), p)).collect();
@@ -341,7 +344,7 @@ fn detect(p: &NamedPair, board: Size) -> Result<Detection, String> {
 fn collect_boards(
     pairs: &[NamedPair],
     detected: Vec<Result<Detection, String>>,
-    skipped: &mut Vec<(String, String)>,
+    skipped: &mut Skipped,
 ) -> Result<Boards, CalibError> {
     let mut size: Option<Size> = None;
     let mut used = Vec::new();

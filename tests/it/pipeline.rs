@@ -681,3 +681,45 @@ fn a_catheter_seen_by_its_colour() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--colour wants R,G,B"));
 }
+
+/// `eval` renders its looks, registers and measures them: its true-base figures are
+/// those `process` gives on the recording it keeps (an independent path through the
+/// CLI), its counts add up, and the registered base lies near the renderer's.
+#[test]
+fn eval_measures_kept_looks_as_process_does() {
+    let tmp = crate::scratch();
+    let keep = tmp.path().join("eval");
+    let o = bin()
+        .args([
+            "eval", "--looks", "1", "--frames", "8", "--seed", "5", "--json", "--keep",
+        ])
+        .arg(&keep)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let look = &r["looks"][0];
+    let in_view = look["in_view"].as_u64().unwrap();
+    let measured = look["true_base"]["measured_in_view"].as_u64().unwrap();
+    assert!(measured <= in_view && in_view <= 8, "{look}");
+    let ok = look["true_base"]["statuses"]["ok"].as_u64().unwrap_or(0);
+    assert_eq!(
+        look["true_base"]["accuracy"]["frames"].as_u64().unwrap(),
+        ok
+    );
+    let offset = look["registered_base_offset_mm"].as_f64().unwrap();
+    assert!(offset < 1.0, "registered base {offset} mm off");
+    // process on the kept recording (its rig.yaml carries the renderer's base).
+    let (csv, _) = run_process(keep.join("look-00/measure").to_str().unwrap(), &[]);
+    let e = errors(&csv, &keep.join("look-00/measure"));
+    assert_eq!(e.ok as u64, ok);
+    let eval_mean = look["true_base"]["accuracy"]["theta_deg"]["mean"]
+        .as_f64()
+        .unwrap();
+    // process rounds θ to 5 decimals in its CSV.
+    assert!(
+        (e.theta_mean - eval_mean).abs() < 1e-4,
+        "{} vs {eval_mean}",
+        e.theta_mean
+    );
+}

@@ -1,7 +1,7 @@
 //! Accuracy against ground truth, as the project's bars state it: the distributions
 //! of the θ, ϕ, Lc and tension errors over the measured frames, the gross-error
 //! rate (measured frames more than 1° or 1 mm off) and how often the reported SDs
-//! cover the errors. Shared by `process`, the tests and `eval`.
+//! cover the errors.
 
 use crate::model::{Configuration, LoadModel};
 use crate::pipeline::{Estimate, Status};

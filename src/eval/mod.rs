@@ -1,0 +1,12 @@
+//! Evaluation against ground truth: the accuracy statistics shared by `process`, the
+//! tests and `tendonscope eval` ([`accuracy`]), the randomised looks and rigs of
+//! that benchmark ([`looks`]) and its run: render, register, measure ([`bench`]).
+
+mod accuracy;
+pub mod bench;
+pub mod looks;
+
+pub use accuracy::{
+    accuracy, read_results_csv, Accuracy, Distribution, EvalError, Measurement, GROSS_DEG,
+    GROSS_MM, PHI_FROM_THETA_DEG,
+};
