@@ -82,6 +82,8 @@ pub fn header(n: usize) -> Vec<String> {
             "points_used",
             "total_ms",
             "tip_views",
+            "base_offset_left_px",
+            "base_offset_right_px",
         ]
         .map(String::from),
     );
@@ -122,7 +124,42 @@ pub fn csv_record(frame: usize, t: f64, e: &Estimate, n: usize) -> Vec<String> {
     } else {
         String::new()
     });
+    // How far each view's catheter lies from the base's projection.
+    for v in 0..2 {
+        s.push(
+            e.base_offset_px
+                .map(|o| format!("{:.2}", o[v]))
+                .unwrap_or_default(),
+        );
+    }
     s
+}
+
+/// Above this median distance (px) from the base's projection the rig's base frame
+/// is not where the catheter leaves its mount (registered: ≈ 0.1–0.5 px).
+const BASE_OFF_PX: f64 = 2.0;
+
+/// Warns when the catheter is traced away from where the rig's base projects.
+fn warn_base_offset(results: &[Estimate]) {
+    for (v, name) in ["left", "right"].iter().enumerate() {
+        let mut off: Vec<f64> = results
+            .iter()
+            .filter_map(|e| e.base_offset_px.map(|o| o[v]))
+            .filter(|o| o.is_finite())
+            .collect();
+        if off.is_empty() {
+            continue;
+        }
+        off.sort_by(f64::total_cmp);
+        let median = off[off.len() / 2];
+        if median > BASE_OFF_PX {
+            println!(
+                "warning: in the {name} view the catheter lies {median:.1} px (median) from where \
+                 the rig's base frame projects: the base frame is off; measure it with \
+                 `tendonscope register-base` before trusting the numbers"
+            );
+        }
+    }
 }
 
 pub fn json_row(frame: usize, t: f64, e: &Estimate) -> serde_json::Value {
@@ -226,6 +263,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             println!("  {k}: {v}");
         }
     }
+    warn_base_offset(&results);
     if let Some(truth) = rec.as_ref().and_then(|r| r.truth.as_ref()) {
         print_errors(&pipe, truth, &results);
     }

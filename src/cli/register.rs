@@ -18,11 +18,16 @@ pub struct Args {
     /// Recording of the catheter at rest (straight).
     #[arg(long)]
     rest: PathBuf,
-    /// Recording of the catheter bent by pulling one tendon alone: `REC` (tendon 1) or
-    /// `REC:K` (tendon K). Repeat it: a sideways bend and one towards or away from the
-    /// cameras together give the best frame.
-    #[arg(long, required = true)]
+    /// Recording of the catheter bent by pulling one tendon alone, or bent towards
+    /// that tendon: `REC` (tendon 1) or `REC:K` (tendon K). Repeat it: a sideways bend
+    /// and one towards or away from the cameras together give the best frame.
+    /// Without one, the rotation about the rest axis stays as guessed.
+    #[arg(long)]
     bent: Vec<String>,
+    /// Turn the starting frame about its rest axis by this much first (deg): where
+    /// tendon 1 lies relative to the guess, when no bent recording says it.
+    #[arg(long, allow_hyphen_values = true)]
+    phi_offset_deg: Option<f64>,
     #[arg(long)]
     robot: Option<PathBuf>,
     /// Output rig file (default: overwrite --rig).
@@ -74,6 +79,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
             .try_normalize(1e-9)
             .unwrap_or(Vector3::z());
         rig.left_from_base = Some(pose(Matrix3::from_columns(&[x, z.cross(&x), z]), t));
+    }
+    if let (Some(d), Some(b)) = (a.phi_offset_deg, rig.left_from_base) {
+        let turn = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), d.to_radians());
+        rig.left_from_base = Some(pose(
+            b.rotation.matrix() * turn.matrix(),
+            b.translation.vector,
+        ));
     }
     let robot = Robot::from_file(
         a.robot
@@ -138,6 +150,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
             println!(
                 "bent towards tendon {}: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
                 b.tendon, b.frames, b.rms_px, b.theta_deg, b.length_mm, b.phi_alone_deg
+            );
+        }
+        if !reg.rotation_about_axis_measured {
+            println!(
+                "rotation about the rest axis: kept from the starting frame (not measured: \
+                 give --bent REC:K, a recording bent towards tendon K, or --phi-offset-deg)"
             );
         }
         if !reg.converged {

@@ -26,6 +26,10 @@ pub enum Status {
     /// One view carries the fit and the bend mirrored through its image plane fits
     /// about as well: which of the two it is, the images do not say.
     Ambiguous,
+    /// The catheter was found, but over half a tube width from where the rig's base
+    /// frame projects: the fit's fixed base is wrong, so are its numbers (register
+    /// the base).
+    BaseOff,
 }
 
 impl Status {
@@ -41,6 +45,7 @@ impl Status {
             Status::SizeMismatch => "size_mismatch",
             Status::Unreachable => "unreachable",
             Status::Ambiguous => "ambiguous",
+            Status::BaseOff => "base_off",
         }
     }
 }
@@ -81,10 +86,26 @@ pub struct Estimate {
     /// Whether each view's end entered the final fit: with one alone the length is
     /// fixed along that view's rays only (see `length_sd_mm`).
     pub tip_seen: [bool; 2],
+    /// Distance (px) from the base's projection to the catheter traced in each view:
+    /// well under a tube width with a registered base; `None` where nothing was
+    /// traced.
+    pub base_offset_px: Option<[f64; 2]>,
+    /// For a frame measured and then flagged (see [`Status::BaseOff`]): the shape
+    /// the fit gave, for diagnosis only (JSONL); the frame's numbers stay empty.
+    pub rejected: Option<RejectedShape>,
     /// Image centrelines (px), for overlays.
     #[serde(skip)]
     pub centrelines: [Vec<Vector2<f64>>; 2],
     pub timings: Timings,
+}
+
+/// The numbers of a frame that was measured and then flagged.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RejectedShape {
+    pub theta_deg: Option<f64>,
+    pub phi_deg: Option<f64>,
+    pub length_mm: Option<f64>,
+    pub rms_px: Option<f64>,
 }
 
 /// What a measured frame's estimate is built from besides the fit itself.
@@ -123,8 +144,27 @@ impl Estimate {
             points_used: 0,
             triangulated: 0,
             tip_seen: [false, false],
+            base_offset_px: None,
+            rejected: None,
             centrelines: [Vec::new(), Vec::new()],
             timings: Timings::default(),
+        }
+    }
+
+    /// A measured frame given `status` instead of `ok`: its numbers move to
+    /// `rejected` (for diagnosis), the row keeps its centrelines and timings.
+    pub(crate) fn flagged(self, status: Status) -> Estimate {
+        Estimate {
+            rejected: Some(RejectedShape {
+                theta_deg: self.theta_deg,
+                phi_deg: self.phi_deg,
+                length_mm: self.length_mm,
+                rms_px: self.rms_px,
+            }),
+            base_offset_px: self.base_offset_px,
+            centrelines: self.centrelines,
+            timings: self.timings,
+            ..Estimate::without_shape(status)
         }
     }
 
@@ -168,6 +208,8 @@ impl Estimate {
             points_used: fit.residuals,
             triangulated: frame.triangulated,
             tip_seen: frame.tip_seen,
+            base_offset_px: None,
+            rejected: None,
             centrelines: frame.centrelines,
             timings: Timings::default(),
         }

@@ -9,6 +9,7 @@
 //! 7. the estimate: tensions and their SDs from the covariance ([`estimate`],
 //!    [`covariance`]).
 
+mod acquire;
 mod ambiguity;
 mod covariance;
 mod ends;
@@ -18,11 +19,11 @@ mod measure;
 mod refine;
 mod start;
 
-pub use estimate::{Estimate, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
+pub use estimate::{Estimate, RejectedShape, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
 pub use measure::ViewMeasure;
 
 use crate::model::{Configuration, LoadModel};
-use crate::vision::centreline::{trace, Centreline, GreyView, Polarity, TraceFailure};
+use crate::vision::centreline::{Centreline, GreyView, Polarity, TraceFailure};
 use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, Rig, View};
 use estimate::{MeasuredFrame, StageMarks};
@@ -38,6 +39,10 @@ const MAX_STATIONS: usize = 400;
 /// catheter by 20 % takes ~130 N of total tendon pull, stretching it is impossible
 /// for tendons that only pull; a fit out there has latched onto something else.
 const PLAUSIBLE_LENGTH: (f64, f64) = (0.8, 1.03);
+/// A catheter found farther than this (tube widths) from the base's projection
+/// cannot be fitted from that base: the frame is `base_off`. A registered base
+/// puts it within ≈ 0.02 widths.
+const BASE_OFF_WIDTHS: f64 = 0.5;
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
 
@@ -53,6 +58,12 @@ struct TraceStart {
     at_px: Vector2<f64>,
     along: Vector2<f64>,
     width_px: f64,
+}
+
+/// Both views' centrelines and how far each lies from the base's projection (px).
+struct Traced {
+    lines: Vec<Centreline>,
+    base_offset_px: [f64; 2],
 }
 
 /// The pipeline for one rig and robot; everything per-rig is computed once.
@@ -141,28 +152,51 @@ impl Pipeline {
         if !self.sizes_match(&left, &right) {
             return Estimate::without_shape(Status::SizeMismatch);
         }
-        let lines = match self.trace_pair(&views) {
-            Ok(l) => l,
+        match self.trace_pair(&views) {
+            Ok(t) => {
+                let mut e = self.fit_traced(&views, &t.lines, t0, kept);
+                e.base_offset_px = Some(t.base_offset_px);
+                let off = t
+                    .base_offset_px
+                    .iter()
+                    .zip(&self.starts)
+                    .any(|(o, s)| *o > BASE_OFF_WIDTHS * s.width_px);
+                if off && e.status == Status::Ok {
+                    e.flagged(Status::BaseOff)
+                } else {
+                    e
+                }
+            }
             Err(TraceFailure::NoCatheter) => {
-                return Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed())
+                Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed())
             }
             Err(TraceFailure::BaseNotInView) => {
-                return Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed())
+                Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed())
             }
-        };
+        }
+    }
+
+    /// The stages after the trace.
+    fn fit_traced(
+        &self,
+        views: &[GreyImage; 2],
+        lines: &[Centreline],
+        t0: Instant,
+        kept: Option<&mut Vec<ViewMeasure>>,
+    ) -> Estimate {
         let segment = t0.elapsed();
         let centrelines = [lines[0].points.clone(), lines[1].points.clone()];
         if lines[0].tip.is_none() && lines[1].tip.is_none() {
             return Estimate::traced(Status::TipNotVisible, centrelines).with_total(t0.elapsed());
         }
-        let measures = measure::measure(&lines);
-        let Some(tri) = self.triangulate_centreline(&lines) else {
+        let measures = measure::measure(lines);
+        let Some(tri) = self.triangulate_centreline(lines) else {
             return Estimate::without_shape(Status::FitFailed);
         };
         let stereo = t0.elapsed();
         let q0 = self.best_start(tri.arc.map(|f| f.configuration), &measures);
         let refined = self.refine(q0, &measures);
-        let settled = self.settle_ends(&views, &lines, refined, measures);
+        let settled = self.settle_ends(views, lines, refined, measures);
         let measures = settled.measures;
         let checked = self.check_mirror(settled.refinement, &measures);
         let fit = t0.elapsed();
@@ -225,21 +259,21 @@ impl Pipeline {
         }
     }
 
-    /// Traces the centreline in both views from the projected base.
-    fn trace_pair(&self, views: &[GreyImage; 2]) -> Result<Vec<Centreline>, TraceFailure> {
+    /// Traces the centreline in both views from the projected base (or, where the
+    /// catheter is not there, from where the search finds it); also the distance of
+    /// each view's catheter from the base's projection (px).
+    fn trace_pair(&self, views: &[GreyImage; 2]) -> Result<Traced, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
-        for (img, start) in views.iter().zip(&self.starts) {
-            let g = self.grey_view(*img);
-            lines.push(trace(
-                &g,
-                start.at_px,
-                start.along,
-                start.width_px,
-                STEP_PX,
-                MAX_STATIONS,
-            )?);
+        let mut offsets = [0.0; 2];
+        for ((img, start), off) in views.iter().zip(&self.starts).zip(&mut offsets) {
+            let a = self.acquire(&self.grey_view(*img), start)?;
+            lines.push(a.line);
+            *off = a.offset_px;
         }
-        Ok(lines)
+        Ok(Traced {
+            lines,
+            base_offset_px: offsets,
+        })
     }
 
     /// Traces both views (from the rig's base frame) and returns what the fit uses.
@@ -248,8 +282,8 @@ impl Pipeline {
         left: GreyImage,
         right: GreyImage,
     ) -> Option<Vec<ViewMeasure>> {
-        let lines = self.trace_pair(&[left, right]).ok()?;
-        Some(measure::measure(&lines))
+        let traced = self.trace_pair(&[left, right]).ok()?;
+        Some(measure::measure(&traced.lines))
     }
 
     /// Physically possible for this robot: bends up to 180°, lengths within what the

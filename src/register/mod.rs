@@ -11,8 +11,10 @@
 //! point along the axis well and the rotation about it poorly (that needs depth); a
 //! bend towards or away from the cameras does the opposite — so two recordings,
 //! tendon 1 and a tendon a quarter turn away, give the best frame. Needs a rough
-//! starting frame (a few mm, a few degrees) to find the tube. It takes decoded
-//! stereo frames from its caller and reads no files.
+//! starting frame (a few mm, a few degrees) to find the tube. With the rest
+//! recording alone it measures the base point and the rest axis and keeps the
+//! rotation about the axis as guessed. It takes decoded stereo frames from its
+//! caller and reads no files.
 
 mod params;
 mod report;

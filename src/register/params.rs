@@ -93,10 +93,12 @@ impl Params {
         s
     }
 
-    /// Which packed parameters are held: the rest length when it is known.
-    pub fn held(bends: usize, rest_length_known: bool) -> Vec<bool> {
+    /// Which packed parameters are held: the rest length when it is known, the
+    /// rotation about the base axis when nothing measures it.
+    pub fn held(bends: usize, rest_length_known: bool, keep_turn: bool) -> Vec<bool> {
         let mut h = vec![false; BENDS + 2 * bends];
         h[REST_LENGTH] = rest_length_known;
+        h[ROTATION + 2] = keep_turn;
         h
     }
 
@@ -138,7 +140,7 @@ mod tests {
             (1e-5, 1e-3, 1e-5, 1e-3)
         );
         assert_eq!(Params::stop(2)[3], STOP_OTHER);
-        let held = Params::held(2, true);
+        let held = Params::held(2, true, false);
         assert_eq!(held.iter().filter(|h| **h).count(), 1);
         assert!(held[6]);
     }

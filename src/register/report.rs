@@ -43,6 +43,9 @@ pub struct Registration {
     /// iterations, and the frame may still be moving), and how many it took.
     pub converged: bool,
     pub iterations: usize,
+    /// Whether the rotation about the rest axis was measured (bent recordings) or
+    /// kept from the starting frame (a rest recording alone cannot see it).
+    pub rotation_about_axis_measured: bool,
 }
 
 fn rms(s: &[f64]) -> f64 {
@@ -127,6 +130,7 @@ impl Registration {
             axes_sd_deg: var(Params::ROTATION_RANGE).max(0.0).sqrt().to_degrees(),
             converged: report.termination == Termination::Converged,
             iterations: report.iterations,
+            rotation_about_axis_measured: true,
         }
     }
 }

@@ -79,11 +79,6 @@ impl Bend {
 }
 
 fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend>, RegisterError> {
-    if bent.is_empty() {
-        return Err(RegisterError::Input(
-            "at least one bent recording is needed".into(),
-        ));
-    }
     let mut out = Vec::new();
     for b in bent {
         let tendon = b.tendon;
@@ -114,16 +109,17 @@ fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend
 /// the rest length held at L0 or started at the measured median; each bend at its
 /// measured median θ and Lc.
 fn start(robot: &Robot, rest: &Measured, bends: &[Bend], rest_length: RestLength) -> Params {
-    let first = &bends[0];
-    let turn0 = median(
-        first
-            .measured
-            .shapes
-            .iter()
-            .map(|q| wrap(q.phi_rad - first.phi_rad))
-            .collect(),
-        0.0,
-    );
+    let turn0 = bends.first().map_or(0.0, |first| {
+        median(
+            first
+                .measured
+                .shapes
+                .iter()
+                .map(|q| wrap(q.phi_rad - first.phi_rad))
+                .collect(),
+            0.0,
+        )
+    });
     Params {
         rotation: nalgebra::Vector3::new(0.0, 0.0, turn0),
         translation_mm: nalgebra::Vector3::zeros(),
@@ -212,7 +208,13 @@ pub(super) fn register_once(
     let bends = bends(&pipe, robot, bent)?;
     let x0 = start(robot, &rest_m, &bends, rest_length).pack();
     let (steps, stop) = (Params::steps(bends.len()), Params::stop(bends.len()));
-    let held = Params::held(bends.len(), rest_length == RestLength::Known);
+    // Without a bent recording nothing in the images turns the base about its axis:
+    // that rotation stays as guessed.
+    let held = Params::held(
+        bends.len(),
+        rest_length == RestLength::Known,
+        bends.is_empty(),
+    );
     let options = LsqOptions {
         max_iterations: ITERATIONS,
         steps: &steps,
@@ -243,10 +245,14 @@ pub(super) fn register_once(
     for k in (0..np).filter(|k| held[*k]) {
         normal[(k, k)] = 1.0;
     }
-    let cov = normal
+    let mut cov = normal
         .try_inverse()
         .map(|c| c * s2)
         .unwrap_or_else(|| nalgebra::DMatrix::zeros(np, np));
+    // A held parameter is not estimated: no variance of its own.
+    for k in (0..np).filter(|k| held[*k]) {
+        cov[(k, k)] = 0.0;
+    }
     let base = params.base(&guess);
     let agree = agreement(rig, robot, &base, &bends, bent);
     Ok(Registration::new(
@@ -259,4 +265,8 @@ pub(super) fn register_once(
         &bends,
         &agree,
     ))
+    .map(|mut r| {
+        r.rotation_about_axis_measured = !bends.is_empty();
+        r
+    })
 }

@@ -182,11 +182,22 @@ fn results_csv_has_the_fixed_columns() {
     assert_eq!(r.len(), 25);
     let ok = r.iter().filter(|x| x[2] == "ok").count();
     assert!(ok >= 24, "only {ok} of 25 frames ok: {summary}");
-    // Every tip of the grid is in plain view of both cameras.
-    assert_eq!(header.last(), Some(&"tip_views"));
+    // Every tip of the grid is in plain view of both cameras; the registered base
+    // projects onto the catheter (well under a px off in both views).
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (tips, off_l, off_r) = (
+        col("tip_views"),
+        col("base_offset_left_px"),
+        col("base_offset_right_px"),
+    );
+    assert_eq!(header.last(), Some(&"base_offset_right_px"));
     for x in r.iter().filter(|x| x[2] == "ok") {
         assert_eq!(x.len(), header.len());
-        assert_eq!(x.last().map(String::as_str), Some("2"), "frame {}", x[0]);
+        assert_eq!(x[tips], "2", "frame {}", x[0]);
+        for c in [off_l, off_r] {
+            let o: f64 = x[c].parse().unwrap();
+            assert!(o < 1.0, "frame {}: base offset {o} px", x[0]);
+        }
     }
     assert!(summary.contains("errors against truth.csv"));
     // Regression level against the truth (independent: the renderer's configurations).
@@ -722,4 +733,50 @@ fn eval_measures_kept_looks_as_process_does() {
         "{} vs {eval_mean}",
         e.theta_mean
     );
+}
+
+/// A rig whose base frame is 2 cm beside the catheter (a lab's world origin at the
+/// sheath exit, not on the axis): the catheter is still found in every frame (never
+/// `no_catheter`; before the search: all 25), each row says how far it lies from the
+/// base's projection, no frame is `ok` (`base_off` or `fit_failed`), and the summary
+/// points to `register-base`.
+#[test]
+fn an_offset_base_still_finds_the_catheter_and_says_how_far_off_it_is() {
+    use tendonscope::vision::rig::pose;
+    let tmp = crate::scratch();
+    let dir = tmp.path().join("grid");
+    let src = crate::crate_path("fixtures/paper-grid");
+    for sub in ["left", "right"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, dir.join(sub).join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    for f in ["truth.csv", "timestamps.csv", "robot.yaml"] {
+        std::fs::copy(src.join(f), dir.join(f)).unwrap();
+    }
+    let mut rig = tendonscope::vision::Rig::load(src.join("rig.yaml")).unwrap();
+    let b = rig.left_from_base.unwrap();
+    // 20 mm along the base's x: ≈ 40 px, most of a tube width, in the left view.
+    let moved = b.translation.vector + b.rotation * nalgebra::Vector3::new(20.0, 0.0, 0.0);
+    rig.left_from_base = Some(pose(*b.rotation.matrix(), moved));
+    rig.save(dir.join("rig.yaml")).unwrap();
+    let (csv, summary) = run_process(dir.to_str().unwrap(), &[]);
+    let r = rows(&csv);
+    assert_eq!(r.len(), 25);
+    for row in &r {
+        assert_ne!(row[2], "no_catheter", "{row:?}");
+        // Never a confident number through a base that far off.
+        assert_ne!(row[2], "ok", "{row:?}");
+    }
+    assert!(r.iter().any(|row| row[2] == "base_off"));
+    let n = r[0].len();
+    let left_off: Vec<f64> = r.iter().map(|row| row[n - 2].parse().unwrap()).collect();
+    let mut sorted = left_off.clone();
+    sorted.sort_by(f64::total_cmp);
+    // The base projects ≈ 40 px beside the tube in the left view (20 mm at ≈ 400 mm
+    // with f ≈ 800 px, less the view's foreshortening).
+    assert!(sorted[12] > 20.0 && sorted[12] < 50.0, "{sorted:?}");
+    assert!(summary.contains("register-base"), "{summary}");
 }

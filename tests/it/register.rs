@@ -141,3 +141,47 @@ fn register_refuses_an_unbent_recording() {
             .contains("base frame")
     );
 }
+
+/// A user with a straight frame only: `register-base` from the rest recording alone
+/// finds the base point and the rest axis from a guess 3.7 mm beside the axis and
+/// 1.4° tilted, and keeps the rotation about the axis as guessed (and says so).
+#[test]
+fn registers_point_and_axis_from_a_rest_recording_alone() {
+    let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let robot = Robot::paper(4);
+    let scratch = crate::scratch();
+    let rest = record(
+        &scratch.path().join("rest"),
+        &truth,
+        &robot,
+        Configuration::from_degrees(0.0, 0.0, 160.0),
+        41,
+    );
+    let t = truth.left_from_base.unwrap();
+    let r = t.rotation.matrix();
+    let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), 1.4f64.to_radians());
+    let mut guess = truth.clone();
+    // 3.7 mm along the base's x (beside the axis), then tilted about it.
+    guess.left_from_base = Some(pose(
+        tilt.matrix() * r,
+        t.translation.vector + r * Vector3::new(3.7, 0.0, 0.0),
+    ));
+    let reg = register_base(&guess, &robot, &rest, &[], RestLength::Known).unwrap();
+    assert!(!reg.rotation_about_axis_measured);
+    let got = reg.left_from_base;
+    let dt = (got.translation.vector - t.translation.vector).norm();
+    let z = |p: &tendonscope::vision::Pose| p.rotation.matrix().column(2).into_owned();
+    let dz = z(&got).dot(&z(&t)).clamp(-1.0, 1.0).acos().to_degrees();
+    eprintln!(
+        "rest only: base {dt:.3} mm, axis {dz:.3}°, rest rms {:.3} px",
+        reg.rest_rms_px
+    );
+    assert!(dt < 0.5, "base point off by {dt} mm");
+    assert!(dz < 0.3, "rest axis off by {dz}°");
+    // About the axis: the guess's x direction, projected across the new axis, kept.
+    let x = |p: &tendonscope::vision::Pose| p.rotation.matrix().column(0).into_owned();
+    let gx = x(&guess.left_from_base.unwrap());
+    let kept = (gx - z(&got) * gx.dot(&z(&got))).normalize();
+    let turn = kept.dot(&x(&got)).clamp(-1.0, 1.0).acos().to_degrees();
+    assert!(turn < 0.5, "rotation about the axis moved by {turn}°");
+}
