@@ -68,6 +68,8 @@ impl TipReading {
 pub(super) struct Settled {
     pub refinement: Option<Refinement>,
     pub measures: Vec<ViewMeasure>,
+    /// Where the views' own ends disagreed and one stood alone: by how much (mm).
+    pub end_disagreement_mm: Option<f64>,
 }
 
 impl Pipeline {
@@ -82,19 +84,21 @@ impl Pipeline {
         mut refined: Option<Refinement>,
         mut measures: Vec<ViewMeasure>,
     ) -> Settled {
-        let mut looks: Vec<(Option<Refinement>, Vec<ViewMeasure>)> = Vec::new();
+        let mut looks: Vec<(Option<Refinement>, Vec<ViewMeasure>, Option<f64>)> = Vec::new();
+        let mut disagreement_mm = None;
         for _ in 0..END_LOOKS {
             let Some(fit) = &refined else { break };
             let q = fit.configuration;
-            if !self.choose_ends(views, lines, &q, &mut measures) {
+            let Some(d) = self.choose_ends(views, lines, &q, &mut measures) else {
                 break;
-            }
+            };
+            disagreement_mm = d;
             let next = self.refine(q, &measures).or(refined);
             let moved = next.as_ref().is_some_and(|n| {
                 (n.configuration.length_mm - q.length_mm).abs() > END_LOOK_AGAIN_MM
             });
             refined = next;
-            looks.push((refined, measures.clone()));
+            looks.push((refined, measures.clone(), disagreement_mm));
             if !moved {
                 break;
             }
@@ -113,12 +117,14 @@ impl Pipeline {
             }) {
                 refined = best.0;
                 measures = best.1;
+                disagreement_mm = best.2;
             }
         }
         let refinement = self.drop_outlier_tip(refined, &mut measures);
         Settled {
             refinement,
             measures,
+            end_disagreement_mm: disagreement_mm,
         }
     }
 
@@ -154,14 +160,14 @@ impl Pipeline {
     /// readings vote for the length change they imply; each view then takes its
     /// reading within [`TIP_AGREE_MM`] of the winner, or loses its tip. When no length
     /// has both views behind it, the longer view's end stands. Returns whether any
-    /// tip changed.
+    /// tip changed (`None`: none did), and by how much the views' own ends disagree.
     fn choose_ends(
         &self,
         views: &[GreyImage; 2],
         lines: &[Centreline],
         q: &Configuration,
         measures: &mut [ViewMeasure],
-    ) -> bool {
+    ) -> Option<Option<f64>> {
         let readings: [Vec<TipReading>; 2] = View::BOTH.map(|view| {
             let k = view.index();
             let mut h = self.tip_readings(&views[k], &lines[k], q, view);
@@ -169,11 +175,12 @@ impl Pipeline {
             h
         });
         if readings[0].is_empty() && readings[1].is_empty() {
-            return false;
+            return None;
         }
         let before: Vec<(Option<Vector2<f64>>, bool)> =
             measures.iter().map(|m| (m.tip, m.tip_near)).collect();
-        let target = chosen_length_change(&readings);
+        let choice = chosen_length_change(&readings);
+        let target = choice.dl_mm;
         for view in View::BOTH {
             let k = view.index();
             self.take_end(
@@ -186,10 +193,11 @@ impl Pipeline {
                 &mut measures[k],
             );
         }
-        measures
+        let changed = measures
             .iter()
             .zip(&before)
-            .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1)
+            .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1);
+        changed.then_some(choice.disagreement_mm)
     }
 
     /// Every reading of every end candidate in one view: the candidates along the
@@ -420,7 +428,7 @@ fn support(readings: &[TipReading], l: f64) -> f64 {
 /// end is far more often lost early (a dim or clutter-masked tip) than found beyond
 /// the tube (a bar of clutter continuing it is cut off by the narrow-span test), so
 /// the longer view's own first reading stands.
-fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> f64 {
+fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
     // Lengths voted on: every reading, and the midpoint of every pair across views.
     let mut trials: Vec<f64> = readings.iter().flatten().map(|h| h.dl_mm).collect();
     for a in &readings[0] {
@@ -446,9 +454,24 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> f64 {
                 .max_by(|a, b| a.weight().total_cmp(&b.weight()))
                 .map_or(f64::MIN, |h| h.dl_mm)
         };
-        return own(&readings[0]).max(own(&readings[1]));
+        let (a, b) = (own(&readings[0]), own(&readings[1]));
+        return EndChoice {
+            dl_mm: a.max(b),
+            disagreement_mm: (a > f64::MIN && b > f64::MIN).then(|| (a - b).abs()),
+        };
     }
-    target
+    EndChoice {
+        dl_mm: target,
+        disagreement_mm: None,
+    }
+}
+
+/// The length change the ends settle on, and, where the two views' own ends
+/// disagree (one view's end then stands alone), by how much they do (mm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct EndChoice {
+    dl_mm: f64,
+    disagreement_mm: Option<f64>,
 }
 
 #[cfg(test)]
@@ -473,14 +496,17 @@ mod tests {
             vec![reading(0.4, false, 0)],
         ];
         let l = chosen_length_change(&r);
-        assert!((l - 0.35).abs() < 1e-12, "{l}");
+        assert!((l.dl_mm - 0.35).abs() < 1e-12, "{l:?}");
+        assert_eq!(l.disagreement_mm, None);
     }
 
     #[test]
     fn without_agreement_the_longer_views_own_end_stands() {
         // 5 mm apart: no length has both behind it; ends are lost early, not late.
         let r = [vec![reading(-5.0, false, 0)], vec![reading(0.2, false, 0)]];
-        assert_eq!(chosen_length_change(&r), 0.2);
+        let c = chosen_length_change(&r);
+        assert_eq!(c.dl_mm, 0.2);
+        assert!((c.disagreement_mm.unwrap() - 5.2).abs() < 1e-12);
     }
 
     #[test]

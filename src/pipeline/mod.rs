@@ -198,7 +198,17 @@ impl Pipeline {
         let refined = self.refine(q0, &measures);
         let settled = self.settle_ends(views, lines, refined, measures);
         let measures = settled.measures;
-        let checked = self.check_mirror(settled.refinement, &measures);
+        let mut checked = self.check_mirror(settled.refinement, &measures);
+        // The length rests on one view's end while the other view's own end lay
+        // elsewhere: it is only as certain as the choice between the two.
+        let tips = measures.iter().filter(|m| m.tip.is_some()).count();
+        if let (Some(d), Some(r), 1) = (
+            settled.end_disagreement_mm,
+            checked.refinement.as_mut(),
+            tips,
+        ) {
+            r.systematic[(2, 2)] += 0.25 * d * d;
+        }
         let fit = t0.elapsed();
         let marks = StageMarks {
             segment,
