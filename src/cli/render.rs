@@ -83,6 +83,12 @@ pub struct RigSpecArgs {
     aim_z_mm: Option<f64>,
     #[arg(long, allow_hyphen_values = true)]
     view_azimuth_deg: Option<f64>,
+    /// Cameras this far apart in azimuth around the catheter (deg) instead of a
+    /// side-by-side pair; the right one at --distance-right-mm.
+    #[arg(long)]
+    separation_deg: Option<f64>,
+    #[arg(long)]
+    distance_right_mm: Option<f64>,
 }
 
 impl RigSpecArgs {
@@ -92,6 +98,7 @@ impl RigSpecArgs {
             && self.distance_mm.is_none()
             && self.aim_z_mm.is_none()
             && self.view_azimuth_deg.is_none()
+            && self.separation_deg.is_none()
         {
             return None;
         }
@@ -102,6 +109,8 @@ impl RigSpecArgs {
             distance_mm: self.distance_mm.unwrap_or(d.distance_mm),
             aim_z_mm: self.aim_z_mm.unwrap_or(d.aim_z_mm),
             view_azimuth_deg: self.view_azimuth_deg.unwrap_or(d.view_azimuth_deg),
+            separation_deg: self.separation_deg,
+            distance_right_mm: self.distance_right_mm,
             ..d
         })
     }

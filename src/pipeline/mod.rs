@@ -30,8 +30,12 @@ use estimate::{MeasuredFrame, StageMarks};
 use nalgebra::{Vector2, Vector3};
 use std::time::Instant;
 
-/// Trace starts this far below the base, clear of the mount's lower face.
+/// The trace starts this far below the base, clear of the mount's lower face …
 const START_BELOW_BASE_MM: f64 = 4.0;
+/// … but no farther than this many tube diameters, nor this share of the length,
+/// whichever is more: on a small catheter 4 mm is a sixth of its length.
+const START_BELOW_BASE_DIAMETERS: f64 = 1.0;
+const START_BELOW_BASE_LENGTH: f64 = 0.05;
 /// Station spacing along the tube (px).
 const STEP_PX: f64 = 3.0;
 const MAX_STATIONS: usize = 400;
@@ -86,13 +90,18 @@ impl Pipeline {
         model: LoadModel,
         options: PipelineOptions,
     ) -> Result<Self, PipelineError> {
+        let robot = model.robot();
+        let below_mm = START_BELOW_BASE_MM.min(
+            (START_BELOW_BASE_DIAMETERS * 2.0 * robot.outer_radius_mm)
+                .max(START_BELOW_BASE_LENGTH * robot.length_mm),
+        );
         let start = |view: View| -> Result<TraceStart, PipelineError> {
             let pose = rig
                 .cam_from_base(view)
                 .map_err(|e| PipelineError::Rig(e.to_string()))?;
             let cam = rig.camera(view);
-            let a = pose.apply(&Vector3::new(0.0, 0.0, START_BELOW_BASE_MM));
-            let b = pose.apply(&Vector3::new(0.0, 0.0, START_BELOW_BASE_MM + 2.0));
+            let a = pose.apply(&Vector3::new(0.0, 0.0, below_mm));
+            let b = pose.apply(&Vector3::new(0.0, 0.0, below_mm + 2.0));
             let (Some(pa), Some(pb)) = (cam.project(&a), cam.project(&b)) else {
                 return Err(PipelineError::Rig(format!(
                     "the catheter base is behind camera {}",

@@ -23,6 +23,11 @@ pub struct RigSpec {
     /// Left and right distortion (k1 k2 p1 p2 k3).
     pub dist_left: [f64; 5],
     pub dist_right: [f64; 5],
+    /// Cameras this far apart in azimuth around the aim point (deg), each at its own
+    /// distance (`distance_mm` left, `distance_right_mm` right), instead of a
+    /// side-by-side pair `baseline_mm` apart.
+    pub separation_deg: Option<f64>,
+    pub distance_right_mm: Option<f64>,
 }
 
 impl Default for RigSpec {
@@ -37,6 +42,8 @@ impl Default for RigSpec {
             view_azimuth_deg: 0.0,
             dist_left: [-0.21, 0.12, 0.0006, -0.0004, -0.03],
             dist_right: [-0.19, 0.10, -0.0005, 0.0003, -0.02],
+            separation_deg: None,
+            distance_right_mm: None,
         }
     }
 }
@@ -60,8 +67,27 @@ impl RigSpec {
         let cam_x = Vector3::z().cross(&view); // down × forward
         let mid = -view * self.distance_mm + Vector3::new(0.0, 0.0, self.aim_z_mm);
         let aim = Vector3::new(0.0, 0.0, self.aim_z_mm);
-        let c_left = mid - cam_x * (self.baseline_mm / 2.0);
-        let c_right = mid + cam_x * (self.baseline_mm / 2.0);
+        let (c_left, c_right) = match self.separation_deg {
+            None => (
+                mid - cam_x * (self.baseline_mm / 2.0),
+                mid + cam_x * (self.baseline_mm / 2.0),
+            ),
+            Some(sep) => {
+                // On a circle around the aim point: the left camera turned by −sep/2
+                // from the view direction, the right by +sep/2.
+                let at = |da: f64, d: f64| {
+                    let a = az + da.to_radians();
+                    aim - Vector3::new(-a.sin(), a.cos(), 0.0) * d
+                };
+                (
+                    at(-sep / 2.0, self.distance_mm),
+                    at(
+                        sep / 2.0,
+                        self.distance_right_mm.unwrap_or(self.distance_mm),
+                    ),
+                )
+            }
+        };
         let left_from_base = look_at(c_left, aim);
         let right_from_base = look_at(c_right, aim);
         let right_from_left = right_from_base * left_from_base.inverse();
