@@ -1,6 +1,6 @@
 # The README's two commands: `make demo` (main job on the bundled default) and
 # `make test` (the whole test suite). Both install what is missing first.
-.PHONY: demo test deps bench fixtures fmt
+.PHONY: demo test deps bench fixtures fmt fuzz
 
 deps:
 	./scripts/ensure-deps.sh
@@ -24,3 +24,8 @@ fixtures:
 
 fmt:
 	cargo fmt --all
+
+# Generated inputs for every parser (tests/it/fuzz.rs): 200 000 per target, 1 M in all.
+fuzz: deps
+	TENDONSCOPE_FUZZ_CASES=200000 cargo test --test it fuzz:: -- --nocapture 2>&1 | grep -E '^fuzz |^test result' | \
+	  awk '/^fuzz/ {print; n += $$(NF-1)} /^test result/ {print} END {print "fuzz: " n " generated inputs in all"}'

@@ -27,9 +27,41 @@ pub struct Args {
     no_loop: bool,
     #[command(flatten)]
     image: super::image::ImageArgs,
+    /// Every route but /health then needs it: `Authorization: Bearer TOKEN`, or
+    /// `?token=TOKEN` (WebSockets, the dashboard page).
+    #[arg(long, env = "TENDONSCOPE_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Bind to a non-loopback address without a token (anyone who can reach the port
+    /// reads the stream and posts frames).
+    #[arg(long)]
+    insecure_no_token: bool,
+    /// Origins allowed to open the WebSocket besides the server's own
+    /// (e.g. http://lab-dashboard:3000); repeatable.
+    #[arg(long)]
+    allow_origin: Vec<String>,
 }
 
+/// OpenCV's own limit on the pixels of one decoded image (its default is 2^30): the
+/// service decodes only what the rig's cameras give, with room for colour frames.
+const OPENCV_MAX_PIXELS: u64 = 1 << 24;
+
 pub fn run(a: Args) -> Result<ExitCode> {
+    if !a.bind.ip().is_loopback() && a.token.is_none() {
+        if !a.insecure_no_token {
+            anyhow::bail!(
+                "binding {} (not loopback) without --token would let anyone on the network read the stream and post frames: give --token (or TENDONSCOPE_TOKEN), or --insecure-no-token",
+                a.bind
+            );
+        }
+        eprintln!(
+            "warning: serving {} without a token (--insecure-no-token): anyone who can reach it reads the stream and posts frames",
+            a.bind
+        );
+    }
+    if std::env::var_os("OPENCV_IO_MAX_IMAGE_PIXELS").is_none() {
+        // Read by OpenCV at its first decode, which is below.
+        std::env::set_var("OPENCV_IO_MAX_IMAGE_PIXELS", OPENCV_MAX_PIXELS.to_string());
+    }
     let spec = a
         .source
         .clone()
@@ -96,6 +128,12 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    rt.block_on(tendonscope::server::serve(pipeline, source, name, a.bind))?;
+    let access = tendonscope::server::Access {
+        token: a.token.clone().filter(|t| !t.is_empty()),
+        allowed_origins: a.allow_origin.clone(),
+    };
+    rt.block_on(tendonscope::server::serve(
+        pipeline, source, name, a.bind, access,
+    ))?;
     Ok(ExitCode::SUCCESS)
 }

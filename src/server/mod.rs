@@ -3,8 +3,11 @@
 //! broadcast channel; a slow client skips messages (counted) and never holds back the
 //! others. Routes are built by [`app`] so tests can call them without a port.
 
+mod access;
 mod metrics;
 mod routes;
+
+pub use access::Access;
 
 pub use metrics::Metrics;
 
@@ -41,7 +44,14 @@ pub struct AppState {
     pub metrics: Metrics,
     pub shutdown: watch::Receiver<bool>,
     pub source_name: String,
+    pub access: Access,
+    /// Frame uploads decoded and processed at once; more wait for none (503).
+    pub frame_posts: Arc<tokio::sync::Semaphore>,
 }
+
+/// Frame uploads in flight at once: beyond this a post gets 503 (they would starve
+/// the pipeline thread of cores).
+pub const CONCURRENT_FRAME_POSTS: usize = 2;
 
 /// One WebSocket / latest-estimate message (INTERFACES.md fields first).
 #[derive(Serialize)]
@@ -157,12 +167,24 @@ impl Running {
     }
 }
 
-/// Binds `bind` (port 0 for an ephemeral one), starts the worker and the server.
+/// Binds `bind` (port 0 for an ephemeral one), starts the worker and the server,
+/// open to every client (loopback tests).
 pub async fn start(
     pipeline: Pipeline,
     source: Source,
     source_name: String,
     bind: SocketAddr,
+) -> anyhow::Result<Running> {
+    start_with(pipeline, source, source_name, bind, Access::default()).await
+}
+
+/// [`start`] with access rules (a token, allowed Origins).
+pub async fn start_with(
+    pipeline: Pipeline,
+    source: Source,
+    source_name: String,
+    bind: SocketAddr,
+    access: Access,
 ) -> anyhow::Result<Running> {
     let (shutdown, shutdown_rx) = watch::channel(false);
     let (tx, _) = broadcast::channel(STREAM_BUFFER);
@@ -175,6 +197,8 @@ pub async fn start(
         metrics: Metrics::default(),
         shutdown: shutdown_rx.clone(),
         source_name,
+        access,
+        frame_posts: Arc::new(tokio::sync::Semaphore::new(CONCURRENT_FRAME_POSTS)),
     });
     let listener = tokio::net::TcpListener::bind(bind)
         .await
@@ -210,8 +234,9 @@ pub async fn serve(
     source: Source,
     source_name: String,
     bind: SocketAddr,
+    access: Access,
 ) -> anyhow::Result<()> {
-    let running = start(pipeline, source, source_name, bind).await?;
+    let running = start_with(pipeline, source, source_name, bind, access).await?;
     let addr = running.addr;
     println!(
         "tendonscope serving {} on http://{addr}/  (dashboard; stream ws://{addr}/api/v1/stream)",

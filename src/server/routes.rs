@@ -5,7 +5,7 @@ use super::{AppState, FRAMES_BODY_LIMIT, JSON_BODY_LIMIT};
 use crate::model::{Configuration, ModelError};
 use crate::pipeline::Estimate;
 use crate::vision::image::GreyFrame;
-use crate::vision::io::{decode_grey, overlay_jpeg, OverlayLine};
+use crate::vision::io::{decode_grey_bounded, overlay_jpeg, ImageError, OverlayLine};
 use crate::vision::View;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -27,7 +27,7 @@ const UPLOT_CSS: &str = include_str!("assets/uPlot.min.css");
 
 pub fn app(state: Arc<AppState>) -> Router {
     Router::new()
-        .route("/", get(|| async { Html(INDEX_HTML) }))
+        .route("/", get(index))
         .route(
             "/assets/app.js",
             get(|| async { ([(header::CONTENT_TYPE, "text/javascript")], APP_JS) }),
@@ -58,7 +58,36 @@ pub fn app(state: Arc<AppState>) -> Router {
         .route("/api/v1/frames/latest.jpg", get(latest_jpg))
         .route("/api/v1/stream", get(stream))
         .fallback(|| async { error(StatusCode::NOT_FOUND, "no such route".into()) })
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            super::access::require_token,
+        ))
         .with_state(state)
+}
+
+/// The dashboard; opened with `?token=…`, its own asset and API requests carry it.
+async fn index(State(s): State<Arc<AppState>>, q: axum::extract::RawQuery) -> Response {
+    let token = super::access::request_token(&axum::http::HeaderMap::new(), q.0.as_deref());
+    match (token, &s.access.token) {
+        (Some(t), Some(_)) => {
+            let enc: String =
+                serde_urlencoded::to_string([("token", t.as_str())]).unwrap_or_default();
+            Html(
+                INDEX_HTML
+                    .replace(
+                        "/assets/uPlot.min.css",
+                        &format!("/assets/uPlot.min.css?{enc}"),
+                    )
+                    .replace(
+                        "/assets/uPlot.iife.min.js",
+                        &format!("/assets/uPlot.iife.min.js?{enc}"),
+                    )
+                    .replace("/assets/app.js", &format!("/assets/app.js?{enc}")),
+            )
+            .into_response()
+        }
+        _ => Html(INDEX_HTML).into_response(),
+    }
 }
 
 fn error(status: StatusCode, message: String) -> Response {
@@ -93,6 +122,24 @@ struct TensionsRequest {
     length_mm: f64,
 }
 
+impl TensionsRequest {
+    /// Each number finite and within what a catheter can be: named by its field.
+    fn validate(&self) -> Result<(), String> {
+        let check = |name: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!(
+                    "invalid {name}: must be a number in [{lo}, {hi}], got {v}"
+                ))
+            }
+        };
+        check("theta_deg", self.theta_deg, 0.0, 360.0)?;
+        check("phi_deg", self.phi_deg, -3600.0, 3600.0)?;
+        check("length_mm", self.length_mm, f64::MIN_POSITIVE, 1e5)
+    }
+}
+
 async fn tensions(State(s): State<Arc<AppState>>, body: Result<Bytes, BytesRejection>) -> Response {
     let body = match body {
         Ok(b) => b,
@@ -102,6 +149,9 @@ async fn tensions(State(s): State<Arc<AppState>>, body: Result<Bytes, BytesRejec
         Ok(r) => r,
         Err(e) => return error(StatusCode::BAD_REQUEST, format!("bad JSON: {e}")),
     };
+    if let Err(e) = req.validate() {
+        return error(StatusCode::UNPROCESSABLE_ENTITY, e);
+    }
     let q = Configuration::from_degrees(req.theta_deg, req.phi_deg, req.length_mm);
     match s.model.report(&q) {
         Ok(r) => Json(r).into_response(),
@@ -131,12 +181,15 @@ async fn latest(State(s): State<Arc<AppState>>) -> Response {
     }
 }
 
-fn decode(bytes: &[u8], what: &str) -> Result<GreyFrame, Response> {
-    decode_grey(bytes).map_err(|_| {
-        error(
+/// Decodes an upload, refusing before decoding anything larger than the rig's image.
+fn decode(bytes: &[u8], what: &str, max: (u32, u32)) -> Result<GreyFrame, Response> {
+    decode_grey_bounded(bytes, max.0, max.1).map_err(|e| match e {
+        ImageError::TooLarge { .. } => error(StatusCode::PAYLOAD_TOO_LARGE, format!("{what}: {e}")),
+        ImageError::Unsupported => error(StatusCode::BAD_REQUEST, format!("{what}: {e}")),
+        _ => error(
             StatusCode::BAD_REQUEST,
             format!("{what}: not an image OpenCV can decode"),
-        )
+        ),
     })
 }
 
@@ -148,6 +201,16 @@ async fn frames(
     let mut mp = match mp {
         Ok(m) => m,
         Err(e) => return error(e.status(), format!("multipart: {}", e.body_text())),
+    };
+    let Ok(_permit) = s.frame_posts.clone().try_acquire_owned() else {
+        return (
+            StatusCode::SERVICE_UNAVAILABLE,
+            [(header::RETRY_AFTER, "1")],
+            Json(serde_json::json!({
+                "error": format!("{} frame uploads are already being processed; retry", super::CONCURRENT_FRAME_POSTS)
+            })),
+        )
+            .into_response();
     };
     let (mut left, mut right) = (None, None);
     loop {
@@ -186,7 +249,9 @@ async fn frames(
             "multipart needs both fields `left` and `right`".into(),
         );
     };
-    let (l, r) = match (decode(&l, "left"), decode(&r, "right")) {
+    let rig = s.pipeline.rig();
+    let max = (rig.image_width, rig.image_height);
+    let (l, r) = match (decode(&l, "left", max), decode(&r, "right", max)) {
         (Ok(l), Ok(r)) => (l, r),
         (Err(e), _) | (_, Err(e)) => return e,
     };
@@ -283,8 +348,15 @@ struct StreamQuery {
 async fn stream(
     State(s): State<Arc<AppState>>,
     Query(q): Query<StreamQuery>,
+    headers: axum::http::HeaderMap,
     ws: WebSocketUpgrade,
 ) -> Response {
+    if !s.access.allows_origin(&headers) {
+        return error(
+            StatusCode::FORBIDDEN,
+            "WebSocket from a foreign Origin (allow it with --allow-origin)".into(),
+        );
+    }
     if let Some(hz) = q.hz {
         if !(hz > 0.0 && hz.is_finite()) {
             return error(

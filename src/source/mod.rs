@@ -22,7 +22,7 @@ impl From<ImageError> for FrameError {
     fn from(e: ImageError) -> Self {
         match e {
             ImageError::Missing => FrameError::MissingImage,
-            ImageError::Unreadable => FrameError::UnreadableImage,
+            _ => FrameError::UnreadableImage,
         }
     }
 }

@@ -16,6 +16,44 @@ pub enum ImageError {
     Missing,
     #[error("the image cannot be decoded")]
     Unreadable,
+    #[error("not a PNG or JPEG image (the only formats whose size is checked before decoding)")]
+    Unsupported,
+    #[error("the image is {width}x{height}, larger than the rig's {max_width}x{max_height}")]
+    TooLarge {
+        width: u32,
+        height: u32,
+        max_width: u32,
+        max_height: u32,
+    },
+}
+
+/// Width and height from an encoded PNG or JPEG's header, without decoding it.
+pub fn header_dimensions(bytes: &[u8]) -> Option<(u32, u32)> {
+    image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .ok()?
+        .into_dimensions()
+        .ok()
+}
+
+/// [`decode_grey`] for untrusted bytes: the size is read from the header first and
+/// anything larger than `max_width × max_height` is refused before a pixel is
+/// decoded (a 1 MB PNG can decode to gigabytes).
+pub fn decode_grey_bounded(
+    bytes: &[u8],
+    max_width: u32,
+    max_height: u32,
+) -> Result<GreyFrame, ImageError> {
+    let (width, height) = header_dimensions(bytes).ok_or(ImageError::Unsupported)?;
+    if width > max_width || height > max_height {
+        return Err(ImageError::TooLarge {
+            width,
+            height,
+            max_width,
+            max_height,
+        });
+    }
+    decode_grey(bytes)
 }
 
 /// Reads an image file as grey, made from a colour one as `how` says.
@@ -121,6 +159,28 @@ mod tests {
         assert_eq!(
             read_grey(Path::new("/nonexistent/x.png"), GreyFrom::Luminance),
             Err(ImageError::Missing)
+        );
+    }
+
+    #[test]
+    fn oversized_and_unknown_images_are_refused_before_decoding() {
+        let m = Mat::new_rows_cols_with_default(40, 60, opencv::core::CV_8U, 7.into()).unwrap();
+        let mut png = Vector::<u8>::new();
+        imgcodecs::imencode_def(".png", &m, &mut png).unwrap();
+        assert_eq!(header_dimensions(png.as_slice()), Some((60, 40)));
+        assert!(decode_grey_bounded(png.as_slice(), 60, 40).is_ok());
+        assert_eq!(
+            decode_grey_bounded(png.as_slice(), 59, 40),
+            Err(ImageError::TooLarge {
+                width: 60,
+                height: 40,
+                max_width: 59,
+                max_height: 40
+            })
+        );
+        assert_eq!(
+            decode_grey_bounded(b"BM....", 640, 480),
+            Err(ImageError::Unsupported)
         );
     }
 

@@ -13,9 +13,12 @@ const bin = process.env.TENDONSCOPE_BIN || path.join(root, "target/debug/tendons
 const shots = path.join(root, "target/browser");
 mkdirSync(shots, { recursive: true });
 
+// The service runs with a token, as it must off loopback: the page carries it.
+const TOKEN = "browser-test-token";
+
 function startServer(bind) {
   return new Promise((resolve, reject) => {
-    const p = spawn(bin, ["serve", "--bind", bind, "--source", path.join(root, "fixtures/paper-grid")], { cwd: root });
+    const p = spawn(bin, ["serve", "--bind", bind, "--token", TOKEN, "--source", path.join(root, "fixtures/paper-grid")], { cwd: root });
     let out = "";
     const timer = setTimeout(() => reject(new Error("server did not start: " + out)), 60000);
     p.stdout.on("data", (d) => {
@@ -45,7 +48,11 @@ try {
   const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
   const errors = [];
   page.on("pageerror", (e) => errors.push(String(e)));
-  await page.goto(`http://${server.addr}/`);
+  const bare = await fetch(`http://${server.addr}/api/v1/robot`);
+  check(bare.status === 401, `no token: 401 (${bare.status})`);
+  const health = await fetch(`http://${server.addr}/health`);
+  check(health.status === 200, `/health needs no token (${health.status})`);
+  await page.goto(`http://${server.addr}/?token=${TOKEN}`);
   await page.waitForFunction(() => document.getElementById("status").textContent === "ok", null, { timeout: 20000 });
   check(true, "status shows ok");
   await page.waitForFunction(() => document.getElementById("conn").textContent === "live");

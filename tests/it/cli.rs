@@ -184,3 +184,25 @@ fn process_of_a_missing_folder_names_it() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/rec"));
 }
+
+/// `serve` on a non-loopback address without a token is refused, naming the way out.
+#[test]
+fn serve_refuses_an_open_bind_without_a_token() {
+    let o = bin()
+        .args([
+            "serve",
+            "--bind",
+            "0.0.0.0:0",
+            "--source",
+            "fixtures/paper-grid",
+        ])
+        .env_remove("TENDONSCOPE_TOKEN")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("--token") && e.contains("--insecure-no-token"),
+        "{e}"
+    );
+}

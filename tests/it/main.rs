@@ -3,6 +3,7 @@
 mod calibrate;
 mod cli;
 mod edges;
+mod fuzz;
 mod model;
 mod pipeline;
 mod register;

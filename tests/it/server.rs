@@ -435,3 +435,192 @@ fn websocket_stream_rates_fields_and_clean_close() {
         closer.await.unwrap();
     });
 }
+
+/// CRC-32 (IEEE) of `data`, for hand-made PNG chunks.
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = 0xFFFF_FFFFu32;
+    for b in data {
+        c ^= *b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    !c
+}
+
+/// The start of a PNG that claims `w × h` pixels (its IHDR, then nothing): what a
+/// decompression bomb's header says before its 1 MB of zlib unfolds.
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend(w.to_be_bytes());
+    ihdr.extend(h.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]);
+    let mut png = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A];
+    png.extend(13u32.to_be_bytes());
+    png.extend(&ihdr);
+    png.extend(crc32(&ihdr).to_be_bytes());
+    // The first bytes of its image data (a zlib stream that would go on for MBs).
+    let idat = [b'I', b'D', b'A', b'T', 0x78, 0x9C, 0xED, 0xC1];
+    png.extend(4u32.to_be_bytes());
+    png.extend(idat);
+    png.extend(crc32(&idat).to_be_bytes());
+    png
+}
+
+/// Uploads are bounded by the rig's image size before decoding: a 20000×20000 PNG is
+/// refused with 413 naming both sizes; something not PNG or JPEG with 400; an
+/// absurd number in a tension request names its own field.
+#[test]
+fn uploads_are_bounded_and_numbers_name_their_field() {
+    rt().block_on(async {
+        let s = server("calib/robot.yaml").await;
+        let base = format!("http://{}", s.addr);
+        let c = reqwest::Client::new();
+        let post = |l: Vec<u8>, r: Vec<u8>| {
+            let form = reqwest::multipart::Form::new()
+                .part("left", reqwest::multipart::Part::bytes(l))
+                .part("right", reqwest::multipart::Part::bytes(r));
+            c.post(format!("{base}/api/v1/frames"))
+                .multipart(form)
+                .send()
+        };
+        let r = post(png_header(20000, 20000), png_header(20000, 20000))
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 413);
+        let e = r.text().await.unwrap();
+        assert!(e.contains("20000x20000") && e.contains("640x480"), "{e}");
+        let r = post(b"BM not a png".to_vec(), b"BM".to_vec())
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 400);
+        assert!(r.text().await.unwrap().contains("PNG or JPEG"));
+        for (body, field) in [
+            (
+                r#"{"theta_deg":1e308,"phi_deg":0,"length_mm":150}"#,
+                "theta_deg",
+            ),
+            (
+                r#"{"theta_deg":30,"phi_deg":-1e300,"length_mm":150}"#,
+                "phi_deg",
+            ),
+            (
+                r#"{"theta_deg":30,"phi_deg":0,"length_mm":-3}"#,
+                "length_mm",
+            ),
+        ] {
+            let r = c
+                .post(format!("{base}/api/v1/tensions"))
+                .body(body)
+                .send()
+                .await
+                .unwrap();
+            assert_eq!(r.status(), 422, "{body}");
+            let e = r.text().await.unwrap();
+            assert!(e.contains(&format!("invalid {field}")), "{body}: {e}");
+        }
+        s.shutdown().await.unwrap();
+    });
+}
+
+/// With a token every route but /health answers 401 without it, over a real socket,
+/// the WebSocket included; with it (header or ?token=) they answer. A WebSocket from
+/// a foreign Origin is refused, from the server's own host accepted.
+#[test]
+fn a_token_guards_every_route_and_the_origin_is_checked() {
+    use tendonscope::server::{start_with, Access};
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    rt().block_on(async {
+        let rec = Recording::open(crate::crate_path("fixtures/paper-grid")).unwrap();
+        let rig = Rig::load(crate::crate_path("fixtures/paper-grid/rig.yaml")).unwrap();
+        let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
+        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+        let access = Access {
+            token: Some("t0ken".into()),
+            allowed_origins: vec![],
+        };
+        let s = start_with(
+            pipe,
+            Source::replay(&rec, true),
+            "test".into(),
+            "127.0.0.1:0".parse().unwrap(),
+            access,
+        )
+        .await
+        .unwrap();
+        let base = format!("http://{}", s.addr);
+        let c = reqwest::Client::new();
+        assert_eq!(
+            c.get(format!("{base}/health"))
+                .send()
+                .await
+                .unwrap()
+                .status(),
+            200
+        );
+        for route in [
+            "/",
+            "/assets/app.js",
+            "/metrics",
+            "/api/v1/robot",
+            "/api/v1/estimate/latest",
+            "/api/v1/frames/latest.jpg",
+            "/api/v1/stream",
+            "/nope",
+        ] {
+            let r = c.get(format!("{base}{route}")).send().await.unwrap();
+            assert_eq!(r.status(), 401, "{route}");
+        }
+        let r = c
+            .post(format!("{base}/api/v1/tensions"))
+            .body(r#"{"theta_deg":50,"phi_deg":30,"length_mm":157}"#)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 401);
+        let r = c
+            .get(format!("{base}/api/v1/robot"))
+            .bearer_auth("t0ken")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+        let page = c.get(format!("{base}/?token=t0ken")).send().await.unwrap();
+        assert_eq!(page.status(), 200);
+        // The page's assets carry the token it was opened with.
+        assert!(page
+            .text()
+            .await
+            .unwrap()
+            .contains("/assets/app.js?token=t0ken"));
+        let ws = format!("ws://{}/api/v1/stream", s.addr);
+        assert!(tokio_tungstenite::connect_async(&ws).await.is_err());
+        let (mut ok, _) = tokio_tungstenite::connect_async(format!("{ws}?token=t0ken"))
+            .await
+            .unwrap();
+        assert!(tokio::time::timeout(Duration::from_secs(10), ok.next())
+            .await
+            .unwrap()
+            .is_some());
+        let with_origin = |origin: &str| {
+            let mut req = format!("{ws}?token=t0ken").into_client_request().unwrap();
+            req.headers_mut().insert("Origin", origin.parse().unwrap());
+            req
+        };
+        assert!(
+            tokio_tungstenite::connect_async(with_origin("http://evil.example"))
+                .await
+                .is_err()
+        );
+        assert!(
+            tokio_tungstenite::connect_async(with_origin(&format!("http://{}", s.addr)))
+                .await
+                .is_ok()
+        );
+        s.shutdown().await.unwrap();
+    });
+}

@@ -5,6 +5,9 @@ const WINDOW_S = 10, HZ = 50;
 const $ = (id) => document.getElementById(id);
 let n = 0, charts = null, series = null, bars = [];
 let received = 0, lastRateAt = performance.now(), reconnectDelay = 500;
+// The access token the page was opened with (?token=…), carried by every request.
+const TOKEN = new URLSearchParams(location.search).get("token");
+const withToken = (url) => TOKEN ? `${url}${url.includes("?") ? "&" : "?"}token=${encodeURIComponent(TOKEN)}` : url;
 
 function setupTendons(count) {
   n = count;
@@ -96,7 +99,7 @@ function redraw() {
 }
 
 function connect() {
-  const ws = new WebSocket(`ws://${location.host}/api/v1/stream?hz=${HZ}`);
+  const ws = new WebSocket(withToken(`ws://${location.host}/api/v1/stream?hz=${HZ}`));
   ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill ok"; reconnectDelay = 500; };
   ws.onmessage = (e) => { try { onMessage(JSON.parse(e.data)); } catch (err) { console.error(err); } };
   ws.onclose = () => {
@@ -111,10 +114,10 @@ function refreshCamera() {
   const img = new Image();
   img.onload = () => { $("camera").src = img.src; setTimeout(refreshCamera, 250); };
   img.onerror = () => setTimeout(refreshCamera, 1000);
-  img.src = `/api/v1/frames/latest.jpg?t=${Date.now()}`;
+  img.src = withToken(`/api/v1/frames/latest.jpg?t=${Date.now()}`);
 }
 
-fetch("/api/v1/robot").then((r) => r.json()).then((r) => {
+fetch(withToken("/api/v1/robot")).then((r) => r.json()).then((r) => {
   $("robot").textContent = `${r.robot.name} · ${r.robot.tendons} tendons · ${r.source}`;
   setupTendons(r.robot.tendons);
 }).catch(() => setupTendons(4));
