@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use tendonscope::eval::{accuracy, Distribution, Measurement};
 use tendonscope::model::{LoadModel, Robot};
 use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
-use tendonscope::source::recording::{read_pair_as, Recording};
+use tendonscope::source::recording::{read_pair_within, Recording};
 use tendonscope::source::video::VideoPair;
 use tendonscope::vision::centreline::Polarity;
 use tendonscope::vision::Rig;
@@ -212,12 +212,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
         bar.finish_and_clear();
     } else if let Some(rec) = &rec {
         let how = a.image.grey_from();
+        let max = (pipe.rig().image_width, pipe.rig().image_height);
         let bar = super::render::progress(rec.frames.len() as u64);
         rows = rec
             .frames
             .par_iter()
             .map(|f| {
-                let e = match read_pair_as(f, how) {
+                let e = match read_pair_within(f, how, max) {
                     Ok(p) => pipe.process(p.left.view(), p.right.view()),
                     Err(s) => Estimate::without_shape(s.into()),
                 };

@@ -126,8 +126,23 @@ impl LoadModel {
         if !q.theta_rad.is_finite() || q.theta_rad < 0.0 {
             return invalid("theta", format!("must be finite and ≥ 0 (bend towards ϕ + 180° instead of a negative θ), got {} rad", q.theta_rad));
         }
-        if !q.phi_rad.is_finite() {
-            return invalid("phi", "must be finite".into());
+        // Beyond a full turn the section would pass through itself; such a number is
+        // a unit slip (radians given as degrees, or garbage), named here rather than
+        // blamed on a length computed from it.
+        if q.theta_rad > std::f64::consts::TAU {
+            return invalid(
+                "theta",
+                format!(
+                    "must be at most 360°, got {:.4e}°",
+                    q.theta_rad.to_degrees()
+                ),
+            );
+        }
+        if !q.phi_rad.is_finite() || q.phi_rad.abs() > 1e4 {
+            return invalid(
+                "phi",
+                format!("must be finite and within ±1e4 rad, got {}", q.phi_rad),
+            );
         }
         if !q.length_mm.is_finite() || q.length_mm <= 0.0 {
             return invalid(

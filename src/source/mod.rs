@@ -16,12 +16,16 @@ pub enum FrameError {
     MissingImage,
     #[error("an image of the pair cannot be decoded")]
     UnreadableImage,
+    /// Larger than the rig's images (refused before decoding).
+    #[error("an image of the pair is larger than the rig's")]
+    TooLarge,
 }
 
 impl From<ImageError> for FrameError {
     fn from(e: ImageError) -> Self {
         match e {
             ImageError::Missing => FrameError::MissingImage,
+            ImageError::TooLarge { .. } => FrameError::TooLarge,
             _ => FrameError::UnreadableImage,
         }
     }
@@ -32,6 +36,7 @@ impl From<FrameError> for Status {
         match e {
             FrameError::MissingImage => Status::MissingImage,
             FrameError::UnreadableImage => Status::UnreadableImage,
+            FrameError::TooLarge => Status::SizeMismatch,
         }
     }
 }

@@ -5,7 +5,7 @@ use super::FrameError;
 use crate::model::Configuration;
 use crate::vision::colour::GreyFrom;
 use crate::vision::image::StereoFrame;
-use crate::vision::io::read_grey;
+use crate::vision::io::{read_grey, read_grey_within};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -203,6 +203,19 @@ pub fn read_pair(f: &FrameEntry) -> Result<StereoFrame, FrameError> {
 pub fn read_pair_as(f: &FrameEntry, how: GreyFrom) -> Result<StereoFrame, FrameError> {
     let left = read_grey(&f.left, how)?;
     let right = read_grey(f.right.as_deref().ok_or(FrameError::MissingImage)?, how)?;
+    Ok(StereoFrame { left, right })
+}
+
+/// [`read_pair_as`] refusing, before decoding, images larger than `max` (w, h):
+/// that frame's status is then `size_mismatch` (a small file can decode to GBs).
+pub fn read_pair_within(
+    f: &FrameEntry,
+    how: GreyFrom,
+    max: (u32, u32),
+) -> Result<StereoFrame, FrameError> {
+    let left = read_grey_within(&f.left, how, max.0, max.1)?;
+    let right = f.right.as_deref().ok_or(FrameError::MissingImage)?;
+    let right = read_grey_within(right, how, max.0, max.1)?;
     Ok(StereoFrame { left, right })
 }
 

@@ -71,6 +71,31 @@ pub fn read_grey(path: &Path, how: GreyFrom) -> Result<GreyFrame, ImageError> {
     grey_from_mat(&m, how).ok_or(ImageError::Unreadable)
 }
 
+/// [`read_grey`] that refuses, before decoding, a PNG or JPEG file larger than
+/// `max_width × max_height` (other formats are decoded under OpenCV's own limit).
+pub fn read_grey_within(
+    path: &Path,
+    how: GreyFrom,
+    max_width: u32,
+    max_height: u32,
+) -> Result<GreyFrame, ImageError> {
+    let dims = image::ImageReader::open(path)
+        .ok()
+        .and_then(|r| r.with_guessed_format().ok())
+        .and_then(|r| r.into_dimensions().ok());
+    if let Some((width, height)) = dims {
+        if width > max_width || height > max_height {
+            return Err(ImageError::TooLarge {
+                width,
+                height,
+                max_width,
+                max_height,
+            });
+        }
+    }
+    read_grey(path, how)
+}
+
 /// Decodes an encoded image (PNG, JPEG, …) held in memory as grey.
 pub fn decode_grey(bytes: &[u8]) -> Result<GreyFrame, ImageError> {
     let buf = Vector::<u8>::from_slice(bytes);

@@ -925,3 +925,32 @@ fn a_new_rig_walkthrough_on_a_small_catheter() {
     };
     assert_within("small catheter, registered from rest", &e, &bars);
 }
+
+/// A recording frame whose image claims 20000×20000 pixels (a decompression bomb's
+/// header) is that frame's `size_mismatch`, refused before decoding; the run goes on.
+#[test]
+fn an_oversized_frame_in_a_recording_is_its_own_status() {
+    let tmp = crate::scratch();
+    let dir = tmp.path().join("grid");
+    let src = crate::crate_path("fixtures/paper-grid");
+    for sub in ["left", "right"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, dir.join(sub).join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    for f in ["truth.csv", "timestamps.csv", "robot.yaml", "rig.yaml"] {
+        std::fs::copy(src.join(f), dir.join(f)).unwrap();
+    }
+    std::fs::write(
+        dir.join("left/000003.png"),
+        super::server::png_header(20000, 20000),
+    )
+    .unwrap();
+    let (csv, _) = run_process(dir.to_str().unwrap(), &[]);
+    let r = rows(&csv);
+    assert_eq!(r.len(), 25);
+    assert_eq!(r[3][2], "size_mismatch", "{:?}", r[3]);
+    assert_eq!(r.iter().filter(|x| x[2] == "ok").count(), 24);
+}

@@ -454,7 +454,7 @@ fn crc32(data: &[u8]) -> u32 {
 
 /// The start of a PNG that claims `w × h` pixels (its IHDR, then nothing): what a
 /// decompression bomb's header says before its 1 MB of zlib unfolds.
-fn png_header(w: u32, h: u32) -> Vec<u8> {
+pub fn png_header(w: u32, h: u32) -> Vec<u8> {
     let mut ihdr = b"IHDR".to_vec();
     ihdr.extend(w.to_be_bytes());
     ihdr.extend(h.to_be_bytes());
