@@ -134,37 +134,46 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if a.json {
         println!("{}", serde_json::to_string(&reg)?);
     } else {
-        let b = reg.base_point_mm;
-        println!(
-            "base point (left camera) [{:.3}, {:.3}, {:.3}] mm (1σ {:.3} mm); axes 1σ {:.3}°",
-            b[0], b[1], b[2], reg.base_point_sd_mm, reg.axes_sd_deg
-        );
-        println!(
-            "rest: {} frames, RMS {:.3} px, length {:.2} mm{}",
-            reg.rest_frames,
-            reg.rest_rms_px,
-            reg.rest_length_mm,
-            if a.fit_rest_length { "" } else { " (held)" }
-        );
-        for b in &reg.bent {
-            println!(
-                "bent towards tendon {}: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
-                b.tendon, b.frames, b.rms_px, b.theta_deg, b.length_mm, b.phi_alone_deg
-            );
-        }
-        if !reg.rotation_about_axis_measured {
-            println!(
-                "rotation about the rest axis: kept from the starting frame (not measured: \
-                 give --bent REC:K, a recording bent towards tendon K, or --phi-offset-deg)"
-            );
-        }
-        if !reg.converged {
-            println!(
-                "warning: the fit was still moving after {} iterations: check the residuals above",
-                reg.iterations
-            );
-        }
-        println!("wrote base_R, base_t into {}", out.display());
+        print_registration(&reg, a.fit_rest_length, &out);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The human-readable report of a registration.
+fn print_registration(
+    reg: &tendonscope::register::Registration,
+    fit_rest_length: bool,
+    out: &std::path::Path,
+) {
+    let b = reg.base_point_mm;
+    println!(
+        "base point (left camera) [{:.3}, {:.3}, {:.3}] mm (1σ {:.3} mm); axes 1σ {:.3}°",
+        b[0], b[1], b[2], reg.base_point_sd_mm, reg.axes_sd_deg
+    );
+    println!(
+        "rest: {} frames, RMS {:.3} px, length {:.2} mm{}",
+        reg.rest_frames,
+        reg.rest_rms_px,
+        reg.rest_length_mm,
+        if fit_rest_length { "" } else { " (held)" }
+    );
+    for b in &reg.bent {
+        println!(
+            "bent towards tendon {}: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
+            b.tendon, b.frames, b.rms_px, b.theta_deg, b.length_mm, b.phi_alone_deg
+        );
+    }
+    if !reg.rotation_about_axis_measured {
+        println!(
+            "rotation about the rest axis: kept from the starting frame (not measured: \
+             give --bent REC:K, a recording bent towards tendon K, or --phi-offset-deg)"
+        );
+    }
+    if !reg.converged {
+        println!(
+            "warning: the fit was still moving after {} iterations: check the residuals above",
+            reg.iterations
+        );
+    }
+    println!("wrote base_R, base_t into {}", out.display());
 }

@@ -214,6 +214,26 @@ pub fn calibrate_stereo(
         calib3d::CALIB_FIX_INTRINSIC,
         crit,
     )?;
+    let rig = rig_from(boards.size, &mono_l, &mono_r, &r, &t, rms_s)?;
+    Ok(CalibReport {
+        rig,
+        used: boards.used,
+        skipped,
+        rms_left_px: mono_l.rms_px,
+        rms_right_px: mono_r.rms_px,
+        rms_stereo_px: rms_s,
+    })
+}
+
+/// The rig of two mono calibrations (after the stereo solve) and its R, T.
+fn rig_from(
+    size: Size,
+    mono_l: &MonoCalibration,
+    mono_r: &MonoCalibration,
+    r: &Mat,
+    t: &Mat,
+    rms_stereo_px: f64,
+) -> Result<Rig, CalibError> {
     let m = |x: &Mat| to_dmatrix(x);
     let camera = |k: &Mat, d: &Mat| -> Result<Camera, CalibError> {
         let k = m(k)?;
@@ -224,11 +244,11 @@ pub fn calibrate_stereo(
         )
         .map_err(CalibError::Input)
     };
-    let rr = m(&r)?;
-    let tt = m(&t)?;
-    let rig = Rig {
-        image_width: boards.size.width as u32,
-        image_height: boards.size.height as u32,
+    let rr = m(r)?;
+    let tt = m(t)?;
+    Ok(Rig {
+        image_width: size.width as u32,
+        image_height: size.height as u32,
         left: camera(&mono_l.k, &mono_l.d)?,
         right: camera(&mono_r.k, &mono_r.d)?,
         right_from_left: pose(
@@ -238,15 +258,7 @@ pub fn calibrate_stereo(
         left_from_base: None,
         rms_left_px: Some(mono_l.rms_px),
         rms_right_px: Some(mono_r.rms_px),
-        rms_stereo_px: Some(rms_s),
-    };
-    Ok(CalibReport {
-        rig,
-        used: boards.used,
-        skipped,
-        rms_left_px: mono_l.rms_px,
-        rms_right_px: mono_r.rms_px,
-        rms_stereo_px: rms_s,
+        rms_stereo_px: Some(rms_stereo_px),
     })
 }
 
