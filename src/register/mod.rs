@@ -68,5 +68,24 @@ pub fn register_base(
     let first = solve::register_once(rig, robot, rest, bent, rest_length)?;
     let mut refined = rig.clone();
     refined.left_from_base = Some(first.left_from_base);
-    solve::register_once(&refined, robot, rest, bent, rest_length)
+    let reg = solve::register_once(&refined, robot, rest, bent, rest_length)?;
+    // A frame that does not fit its recordings is no frame: say so rather than
+    // write it. On the twin's looks registered frames fit to an RMS of 0.04–2.1 px
+    // (clutter's outliers included; the median miss is 0.02–0.15 px) and a wrong
+    // minimum 43 mm along the axis to 8.7 px: its edges fit, its tips do not.
+    let worst = reg
+        .bent
+        .iter()
+        .map(|b| (format!("bent (tendon {})", b.tendon), b.rms_px))
+        .chain([("rest".to_string(), reg.rest_rms_px)])
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    if let Some((what, rms)) = worst.filter(|w| !(w.1 <= MAX_RMS_PX)) {
+        return Err(RegisterError::Input(format!(
+            "the registered frame does not fit the {what} recording (RMS {rms:.2} px, at most {MAX_RMS_PX} expected): start from a closer guess (--guess-base-mm, --guess-axis)"
+        )));
+    }
+    Ok(reg)
 }
+
+/// A registered frame fits every recording to this RMS residual (px).
+const MAX_RMS_PX: f64 = 4.0;

@@ -18,6 +18,8 @@ pub struct BentReport {
     pub tendon: usize,
     pub frames: usize,
     pub rms_px: f64,
+    /// Median |residual| (px): the fit's typical miss, clear of clutter's outliers.
+    pub median_px: f64,
     pub theta_deg: f64,
     pub length_mm: f64,
     /// This recording fitted alone through the registered frame: its ϕ minus the
@@ -34,6 +36,7 @@ pub struct Registration {
     pub axes: [[f64; 3]; 3],
     pub rest_frames: usize,
     pub rest_rms_px: f64,
+    pub rest_median_px: f64,
     pub rest_length_mm: f64,
     pub bent: Vec<BentReport>,
     /// 1σ of the base point (mm) and of the axes' directions (deg), from the fit.
@@ -50,6 +53,10 @@ pub struct Registration {
 
 fn rms(s: &[f64]) -> f64 {
     (s.iter().map(|x| x * x).sum::<f64>() / s.len().max(1) as f64).sqrt()
+}
+
+fn median_abs(s: &[f64]) -> f64 {
+    median(s.iter().map(|x| x.abs()).collect(), f64::NAN)
 }
 
 /// Each bent recording fitted alone through the registered frame: the median of
@@ -109,6 +116,7 @@ impl Registration {
                 tendon: b.tendon,
                 frames: b.frames(),
                 rms_px: rms(&r[ends[k]..ends[k + 1]]),
+                median_px: median_abs(&r[ends[k]..ends[k + 1]]),
                 theta_deg: bp.theta_rad.abs().to_degrees(),
                 length_mm: bp.length_mm,
                 phi_alone_deg: agree[k],
@@ -124,6 +132,7 @@ impl Registration {
             axes: [[x.x, x.y, x.z], [y.x, y.y, y.z], [z.x, z.y, z.z]],
             rest_frames,
             rest_rms_px: rms(&r[..ends[0]]),
+            rest_median_px: median_abs(&r[..ends[0]]),
             rest_length_mm: params.rest_length_mm,
             bent,
             base_point_sd_mm: var(Params::TRANSLATION_RANGE).max(0.0).sqrt(),

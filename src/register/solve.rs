@@ -13,6 +13,9 @@ use nalgebra::DVector;
 use std::f64::consts::{PI, TAU};
 
 const ITERATIONS: usize = 25;
+/// The starting θ of a bent recording none of whose frames the pipeline measured
+/// through the guessed base (°).
+const UNMEASURED_BEND_START_DEG: f64 = 30.0;
 
 pub(super) fn wrap(a: f64) -> f64 {
     (a + PI).rem_euclid(TAU) - PI
@@ -91,7 +94,14 @@ fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend
         // Pulling tendon k alone bends the catheter towards it: ϕ = β_k.
         let phi_rad = robot.tendon_angle_rad(tendon - 1);
         let measured = measure(pipe, robot, b.frames, &format!("bent (tendon {tendon})"))?;
-        let theta0_rad = median(measured.shapes.iter().map(|q| q.theta_rad).collect(), 0.0);
+        // Where no frame could be measured through the rough guess (a bend the guess
+        // puts off the images' edges), the joint fit starts from a typical bend and
+        // the traced edges pull it to the real one.
+        let theta0_rad = if measured.shapes.is_empty() {
+            UNMEASURED_BEND_START_DEG.to_radians()
+        } else {
+            median(measured.shapes.iter().map(|q| q.theta_rad).collect(), 0.0)
+        };
         if theta0_rad < 5f64.to_radians() {
             return Err(RegisterError::Input(format!("the bent recording for tendon {tendon} is bent by only {:.1}°: pull it further (≥ 20° is best)", theta0_rad.to_degrees())));
         }
