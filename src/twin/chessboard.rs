@@ -1,7 +1,7 @@
 //! Chessboard stereo pairs at known poses, for calibration tests.
 
 use super::appearance::Appearance;
-use super::render::{adaptive_raster, finish_image, RenderError};
+use super::render::{adaptive_raster, finish_image, PixelBox, RenderError};
 use crate::vision::rig::{pose, Pose, PoseExt, Rig, View};
 use nalgebra::{Rotation3, Vector2, Vector3};
 use opencv::core::Mat;
@@ -126,7 +126,13 @@ pub fn render_chessboard_pair(
         };
         let mut img = vec![look.background_level as f32; w * h];
         let bg = img.clone();
-        adaptive_raster((0, 0, w - 1, h - 1), w, &mut img, &bg, &sample);
+        let all = PixelBox {
+            x0: 0,
+            y0: 0,
+            x1: w - 1,
+            y1: h - 1,
+        };
+        adaptive_raster(all, w, &mut img, &bg, &sample);
         images.push(finish_image(
             img,
             w,

@@ -225,7 +225,7 @@ impl StereoRenderer {
         project: &dyn Fn(&Vector3<f64>) -> Option<(Vector2<f64>, f64)>,
         w: usize,
         h: usize,
-    ) -> Option<(usize, usize, usize, usize)> {
+    ) -> Option<PixelBox> {
         let mut mount_box = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for k in 0..24 {
             let a = k as f64 / 24.0 * std::f64::consts::TAU;
@@ -254,7 +254,12 @@ impl StereoRenderer {
         );
         let bx = ((mount_box.2 + 3.0).ceil().min(w as f64 - 1.0)).max(0.0) as usize;
         let by = ((mount_box.3 + 3.0).ceil().min(h as f64 - 1.0)).max(0.0) as usize;
-        Some((ax, ay, bx, by))
+        Some(PixelBox {
+            x0: ax,
+            y0: ay,
+            x1: bx,
+            y1: by,
+        })
     }
 
     fn render_view(
@@ -272,7 +277,12 @@ impl StereoRenderer {
         // Candidate segments per pixel from the projected segment boxes.
         let mut lo = vec![u16::MAX; w * h];
         let mut hi = vec![0u16; w * h];
-        let mut roi = (w, h, 0usize, 0usize);
+        let mut roi = PixelBox {
+            x0: w,
+            y0: h,
+            x1: 0,
+            y1: 0,
+        };
         let mut mark =
             |x0: f64, y0: f64, x1: f64, y1: f64, j: usize, lo: &mut [u16], hi: &mut [u16]| {
                 let (ax, ay) = (
@@ -287,7 +297,7 @@ impl StereoRenderer {
                     return;
                 }
                 let (bx, by) = (bx as usize, by as usize);
-                roi = (roi.0.min(ax), roi.1.min(ay), roi.2.max(bx), roi.3.max(by));
+                roi = roi.union(ax, ay, bx, by);
                 for y in ay..=by {
                     for x in ax..=bx {
                         let i = y * w + x;
@@ -320,10 +330,10 @@ impl StereoRenderer {
             }
         }
         // The mount's box (its segment index is irrelevant: u16::MAX marks "no tube").
-        if let Some((ax, ay, bx, by)) = self.mount_box_px(&project, w, h) {
-            roi = (roi.0.min(ax), roi.1.min(ay), roi.2.max(bx), roi.3.max(by));
+        if let Some(b) = self.mount_box_px(&project, w, h) {
+            roi = roi.union(b.x0, b.y0, b.x1, b.y1);
         }
-        if roi.0 <= roi.2 && roi.1 <= roi.3 {
+        if roi.x0 <= roi.x1 && roi.y0 <= roi.y1 {
             let range_at = |u: f64, v: f64| {
                 let (x, y) = (
                     u.round().clamp(0.0, w as f64 - 1.0) as usize,
@@ -511,17 +521,38 @@ fn draw_clutter(
     Ok(())
 }
 
-/// Fills `img` inside `roi` (x0, y0, x1, y1 inclusive) from `sample(u, v)` →
+/// A box of pixels, corners inclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct PixelBox {
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl PixelBox {
+    /// The smallest box holding this one and (ax, ay)–(bx, by).
+    fn union(self, ax: usize, ay: usize, bx: usize, by: usize) -> PixelBox {
+        PixelBox {
+            x0: self.x0.min(ax),
+            y0: self.y0.min(ay),
+            x1: self.x1.max(bx),
+            y1: self.y1.max(by),
+        }
+    }
+}
+
+/// Fills `img` inside `roi` from `sample(u, v)` →
 /// (grey, kind): a pixel whose centre and four corners see the same kind takes the
 /// centre value; any other is supersampled, so edges get their exact coverage.
 pub(crate) fn adaptive_raster(
-    roi: (usize, usize, usize, usize),
+    roi: PixelBox,
     w: usize,
     img: &mut [f32],
     background: &[f32],
     sample: &dyn Fn(f64, f64) -> Option<(f64, u8)>,
 ) {
-    let (x0, y0, x1, y1) = roi;
+    let PixelBox { x0, y0, x1, y1 } = roi;
     let cw = x1 - x0 + 2;
     let mut corner = vec![0u8; cw * (y1 - y0 + 2)];
     for cy in 0..(y1 - y0 + 2) {
