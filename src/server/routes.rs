@@ -5,7 +5,9 @@ use super::{AppState, FRAMES_BODY_LIMIT, JSON_BODY_LIMIT};
 use crate::model::{Configuration, ModelError};
 use crate::pipeline::Estimate;
 use crate::vision::image::GreyFrame;
-use crate::vision::io::{decode_grey_bounded, overlay_jpeg, ImageError, OverlayLine};
+use crate::vision::io::{
+    decode_grey_bounded, header_dimensions, overlay_jpeg, ImageError, OverlayLine,
+};
 use crate::vision::View;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
@@ -181,6 +183,10 @@ async fn latest(State(s): State<Arc<AppState>>) -> Response {
     }
 }
 
+/// Bytes of an upload enough for its header (PNG's IHDR and first IDAT, a JPEG's
+/// SOF behind a modest EXIF block).
+const HEADER_BYTES: usize = 64 * 1024;
+
 /// Decodes an upload, refusing before decoding anything larger than the rig's image.
 fn decode(bytes: &[u8], what: &str, max: (u32, u32)) -> Result<GreyFrame, Response> {
     decode_grey_bounded(bytes, max.0, max.1).map_err(|e| match e {
@@ -213,19 +219,45 @@ async fn frames(
             .into_response();
     };
     let (mut left, mut right) = (None, None);
+    let max = (s.pipeline.rig().image_width, s.pipeline.rig().image_height);
     loop {
         match mp.next_field().await {
-            Ok(Some(f)) => {
+            Ok(Some(mut f)) => {
                 let name = f.name().unwrap_or("").to_string();
-                let data = match f.bytes().await {
-                    Ok(d) => d,
-                    Err(e) => {
-                        return error(
-                            e.status(),
-                            format!("multipart field {name}: {}", e.body_text()),
-                        )
+                // Read chunk by chunk: an image whose header already says it is too
+                // large is refused before the rest of it is even received.
+                let mut data = Vec::new();
+                let mut checked = false;
+                loop {
+                    match f.chunk().await {
+                        Ok(Some(c)) => data.extend_from_slice(&c),
+                        Ok(None) => break,
+                        Err(e) => {
+                            return error(
+                                e.status(),
+                                format!("multipart field {name}: {}", e.body_text()),
+                            )
+                        }
                     }
-                };
+                    if !checked && data.len() >= HEADER_BYTES {
+                        checked = true;
+                        if let Some((w, h)) = header_dimensions(&data) {
+                            if w > max.0 || h > max.1 {
+                                let e = ImageError::TooLarge {
+                                    width: w,
+                                    height: h,
+                                    max_width: max.0,
+                                    max_height: max.1,
+                                };
+                                return error(
+                                    StatusCode::PAYLOAD_TOO_LARGE,
+                                    format!("{name}: {e}"),
+                                );
+                            }
+                        }
+                    }
+                }
+                let data = Bytes::from(data);
                 match name.as_str() {
                     "left" => left = Some(data),
                     "right" => right = Some(data),
@@ -249,8 +281,6 @@ async fn frames(
             "multipart needs both fields `left` and `right`".into(),
         );
     };
-    let rig = s.pipeline.rig();
-    let max = (rig.image_width, rig.image_height);
     let (l, r) = match (decode(&l, "left", max), decode(&r, "right", max)) {
         (Ok(l), Ok(r)) => (l, r),
         (Err(e), _) | (_, Err(e)) => return e,
