@@ -374,6 +374,20 @@ fn process_reads_two_videos_and_checks_their_lengths() {
     );
 }
 
+/// Copies a recording's images and the listed files into `dst`.
+fn copy_recording(src: &std::path::Path, dst: &std::path::Path, files: &[&str]) {
+    for sub in ["left", "right"] {
+        std::fs::create_dir_all(dst.join(sub)).unwrap();
+        for e in std::fs::read_dir(src.join(sub)).unwrap() {
+            let p = e.unwrap().path();
+            std::fs::copy(&p, dst.join(sub).join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    for f in files {
+        std::fs::copy(src.join(f), dst.join(f)).unwrap();
+    }
+}
+
 /// Renders 40 frames (0.2 s of the sweep at 200 Hz) with the given look and rig
 /// options into `look/` of a fresh directory (its siblings hold the registration's
 /// recordings); the directory lives as long as the returned guard.
@@ -748,16 +762,7 @@ fn an_offset_base_still_finds_the_catheter_and_says_how_far_off_it_is() {
     let tmp = crate::scratch();
     let dir = tmp.path().join("grid");
     let src = crate::crate_path("fixtures/paper-grid");
-    for sub in ["left", "right"] {
-        std::fs::create_dir_all(dir.join(sub)).unwrap();
-        for e in std::fs::read_dir(src.join(sub)).unwrap() {
-            let p = e.unwrap().path();
-            std::fs::copy(&p, dir.join(sub).join(p.file_name().unwrap())).unwrap();
-        }
-    }
-    for f in ["truth.csv", "timestamps.csv", "robot.yaml"] {
-        std::fs::copy(src.join(f), dir.join(f)).unwrap();
-    }
+    copy_recording(&src, &dir, &["truth.csv", "timestamps.csv", "robot.yaml"]);
     let mut rig = tendonscope::vision::Rig::load(src.join("rig.yaml")).unwrap();
     let b = rig.left_from_base.unwrap();
     // 20 mm along the base's x: ≈ 40 px, most of a tube width, in the left view.
@@ -933,16 +938,11 @@ fn an_oversized_frame_in_a_recording_is_its_own_status() {
     let tmp = crate::scratch();
     let dir = tmp.path().join("grid");
     let src = crate::crate_path("fixtures/paper-grid");
-    for sub in ["left", "right"] {
-        std::fs::create_dir_all(dir.join(sub)).unwrap();
-        for e in std::fs::read_dir(src.join(sub)).unwrap() {
-            let p = e.unwrap().path();
-            std::fs::copy(&p, dir.join(sub).join(p.file_name().unwrap())).unwrap();
-        }
-    }
-    for f in ["truth.csv", "timestamps.csv", "robot.yaml", "rig.yaml"] {
-        std::fs::copy(src.join(f), dir.join(f)).unwrap();
-    }
+    copy_recording(
+        &src,
+        &dir,
+        &["truth.csv", "timestamps.csv", "robot.yaml", "rig.yaml"],
+    );
     std::fs::write(
         dir.join("left/000003.png"),
         super::server::png_header(20000, 20000),
