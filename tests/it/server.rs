@@ -11,15 +11,21 @@ use tendonscope::source::recording::Recording;
 use tendonscope::vision::Rig;
 
 async fn server(robot_file: &str) -> Running {
+    server_with(robot_file, tendonscope::server::Access::default()).await
+}
+
+/// The paper grid replayed on an ephemeral loopback port, with access rules.
+async fn server_with(robot_file: &str, access: tendonscope::server::Access) -> Running {
     let rec = Recording::open(crate::crate_path("fixtures/paper-grid")).unwrap();
     let rig = Rig::load(crate::crate_path("fixtures/paper-grid/rig.yaml")).unwrap();
     let robot = Robot::from_file(crate::crate_path(robot_file)).unwrap();
     let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    start(
+    tendonscope::server::start_with(
         pipe,
         Source::replay(&rec, true),
         "test".into(),
         "127.0.0.1:0".parse().unwrap(),
+        access,
     )
     .await
     .unwrap()
@@ -532,26 +538,14 @@ fn uploads_are_bounded_and_numbers_name_their_field() {
 /// a foreign Origin is refused, from the server's own host accepted.
 #[test]
 fn a_token_guards_every_route_and_the_origin_is_checked() {
-    use tendonscope::server::{start_with, Access};
+    use tendonscope::server::Access;
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     rt().block_on(async {
-        let rec = Recording::open(crate::crate_path("fixtures/paper-grid")).unwrap();
-        let rig = Rig::load(crate::crate_path("fixtures/paper-grid/rig.yaml")).unwrap();
-        let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
-        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
         let access = Access {
             token: Some("t0ken".into()),
             allowed_origins: vec![],
         };
-        let s = start_with(
-            pipe,
-            Source::replay(&rec, true),
-            "test".into(),
-            "127.0.0.1:0".parse().unwrap(),
-            access,
-        )
-        .await
-        .unwrap();
+        let s = server_with("calib/robot.yaml", access).await;
         let base = format!("http://{}", s.addr);
         let c = reqwest::Client::new();
         assert_eq!(
