@@ -845,8 +845,7 @@ fn a_new_rig_walkthrough_on_a_small_catheter() {
     );
     let right_from_world = truth.right_from_left * left_from_world;
     let m = |name: &str, rows: usize, cols: usize, v: Vec<f64>| {
-        let v: Vec<String> = v.iter().map(|x| format!("{x:e}")).collect();
-        format!("{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n", v.join(", "))
+        super::twin::cv_matrix(name, rows, cols, &v)
     };
     let rm = |r: &nalgebra::Matrix3<f64>| (0..9).map(|k| r[(k / 3, k % 3)]).collect::<Vec<_>>();
     let tv = |t: nalgebra::Vector3<f64>| vec![t.x, t.y, t.z];

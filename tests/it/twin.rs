@@ -317,7 +317,7 @@ fn broken_rig_files_name_the_field() {
 }
 
 /// An OpenCV FileStorage matrix entry.
-fn cv_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
+pub fn cv_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
     let v: Vec<String> = data.iter().map(|x| format!("{x:e}")).collect();
     format!(
         "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n",
@@ -361,14 +361,17 @@ fn a_rig_from_two_world_to_camera_poses() {
         .iter()
         .map(|v| *v as f32 as f64)
         .collect();
+    let from_poses = || {
+        super::cli::bin()
+            .args(["rig", "--from-poses"])
+            .arg(&poses)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
     std::fs::write(&poses, write(&r2)).unwrap();
-    let o = super::cli::bin()
-        .args(["rig", "--from-poses"])
-        .arg(&poses)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = from_poses();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("nearest rotation"),
@@ -390,13 +393,7 @@ fn a_rig_from_two_world_to_camera_poses() {
     let mut bad = r2.clone();
     bad[0] += 5e-3;
     std::fs::write(&poses, write(&bad)).unwrap();
-    let o = super::cli::bin()
-        .args(["rig", "--from-poses"])
-        .arg(&poses)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = from_poses();
     assert!(!o.status.success());
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("`R2` is not a rotation"), "{e}");
