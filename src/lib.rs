@@ -29,6 +29,7 @@
 pub mod eval;
 pub mod fit;
 pub mod model;
+pub mod monitor;
 pub mod pipeline;
 pub mod register;
 pub mod server;

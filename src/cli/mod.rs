@@ -11,6 +11,7 @@ mod design;
 mod eval;
 mod image;
 mod loadtest;
+mod monitor;
 mod plot;
 mod process;
 mod register;

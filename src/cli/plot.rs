@@ -141,58 +141,119 @@ pub fn design_plot(robot: &Robot, rows: &[DesignRow], path: &Path) -> Result<()>
     )
 }
 
+/// One line of a time-series panel.
+struct Line {
+    label: String,
+    points: Vec<(f64, f64)>,
+    colour: RGBColor,
+    /// The truth, drawn dashed under the measurement.
+    truth: bool,
+}
+
+/// A panel: its axis name and lines.
+struct Panel {
+    axis: &'static str,
+    lines: Vec<Line>,
+}
+
+/// The model's tensions at the true shape of each frame (`None` where there is no
+/// truth or no tensions).
+pub fn truth_tensions(
+    model: &tendonscope::model::LoadModel,
+    truth: &[Option<tendonscope::model::Configuration>],
+) -> Vec<Option<(tendonscope::model::Configuration, Vec<f64>)>> {
+    truth
+        .iter()
+        .map(|q| q.and_then(|q| model.tensions(&q).ok().map(|t| (q, t))))
+        .collect()
+}
+
+/// The panels of θ, ϕ, Lc and tensions: measured solid, truth (when given) dashed.
+fn panels(
+    t: &[f64],
+    res: &[tendonscope::pipeline::Estimate],
+    truth: Option<&[Option<(tendonscope::model::Configuration, Vec<f64>)>]>,
+    n: usize,
+) -> Vec<Panel> {
+    let measured = |f: &dyn Fn(&tendonscope::pipeline::Estimate) -> Option<f64>| {
+        t.iter()
+            .zip(res)
+            .filter_map(|(t, e)| f(e).map(|v| (*t, v)))
+            .collect::<Vec<_>>()
+    };
+    let true_line = |f: &dyn Fn(&tendonscope::model::Configuration, &[f64]) -> f64| {
+        truth.map(|tr| {
+            t.iter()
+                .zip(tr)
+                .filter_map(|(t, q)| q.as_ref().map(|(q, ten)| (*t, f(q, ten))))
+                .collect::<Vec<_>>()
+        })
+    };
+    let shape = |axis, label: &str, m: Vec<(f64, f64)>, tr: Option<Vec<(f64, f64)>>| {
+        let mut lines = Vec::new();
+        if let Some(points) = tr {
+            lines.push(Line {
+                label: format!("{label} truth"),
+                points,
+                colour: BLACK,
+                truth: true,
+            });
+        }
+        lines.push(Line {
+            label: format!("{label} measured"),
+            points: m,
+            colour: colour(0),
+            truth: false,
+        });
+        Panel { axis, lines }
+    };
+    let mut tensions = Vec::new();
+    for i in 0..n {
+        if let Some(points) = true_line(&|_, ten| ten[i]) {
+            tensions.push(Line {
+                label: format!("T{} truth", i + 1),
+                points,
+                colour: colour(i),
+                truth: true,
+            });
+        }
+        tensions.push(Line {
+            label: format!("T{} (tendon {})", i + 1, i + 1),
+            points: measured(&|e| e.tensions_n.as_ref().map(|v| v[i])),
+            colour: colour(i),
+            truth: false,
+        });
+    }
+    vec![
+        shape("θ (deg)", "θ", measured(&|e| e.theta_deg), true_line(&|q, _| q.theta_deg())),
+        shape(
+            "ϕ (deg)",
+            "ϕ",
+            measured(&|e| e.phi_deg),
+            true_line(&|q, _| q.phi_deg()),
+        ),
+        shape("Lc (mm)", "Lc", measured(&|e| e.length_mm), true_line(&|q, _| q.length_mm)),
+        Panel {
+            axis: "tension (N)",
+            lines: tensions,
+        },
+    ]
+}
+
 fn draw_series<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     t: &[f64],
-    res: &[tendonscope::pipeline::Estimate],
-    n: usize,
+    panels: Vec<Panel>,
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing failed: {e:?}");
     root.fill(&WHITE).map_err(err)?;
-    let panels = root.split_evenly((4, 1));
+    let areas = root.split_evenly((panels.len().max(1), 1));
     let tmax = t.iter().cloned().fold(0.0, f64::max).max(1e-3);
-    let series: Vec<(&str, Vec<Vec<(f64, f64)>>)> = vec![
-        (
-            "θ (deg)",
-            vec![t
-                .iter()
-                .zip(res)
-                .filter_map(|(t, e)| e.theta_deg.map(|v| (*t, v)))
-                .collect()],
-        ),
-        (
-            "ϕ (deg)",
-            vec![t
-                .iter()
-                .zip(res)
-                .filter_map(|(t, e)| e.phi_deg.map(|v| (*t, v)))
-                .collect()],
-        ),
-        (
-            "Lc (mm)",
-            vec![t
-                .iter()
-                .zip(res)
-                .filter_map(|(t, e)| e.length_mm.map(|v| (*t, v)))
-                .collect()],
-        ),
-        (
-            "tension (N)",
-            (0..n)
-                .map(|i| {
-                    t.iter()
-                        .zip(res)
-                        .filter_map(|(t, e)| e.tensions_n.as_ref().map(|v| (*t, v[i])))
-                        .collect()
-                })
-                .collect(),
-        ),
-    ];
-    for (panel, (name, lines)) in panels.iter().zip(series) {
-        let all: Vec<f64> = lines.iter().flatten().map(|p| p.1).collect();
+    for (area, panel) in areas.iter().zip(panels) {
+        let all: Vec<f64> = panel.lines.iter().flat_map(|l| &l.points).map(|p| p.1).collect();
         let (lo, hi) = all
             .iter()
             .fold((f64::MAX, f64::MIN), |a, v| (a.0.min(*v), a.1.max(*v)));
@@ -202,7 +263,7 @@ where
             (lo - 1.0, lo + 1.0)
         };
         let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
-        let mut chart = ChartBuilder::on(panel)
+        let mut chart = ChartBuilder::on(area)
             .margin(8)
             .x_label_area_size(28)
             .y_label_area_size(55)
@@ -210,29 +271,52 @@ where
             .map_err(err)?;
         chart
             .configure_mesh()
-            .y_desc(name)
+            .y_desc(panel.axis)
             .x_desc("time (s)")
             .draw()
             .map_err(err)?;
-        for (i, l) in lines.into_iter().enumerate() {
-            chart
-                .draw_series(LineSeries::new(l, colour(i).stroke_width(2)))
-                .map_err(err)?;
+        for line in panel.lines {
+            let c = line.colour;
+            if line.truth {
+                chart
+                    .draw_series(DashedLineSeries::new(line.points, 6, 4, c.stroke_width(1)))
+                    .map_err(err)?
+                    .label(line.label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 6, y), (x + 10, y), (x + 16, y)], c.stroke_width(1))
+                    });
+            } else {
+                chart
+                    .draw_series(LineSeries::new(line.points, c.stroke_width(2)))
+                    .map_err(err)?
+                    .label(line.label)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+            }
         }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 11))
+            .draw()
+            .map_err(err)?;
     }
     Ok(())
 }
 
+/// θ, ϕ, Lc and the tensions over time, with a legend; the truth dashed when given.
 pub fn time_series_plot(
     t: &[f64],
     res: &[tendonscope::pipeline::Estimate],
+    truth: Option<&[Option<(tendonscope::model::Configuration, Vec<f64>)>]>,
     n: usize,
     path: &Path,
 ) -> Result<()> {
     with_area(
         path,
         (1000, 1000),
-        |a| draw_series(a, t, res, n),
-        |a| draw_series(a, t, res, n),
+        |a| draw_series(a, t, panels(t, res, truth, n)),
+        |a| draw_series(a, t, panels(t, res, truth, n)),
     )
 }

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::eval::{accuracy, Distribution, Measurement};
 use tendonscope::model::{LoadModel, Robot};
+use tendonscope::monitor::Observed;
 use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
 use tendonscope::source::recording::{read_pair_within, Recording};
 use tendonscope::source::video::VideoPair;
@@ -36,6 +37,8 @@ pub struct Args {
     plot: Option<PathBuf>,
     #[command(flatten)]
     image: super::image::ImageArgs,
+    #[command(flatten)]
+    monitor: super::monitor::MonitorArgs,
 }
 
 /// Rig and robot: flags, then the recording's own files, then calib/.
@@ -58,8 +61,9 @@ pub fn setup(
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))?)
 }
 
-/// The results CSV's columns (INTERFACES.md) for a robot of `n` tendons.
-pub fn header(n: usize) -> Vec<String> {
+/// The results CSV's columns (INTERFACES.md) for a robot of `n` tendons; the
+/// smoothed ones with `--smooth`.
+pub fn header(n: usize, smoothed: bool) -> Vec<String> {
     let mut h: Vec<String> = [
         "frame",
         "time_s",
@@ -84,10 +88,39 @@ pub fn header(n: usize) -> Vec<String> {
             "tip_views",
             "base_offset_left_px",
             "base_offset_right_px",
+            "alarms",
         ]
         .map(String::from),
     );
+    if smoothed {
+        h.extend(
+            ["smoothed_theta_deg", "smoothed_phi_deg", "smoothed_length_mm"].map(String::from),
+        );
+        h.extend((1..=n).map(|i| format!("smoothed_tension_{i}_n")));
+    }
     h
+}
+
+/// The alarms raised after a frame, e.g. `3:max_tension 4:rate` (tendons 1-based).
+fn alarms_cell(o: &Observed) -> String {
+    o.alarms
+        .iter()
+        .map(|a| format!("{}:{}", a.tendon, a.kind.as_str()))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// The smoothed columns of a row (empty where the frame has none).
+fn smoothed_cells(o: &Observed, n: usize) -> Vec<String> {
+    let s = o.smoothed.as_ref();
+    let mut cells = vec![
+        opt(s.map(|s| s.theta_deg)),
+        opt(s.and_then(|s| s.phi_deg)),
+        opt(s.map(|s| s.length_mm)),
+    ];
+    let t = s.and_then(|s| s.tensions_n.as_ref());
+    cells.extend((0..n).map(|i| opt(t.map(|t| t[i]))));
+    cells
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -162,12 +195,27 @@ fn warn_base_offset(results: &[Estimate]) {
     }
 }
 
-pub fn json_row(frame: usize, t: f64, e: &Estimate) -> serde_json::Value {
+/// One JSON Lines row: the estimate, its alarms (and the raises and clears it
+/// made, when it made any) and, with `--smooth`, the smoothed shape.
+pub fn json_row(frame: usize, t: f64, e: &Estimate, watched: &Observed) -> serde_json::Value {
     let mut v = serde_json::to_value(e).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("frame".into(), frame.into());
         o.insert("time_s".into(), t.into());
         o.insert("status".into(), e.status.as_str().into());
+        o.insert(
+            "alarms".into(),
+            serde_json::to_value(&watched.alarms).unwrap_or_default(),
+        );
+        if !watched.events.is_empty() {
+            o.insert(
+                "alarm_events".into(),
+                serde_json::to_value(&watched.events).unwrap_or_default(),
+            );
+        }
+        if let Some(sm) = &watched.smoothed {
+            o.insert("smoothed".into(), serde_json::to_value(sm).unwrap_or_default());
+        }
     }
     v
 }
@@ -229,19 +277,28 @@ pub fn run(a: Args) -> Result<ExitCode> {
         bar.finish_and_clear();
     }
     let secs = start.elapsed().as_secs_f64();
+    // Alarms and smoothing need the frames in time order: one pass after the
+    // parallel one.
+    let mut monitor = a.monitor.monitor(pipe.model())?;
+    let watched: Vec<Observed> = rows.iter().map(|(_, t, e)| monitor.observe(*t, e)).collect();
     let file = std::fs::File::create(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     if a.jsonl {
         let mut out = std::io::BufWriter::new(file);
-        for (i, t, e) in &rows {
-            writeln!(out, "{}", json_row(*i, *t, e))?;
+        for ((i, t, e), w) in rows.iter().zip(&watched) {
+            writeln!(out, "{}", json_row(*i, *t, e, w))?;
         }
         out.flush()?;
     } else {
         let mut out = csv::Writer::from_writer(file);
-        out.write_record(header(n))?;
-        for (i, t, e) in &rows {
-            out.write_record(csv_record(*i, *t, e, n))?;
+        out.write_record(header(n, a.monitor.smooth))?;
+        for ((i, t, e), w) in rows.iter().zip(&watched) {
+            let mut record = csv_record(*i, *t, e, n);
+            record.push(alarms_cell(w));
+            if a.monitor.smooth {
+                record.extend(smoothed_cells(w, n));
+            }
+            out.write_record(record)?;
         }
         out.flush()?;
     }
@@ -265,12 +322,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     warn_base_offset(&results);
-    if let Some(truth) = rec.as_ref().and_then(|r| r.truth.as_ref()) {
+    super::monitor::print_intervals(monitor.alarms().intervals());
+    let truth = rec.as_ref().and_then(|r| r.truth.as_ref());
+    if let Some(truth) = truth {
         print_errors(&pipe, truth, &results);
+        if a.monitor.smooth {
+            print_smoothed_errors(truth, &results, &watched);
+        }
     }
     if let Some(p) = &a.plot {
         let times: Vec<f64> = rows.iter().map(|r| r.1).collect();
-        super::plot::time_series_plot(&times, &results, n, p)?;
+        let truth_tensions = truth.map(|t| super::plot::truth_tensions(pipe.model(), t));
+        super::plot::time_series_plot(&times, &results, truth_tensions.as_deref(), n, p)?;
         eprintln!("wrote {}", p.display());
     }
     eprintln!("wrote {}", a.out.display());
@@ -326,4 +389,39 @@ fn print_errors(
         100.0 * s.theta_covered_2sd,
         100.0 * s.length_covered_2sd
     );
+}
+
+/// The smoothed shape's errors against the truth beside the raw ones, over the
+/// frames that have both (RMS / max).
+fn print_smoothed_errors(
+    truth: &[Option<tendonscope::model::Configuration>],
+    results: &[Estimate],
+    watched: &[Observed],
+) {
+    let mut err = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+    for ((w, e), q) in watched.iter().zip(results).zip(truth) {
+        if let (Some(s), Some(q), Some(theta), Some(length)) =
+            (&w.smoothed, q, e.theta_deg, e.length_mm)
+        {
+            err[0].push((theta - q.theta_deg()).abs());
+            err[1].push((length - q.length_mm).abs());
+            err[2].push((s.theta_deg - q.theta_deg()).abs());
+            err[3].push((s.length_mm - q.length_mm).abs());
+        }
+    }
+    if err[0].is_empty() {
+        return;
+    }
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    for (name, t, l) in [("raw", &err[0], &err[1]), ("smoothed", &err[2], &err[3])] {
+        println!(
+            "  {name:<9} RMS / max: θ {:.3} / {:.3} deg, Lc {:.3} / {:.3} mm ({} frames)",
+            rms(t),
+            max(t),
+            rms(l),
+            max(l),
+            t.len()
+        );
+    }
 }

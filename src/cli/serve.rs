@@ -39,6 +39,8 @@ pub struct Args {
     /// (e.g. http://lab-dashboard:3000); repeatable.
     #[arg(long)]
     allow_origin: Vec<String>,
+    #[command(flatten)]
+    monitor: super::monitor::MonitorArgs,
 }
 
 /// OpenCV's own limit on the pixels of one decoded image (its default is 2^30): the
@@ -123,17 +125,22 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let options = PipelineOptions {
         polarity: a.image.polarity(),
     };
-    let pipeline =
-        Pipeline::new(rig, LoadModel::new(robot), options).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let model = LoadModel::new(robot);
+    let (limits, smoothing) = a.monitor.watching(&model)?;
+    let pipeline = Pipeline::new(rig, model, options).map_err(|e| anyhow::anyhow!("{e}"))?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?;
-    let access = tendonscope::server::Access {
-        token: a.token.clone().filter(|t| !t.is_empty()),
-        allowed_origins: a.allow_origin.clone(),
+    let options = tendonscope::server::ServiceOptions {
+        access: tendonscope::server::Access {
+            token: a.token.clone().filter(|t| !t.is_empty()),
+            allowed_origins: a.allow_origin.clone(),
+        },
+        limits: Some(limits),
+        smoothing,
     };
     rt.block_on(tendonscope::server::serve(
-        pipeline, source, name, a.bind, access,
+        pipeline, source, name, a.bind, options,
     ))?;
     Ok(ExitCode::SUCCESS)
 }

@@ -1,6 +1,7 @@
 //! Robot parameters (`robot.yaml`), validated once so that the rest of the model can
 //! trust them.
 
+use super::limits::{Limits, LimitsFile};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 use std::path::Path;
@@ -21,6 +22,12 @@ pub enum RobotError {
         field: &'static str,
         reason: String,
     },
+    #[error("robot file {path}: field `{field}` {reason}")]
+    InvalidLimit {
+        path: String,
+        field: String,
+        reason: String,
+    },
 }
 
 /// The file format of `robot.yaml` (INTERFACES.md); unknown fields are refused so a
@@ -38,6 +45,9 @@ struct RobotFile {
     youngs_modulus_mpa: f64,
     #[serde(default)]
     tendon: Option<TendonFile>,
+    /// Safe loads, for the alarms; absent from files that set none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    limits: Option<LimitsFile>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -84,6 +94,8 @@ pub struct Robot {
     /// `E` of the body in MPa (= N/mm²).
     pub youngs_modulus_mpa: f64,
     pub tendon: Option<TendonMaterial>,
+    /// Tension limits for the alarms (none unless the file sets them).
+    pub limits: Limits,
 }
 
 impl Robot {
@@ -122,6 +134,7 @@ impl Robot {
                 diameter_mm: t.diameter_mm,
                 rest_length_mm: Some(t.rest_length_mm),
             }),
+            limits: self.limits.to_file(),
         };
         serde_saphyr::to_string(&file).unwrap_or_default()
     }
@@ -193,7 +206,17 @@ impl Robot {
                 })
             }
         };
+        let tendons = f.tendons as usize;
+        let limits = match &f.limits {
+            None => Limits::none(tendons),
+            Some(l) => Limits::from_file(l, tendons).map_err(|e| RobotError::InvalidLimit {
+                path: origin.to_string(),
+                field: e.field,
+                reason: e.reason,
+            })?,
+        };
         Ok(Robot {
+            limits,
             name: f.name,
             tendons: f.tendons as usize,
             length_mm: f.length_mm,
@@ -220,6 +243,7 @@ impl Robot {
                 diameter_mm: 0.3,
                 rest_length_mm: 160.0,
             }),
+            limits: Limits::none(tendons),
         }
     }
 

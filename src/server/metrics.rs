@@ -8,6 +8,7 @@ use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
 use prometheus_client::registry::Registry;
+use crate::monitor::{AlarmEvent, AlarmKind, Transition};
 
 /// Pipeline stages, in the order of [`crate::pipeline::Timings`].
 pub const STAGES: [&str; 5] = ["segment", "stereo", "fit", "model", "total"];
@@ -18,8 +19,22 @@ struct ReasonLabel {
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct AlarmLabel {
+    /// 1-based.
+    tendon: String,
+    kind: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct StageLabel {
     stage: &'static str,
+}
+
+fn alarm_label(tendon: usize, kind: AlarmKind) -> AlarmLabel {
+    AlarmLabel {
+        tendon: tendon.to_string(),
+        kind: kind.as_str(),
+    }
 }
 
 /// 10 µs to ~80 ms in factors of two: a stage takes tens of µs, a frame 1–3 ms.
@@ -34,6 +49,8 @@ pub struct Metrics {
     frames_processed: Counter,
     failures: Family<ReasonLabel, Counter>,
     stage_seconds: Family<StageLabel, Histogram, fn() -> Histogram>,
+    alarms_active: Family<AlarmLabel, Gauge>,
+    alarms_total: Family<AlarmLabel, Counter>,
     pub clients: Gauge,
     pub dropped_messages: Counter,
     pub stalled_disconnects: Counter,
@@ -46,6 +63,8 @@ impl Default for Metrics {
         let failures = Family::<ReasonLabel, Counter>::default();
         let stage_seconds: Family<StageLabel, Histogram, fn() -> Histogram> =
             Family::new_with_constructor(latency_histogram);
+        let alarms_active = Family::<AlarmLabel, Gauge>::default();
+        let alarms_total = Family::<AlarmLabel, Counter>::default();
         let clients = Gauge::default();
         let dropped_messages = Counter::default();
         let stalled_disconnects = Counter::default();
@@ -66,6 +85,16 @@ impl Default for Metrics {
             "tendonscope_stage_latency_seconds",
             "Pipeline latency per stage",
             stage_seconds.clone(),
+        );
+        registry.register(
+            "tendonscope_alarms_active",
+            "Alarms raised now (1) or not (0), by tendon (1-based) and kind",
+            alarms_active.clone(),
+        );
+        registry.register(
+            "tendonscope_alarms",
+            "Alarms raised since the start, by tendon (1-based) and kind",
+            alarms_total.clone(),
         );
         registry.register(
             "tendonscope_ws_clients",
@@ -92,6 +121,8 @@ impl Default for Metrics {
             frames_processed,
             failures,
             stage_seconds,
+            alarms_active,
+            alarms_total,
             clients,
             dropped_messages,
             stalled_disconnects,
@@ -119,6 +150,36 @@ impl Metrics {
     }
 
     /// The Prometheus text exposition.
+    /// Every limit the robot has, at 0, so that the gauges exist before any alarm.
+    pub fn alarm_limits(&self, limits: &crate::model::Limits) {
+        for (i, t) in limits.per_tendon.iter().enumerate() {
+            let kinds = [
+                (t.max_tension_n.is_some(), AlarmKind::MaxTension),
+                (t.min_tension_n.is_some(), AlarmKind::MinTension),
+                (t.max_rate_n_per_s.is_some(), AlarmKind::Rate),
+            ];
+            for (_, kind) in kinds.iter().filter(|(set, _)| *set) {
+                let label = alarm_label(i + 1, *kind);
+                self.alarms_active.get_or_create(&label).set(0);
+                let _ = self.alarms_total.get_or_create(&label);
+            }
+        }
+    }
+
+    /// A raise or clear of one alarm.
+    pub fn alarm(&self, e: &AlarmEvent) {
+        let label = alarm_label(e.tendon, e.kind);
+        match e.event {
+            Transition::Raised => {
+                self.alarms_active.get_or_create(&label).set(1);
+                self.alarms_total.get_or_create(&label).inc();
+            }
+            Transition::Cleared => {
+                self.alarms_active.get_or_create(&label).set(0);
+            }
+        }
+    }
+
     pub fn render(&self) -> String {
         let mut out = String::new();
         // Writing into a String cannot fail.

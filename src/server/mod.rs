@@ -11,7 +11,8 @@ pub use access::Access;
 
 pub use metrics::Metrics;
 
-use crate::model::LoadModel;
+use crate::model::{Limits, LoadModel};
+use crate::monitor::{ActiveAlarm, AlarmEvent, Monitor, Observed, Smoothed, SmoothingOptions};
 use crate::pipeline::{Estimate, Pipeline, Status};
 use crate::source::live::Source;
 use crate::vision::image::StereoFrame;
@@ -36,10 +37,40 @@ pub struct Latest {
     pub images: Option<Arc<StereoFrame>>,
 }
 
+/// One message to every WebSocket client, encoded once.
+#[derive(Clone)]
+pub struct Outgoing {
+    pub text: Utf8Bytes,
+    /// Alarm raises and clears reach every client, whatever rate it asked for.
+    pub always: bool,
+}
+
+/// How the service runs besides its source: who may use it, what it watches.
+#[derive(Debug, Clone, Default)]
+pub struct ServiceOptions {
+    pub access: Access,
+    /// Tension limits for the alarms (default: the robot file's).
+    pub limits: Option<Limits>,
+    /// Smooth the shape for the display and the alarms.
+    pub smoothing: Option<SmoothingOptions>,
+}
+
+impl From<Access> for ServiceOptions {
+    fn from(access: Access) -> Self {
+        ServiceOptions {
+            access,
+            ..Default::default()
+        }
+    }
+}
+
 pub struct AppState {
     pub pipeline: Arc<Pipeline>,
     pub model: LoadModel,
-    pub tx: broadcast::Sender<Utf8Bytes>,
+    /// The limits the alarms watch (the robot's, or the command line's).
+    pub limits: Limits,
+    pub smoothing: Option<SmoothingOptions>,
+    pub tx: broadcast::Sender<Outgoing>,
     pub latest: Mutex<Option<Latest>>,
     pub metrics: Metrics,
     pub shutdown: watch::Receiver<bool>,
@@ -63,6 +94,18 @@ pub struct StreamMessage<'a> {
     pub processed_unix_ms: f64,
     #[serde(flatten)]
     pub estimate: &'a Estimate,
+    /// The alarms raised now (empty without limits or alarms).
+    pub alarms: &'a [ActiveAlarm],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub smoothed: Option<&'a Smoothed>,
+}
+
+/// A raise or clear, sent as its own message (`{"event": "raised", …}`).
+#[derive(Serialize)]
+pub struct AlarmMessage<'a> {
+    pub frame: u64,
+    #[serde(flatten)]
+    pub alarm: &'a AlarmEvent,
 }
 
 pub fn unix_ms() -> f64 {
@@ -85,6 +128,7 @@ pub fn spawn_worker(
         let t0 = std::time::Instant::now();
         let mut first_time: Option<f64> = None;
         let mut frame = 0u64;
+        let mut monitor = Monitor::new(&state.model, state.limits.clone(), state.smoothing);
         while !stop.load(Ordering::Relaxed) {
             let Some(f) = source.next_frame() else { break };
             if source.paced() {
@@ -102,19 +146,22 @@ pub fn spawn_worker(
                 }
                 Err(e) => (Estimate::without_shape(e.into()), None),
             };
-            publish(&state, frame, f.time_s, captured, estimate, images);
+            let watched = monitor.observe(f.time_s, &estimate);
+            publish(&state, frame, f.time_s, captured, estimate, &watched, images);
             frame += 1;
         }
     })
 }
 
-/// Encodes an estimate once and hands it to every subscriber.
+/// Encodes an estimate once and hands it to every subscriber, after the alarm
+/// raises and clears it made.
 pub fn publish(
     state: &AppState,
     frame: u64,
     time_s: f64,
     captured_unix_ms: f64,
     estimate: Estimate,
+    watched: &Observed,
     images: Option<Arc<StereoFrame>>,
 ) {
     let m = &state.metrics;
@@ -124,18 +171,26 @@ pub fn publish(
     }
     let t = &estimate.timings;
     m.stages([t.segment_us, t.stereo_us, t.fit_us, t.model_us, t.total_us]);
+    for alarm in &watched.events {
+        m.alarm(alarm);
+        let text = encode(&AlarmMessage { frame, alarm });
+        // No receivers is fine: nobody is watching.
+        let _ = state.tx.send(Outgoing { text, always: true });
+    }
     let msg = StreamMessage {
         frame,
         time_s,
         captured_unix_ms,
         processed_unix_ms: unix_ms(),
         estimate: &estimate,
+        alarms: &watched.alarms,
+        smoothed: watched.smoothed.as_ref(),
     };
-    let text = Utf8Bytes::from(
-        serde_json::to_string(&msg).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}")),
-    );
-    // No receivers is fine: nobody is watching.
-    let _ = state.tx.send(text.clone());
+    let text = encode(&msg);
+    let _ = state.tx.send(Outgoing {
+        text: text.clone(),
+        always: false,
+    });
     if let Ok(mut l) = state.latest.lock() {
         *l = Some(Latest {
             message: text,
@@ -143,6 +198,12 @@ pub fn publish(
             images,
         });
     }
+}
+
+fn encode(msg: &impl Serialize) -> Utf8Bytes {
+    Utf8Bytes::from(
+        serde_json::to_string(msg).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}")),
+    )
 }
 
 /// A running service: its address, and the switch that shuts it down gracefully.
@@ -175,29 +236,37 @@ pub async fn start(
     source_name: String,
     bind: SocketAddr,
 ) -> anyhow::Result<Running> {
-    start_with(pipeline, source, source_name, bind, Access::default()).await
+    start_with(pipeline, source, source_name, bind, ServiceOptions::default()).await
 }
 
-/// [`start`] with access rules (a token, allowed Origins).
+/// [`start`] with access rules (a token, allowed Origins) and what to watch.
 pub async fn start_with(
     pipeline: Pipeline,
     source: Source,
     source_name: String,
     bind: SocketAddr,
-    access: Access,
+    options: impl Into<ServiceOptions>,
 ) -> anyhow::Result<Running> {
+    let options = options.into();
     let (shutdown, shutdown_rx) = watch::channel(false);
     let (tx, _) = broadcast::channel(STREAM_BUFFER);
     let model = pipeline.model().clone();
+    let limits = options
+        .limits
+        .unwrap_or_else(|| model.robot().limits.clone());
+    let metrics = Metrics::default();
+    metrics.alarm_limits(&limits);
     let state = Arc::new(AppState {
         pipeline: Arc::new(pipeline),
         model,
+        limits,
+        smoothing: options.smoothing,
         tx,
         latest: Mutex::new(None),
-        metrics: Metrics::default(),
+        metrics,
         shutdown: shutdown_rx.clone(),
         source_name,
-        access,
+        access: options.access,
         frame_posts: Arc::new(tokio::sync::Semaphore::new(CONCURRENT_FRAME_POSTS)),
     });
     let listener = tokio::net::TcpListener::bind(bind)
@@ -234,9 +303,9 @@ pub async fn serve(
     source: Source,
     source_name: String,
     bind: SocketAddr,
-    access: Access,
+    options: ServiceOptions,
 ) -> anyhow::Result<()> {
-    let running = start_with(pipeline, source, source_name, bind, access).await?;
+    let running = start_with(pipeline, source, source_name, bind, options).await?;
     let addr = running.addr;
     println!(
         "tendonscope serving {} on http://{addr}/  (dashboard; stream ws://{addr}/api/v1/stream)",

@@ -23,25 +23,41 @@ use std::sync::Arc;
 use tokio::sync::broadcast::error::RecvError;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
-const APP_JS: &str = include_str!("assets/app.js");
-const UPLOT_JS: &str = include_str!("assets/uPlot.iife.min.js");
-const UPLOT_CSS: &str = include_str!("assets/uPlot.min.css");
+
+/// The dashboard's files: path, content type, content. Vendored and pinned:
+/// uPlot 1.6.32, three.js r170 (the last release with one minified module).
+const ASSETS: [(&str, &str, &str); 4] = [
+    (
+        "/assets/app.js",
+        "text/javascript",
+        include_str!("assets/app.js"),
+    ),
+    (
+        "/assets/uPlot.iife.min.js",
+        "text/javascript",
+        include_str!("assets/uPlot.iife.min.js"),
+    ),
+    (
+        "/assets/uPlot.min.css",
+        "text/css",
+        include_str!("assets/uPlot.min.css"),
+    ),
+    (
+        "/assets/three.module.min.js",
+        "text/javascript",
+        include_str!("assets/three.module.min.js"),
+    ),
+];
 
 pub fn app(state: Arc<AppState>) -> Router {
-    Router::new()
-        .route("/", get(index))
-        .route(
-            "/assets/app.js",
-            get(|| async { ([(header::CONTENT_TYPE, "text/javascript")], APP_JS) }),
-        )
-        .route(
-            "/assets/uPlot.iife.min.js",
-            get(|| async { ([(header::CONTENT_TYPE, "text/javascript")], UPLOT_JS) }),
-        )
-        .route(
-            "/assets/uPlot.min.css",
-            get(|| async { ([(header::CONTENT_TYPE, "text/css")], UPLOT_CSS) }),
-        )
+    let mut router = Router::new().route("/", get(index));
+    for (path, content_type, body) in ASSETS {
+        router = router.route(
+            path,
+            get(move || async move { ([(header::CONTENT_TYPE, content_type)], body) }),
+        );
+    }
+    router
         .route(
             "/health",
             get(|| async { Json(serde_json::json!({"status": "ok"})) }),
@@ -74,19 +90,10 @@ async fn index(State(s): State<Arc<AppState>>, q: axum::extract::RawQuery) -> Re
         (Some(t), Some(_)) => {
             let enc: String =
                 serde_urlencoded::to_string([("token", t.as_str())]).unwrap_or_default();
-            Html(
-                INDEX_HTML
-                    .replace(
-                        "/assets/uPlot.min.css",
-                        &format!("/assets/uPlot.min.css?{enc}"),
-                    )
-                    .replace(
-                        "/assets/uPlot.iife.min.js",
-                        &format!("/assets/uPlot.iife.min.js?{enc}"),
-                    )
-                    .replace("/assets/app.js", &format!("/assets/app.js?{enc}")),
-            )
-            .into_response()
+            let page = ASSETS.iter().fold(INDEX_HTML.to_string(), |page, (path, _, _)| {
+                page.replace(&format!("\"{path}\""), &format!("\"{path}?{enc}\""))
+            });
+            Html(page).into_response()
         }
         _ => Html(INDEX_HTML).into_response(),
     }
@@ -112,6 +119,8 @@ async fn robot(State(s): State<Arc<AppState>>) -> Response {
         "axial_stiffness_n": r.axial_stiffness_n(),
         "bending_stiffness_nmm2": r.bending_stiffness_nmm2(),
         "source": s.source_name,
+        "limits": s.limits,
+        "smoothing": s.smoothing.is_some(),
     }))
     .into_response()
 }
@@ -296,6 +305,9 @@ async fn frames(
             captured_unix_ms: captured,
             processed_unix_ms: super::unix_ms(),
             estimate: &e,
+            // A posted frame is measured on its own, outside the watched stream.
+            alarms: &[],
+            smoothed: None,
         })
         .into_response(),
         Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
@@ -411,13 +423,15 @@ async fn client(socket: WebSocket, s: Arc<AppState>, min_gap_ms: f64) {
     loop {
         tokio::select! {
             msg = rx.recv() => match msg {
-                Ok(text) => {
+                Ok(out) => {
                     let now = super::unix_ms();
-                    if now - last_sent + 0.5 < min_gap_ms {
-                        continue;
+                    if !out.always {
+                        if now - last_sent + 0.5 < min_gap_ms {
+                            continue;
+                        }
+                        last_sent = now;
                     }
-                    last_sent = now;
-                    match tokio::time::timeout(STALLED_AFTER, sink.send(Message::Text(text))).await {
+                    match tokio::time::timeout(STALLED_AFTER, sink.send(Message::Text(out.text))).await {
                         Ok(Ok(())) => {
                             m.messages_sent.inc();
                         }

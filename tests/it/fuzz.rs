@@ -168,6 +168,8 @@ fn router() -> axum::Router {
     let (_stop, shutdown) = tokio::sync::watch::channel(false);
     let state = Arc::new(AppState {
         pipeline: Arc::new(pipe),
+        limits: model.robot().limits.clone(),
+        smoothing: None,
         model,
         tx,
         latest: Mutex::new(None),

@@ -192,7 +192,7 @@ fn results_csv_has_the_fixed_columns() {
         col("base_offset_left_px"),
         col("base_offset_right_px"),
     );
-    assert_eq!(header.last(), Some(&"base_offset_right_px"));
+    assert_eq!(header.last(), Some(&"alarms"));
     for x in r.iter().filter(|x| x[2] == "ok") {
         assert_eq!(x.len(), header.len());
         assert_eq!(x[tips], "2", "frame {}", x[0]);
