@@ -50,7 +50,10 @@ impl MonitorArgs {
             .map_err(|e| anyhow::anyhow!("{}: {}", e.field, e.reason))?;
         for (name, v) in [
             ("--smooth-bend-accel-deg-s2", self.smooth_bend_accel_deg_s2),
-            ("--smooth-length-accel-mm-s2", self.smooth_length_accel_mm_s2),
+            (
+                "--smooth-length-accel-mm-s2",
+                self.smooth_length_accel_mm_s2,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 anyhow::bail!("{name} must be a positive number, got {v}");

@@ -225,14 +225,24 @@ fn panels(
         });
     }
     vec![
-        shape("θ (deg)", "θ", measured(&|e| e.theta_deg), true_line(&|q, _| q.theta_deg())),
+        shape(
+            "θ (deg)",
+            "θ",
+            measured(&|e| e.theta_deg),
+            true_line(&|q, _| q.theta_deg()),
+        ),
         shape(
             "ϕ (deg)",
             "ϕ",
             measured(&|e| e.phi_deg),
             true_line(&|q, _| q.phi_deg()),
         ),
-        shape("Lc (mm)", "Lc", measured(&|e| e.length_mm), true_line(&|q, _| q.length_mm)),
+        shape(
+            "Lc (mm)",
+            "Lc",
+            measured(&|e| e.length_mm),
+            true_line(&|q, _| q.length_mm),
+        ),
         Panel {
             axis: "tension (N)",
             lines: tensions,
@@ -253,7 +263,12 @@ where
     let areas = root.split_evenly((panels.len().max(1), 1));
     let tmax = t.iter().cloned().fold(0.0, f64::max).max(1e-3);
     for (area, panel) in areas.iter().zip(panels) {
-        let all: Vec<f64> = panel.lines.iter().flat_map(|l| &l.points).map(|p| p.1).collect();
+        let all: Vec<f64> = panel
+            .lines
+            .iter()
+            .flat_map(|l| &l.points)
+            .map(|p| p.1)
+            .collect();
         let (lo, hi) = all
             .iter()
             .fold((f64::MAX, f64::MIN), |a, v| (a.0.min(*v), a.1.max(*v)));
@@ -283,14 +298,19 @@ where
                     .map_err(err)?
                     .label(line.label)
                     .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 6, y), (x + 10, y), (x + 16, y)], c.stroke_width(1))
+                        PathElement::new(
+                            vec![(x, y), (x + 6, y), (x + 10, y), (x + 16, y)],
+                            c.stroke_width(1),
+                        )
                     });
             } else {
                 chart
                     .draw_series(LineSeries::new(line.points, c.stroke_width(2)))
                     .map_err(err)?
                     .label(line.label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                    });
             }
         }
         chart

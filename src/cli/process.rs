@@ -94,7 +94,12 @@ pub fn header(n: usize, smoothed: bool) -> Vec<String> {
     );
     if smoothed {
         h.extend(
-            ["smoothed_theta_deg", "smoothed_phi_deg", "smoothed_length_mm"].map(String::from),
+            [
+                "smoothed_theta_deg",
+                "smoothed_phi_deg",
+                "smoothed_length_mm",
+            ]
+            .map(String::from),
         );
         h.extend((1..=n).map(|i| format!("smoothed_tension_{i}_n")));
     }
@@ -214,7 +219,10 @@ pub fn json_row(frame: usize, t: f64, e: &Estimate, watched: &Observed) -> serde
             );
         }
         if let Some(sm) = &watched.smoothed {
-            o.insert("smoothed".into(), serde_json::to_value(sm).unwrap_or_default());
+            o.insert(
+                "smoothed".into(),
+                serde_json::to_value(sm).unwrap_or_default(),
+            );
         }
     }
     v
@@ -280,7 +288,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     // Alarms and smoothing need the frames in time order: one pass after the
     // parallel one.
     let mut monitor = a.monitor.monitor(pipe.model())?;
-    let watched: Vec<Observed> = rows.iter().map(|(_, t, e)| monitor.observe(*t, e)).collect();
+    let watched: Vec<Observed> = rows
+        .iter()
+        .map(|(_, t, e)| monitor.observe(*t, e))
+        .collect();
     let file = std::fs::File::create(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))?;
     if a.jsonl {

@@ -157,9 +157,9 @@ impl Limits {
             hysteresis_n,
             min_duration_s,
         };
-        limits.check_order().map_err(|(i, reason)| {
-            bad(format!("limits (tendon {})", i + 1), reason)
-        })?;
+        limits
+            .check_order()
+            .map_err(|(i, reason)| bad(format!("limits (tendon {})", i + 1), reason))?;
         Ok(limits)
     }
 

@@ -18,7 +18,11 @@ pub enum AlarmKind {
 }
 
 impl AlarmKind {
-    pub const ALL: [AlarmKind; 3] = [AlarmKind::MaxTension, AlarmKind::MinTension, AlarmKind::Rate];
+    pub const ALL: [AlarmKind; 3] = [
+        AlarmKind::MaxTension,
+        AlarmKind::MinTension,
+        AlarmKind::Rate,
+    ];
 
     pub fn as_str(&self) -> &'static str {
         match self {
@@ -86,7 +90,11 @@ impl Latch {
     /// Advances with one reading: `beyond` = past the limit, `back` = past the
     /// hysteresis on the safe side. Returns the transition it makes, if any.
     fn step(&mut self, t: f64, beyond: bool, back: bool, hold_s: f64) -> Option<(Transition, f64)> {
-        let wanted = if self.raised_since.is_some() { back } else { beyond };
+        let wanted = if self.raised_since.is_some() {
+            back
+        } else {
+            beyond
+        };
         if !wanted {
             self.pending_since = None;
             return None;
@@ -335,19 +343,33 @@ mod tests {
         // that crosses the limit on every other frame near it.
         let ramp = (0..400).map(|k| {
             let t = k as f64 / 200.0;
-            let base = if t < 1.0 { 10.0 + 4.0 * t } else { 18.0 - 4.0 * t };
+            let base = if t < 1.0 {
+                10.0 + 4.0 * t
+            } else {
+                18.0 - 4.0 * t
+            };
             base + if k % 2 == 0 { 0.25 } else { -0.25 }
         });
         let events = run(&mut m, ramp);
         assert_eq!(events.len(), 2, "{events:?}");
         assert_eq!(events[0].event, Transition::Raised);
         assert_eq!(events[1].event, Transition::Cleared);
-        assert!(events.iter().all(|e| e.tendon == 1 && e.kind == AlarmKind::MaxTension));
+        assert!(events
+            .iter()
+            .all(|e| e.tendon == 1 && e.kind == AlarmKind::MaxTension));
         // The ramp is 10 + 4t up to 14 N at t = 1 s, then 18 − 4t. With ±0.25 N it stays
         // above 12 N from base 12.25 N (t = 0.5625 s), and below 11.7 N from base
         // 11.45 N (t = 1.6375 s); each within a frame (5 ms), as the noise's sign falls.
-        assert!((0.5575..0.5676).contains(&events[0].time_s), "{}", events[0].time_s);
-        assert!((1.6325..1.6426).contains(&events[1].time_s), "{}", events[1].time_s);
+        assert!(
+            (0.5575..0.5676).contains(&events[0].time_s),
+            "{}",
+            events[0].time_s
+        );
+        assert!(
+            (1.6325..1.6426).contains(&events[1].time_s),
+            "{}",
+            events[1].time_s
+        );
         assert_eq!(events[1].since_s, events[0].time_s);
         let iv = m.intervals();
         assert_eq!(iv.len(), 1);
@@ -384,7 +406,13 @@ mod tests {
         let mut events = Vec::new();
         for k in 0..300 {
             let t = k as f64 / 200.0;
-            v += if t < 0.5 { 0.1 } else if t < 1.0 { 0.2 } else { 0.0 };
+            v += if t < 0.5 {
+                0.1
+            } else if t < 1.0 {
+                0.2
+            } else {
+                0.0
+            };
             // Every tenth frame has no tensions.
             let reading = [v, 5.0];
             events.extend(m.update(t, (k % 10 != 3).then_some(&reading[..])));
@@ -393,8 +421,16 @@ mod tests {
         assert!(events.iter().all(|e| e.kind == AlarmKind::Rate));
         // The window's slope passes 30 N/s ~0.05 s after the step, and drops under 24 N/s
         // ~0.06 s after the flat start.
-        assert!((0.52..0.62).contains(&events[0].time_s), "{}", events[0].time_s);
-        assert!((1.03..1.12).contains(&events[1].time_s), "{}", events[1].time_s);
+        assert!(
+            (0.52..0.62).contains(&events[0].time_s),
+            "{}",
+            events[0].time_s
+        );
+        assert!(
+            (1.03..1.12).contains(&events[1].time_s),
+            "{}",
+            events[1].time_s
+        );
         assert!((events[0].value - 40.0).abs() < 8.0, "{}", events[0].value);
     }
 }

@@ -238,7 +238,8 @@ fn observation(e: &Estimate) -> Option<Observation> {
             let sd_phi = sd_phi.to_radians().max(1e-6);
             let j = nalgebra::Matrix2::new(c, -theta * sn, sn, theta * c);
             let d = nalgebra::Matrix2::new(sd_theta * sd_theta, 0.0, 0.0, sd_phi * sd_phi);
-            r.fixed_view_mut::<2, 2>(0, 0).copy_from(&(j * d * j.transpose()));
+            r.fixed_view_mut::<2, 2>(0, 0)
+                .copy_from(&(j * d * j.transpose()));
         }
         _ => {
             r[(0, 0)] = sd_theta * sd_theta;
@@ -282,10 +283,18 @@ mod tests {
         };
         let mut f = ShapeSmoother::new(model, options);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let (nt, nl) = (Normal::new(0.0, 0.3).unwrap(), Normal::new(0.0, 0.4).unwrap());
+        let (nt, nl) = (
+            Normal::new(0.0, 0.3).unwrap(),
+            Normal::new(0.0, 0.4).unwrap(),
+        );
         let (mut raw, mut smooth, mut sd) = (0.0, 0.0, 0.0);
         for k in 0..400 {
-            let e = measured(30.0 + nt.sample(&mut rng), 60.0, 158.0 + nl.sample(&mut rng), [0.3, 0.6, 0.4]);
+            let e = measured(
+                30.0 + nt.sample(&mut rng),
+                60.0,
+                158.0 + nl.sample(&mut rng),
+                [0.3, 0.6, 0.4],
+            );
             let s = f.update(k as f64 / 200.0, &e).unwrap();
             if k >= 200 {
                 raw += (e.length_mm.unwrap() - 158.0).powi(2) / 200.0;
@@ -294,9 +303,15 @@ mod tests {
             }
         }
         let (raw, smooth) = (raw.sqrt(), smooth.sqrt());
-        assert!(smooth < raw / 2.5, "raw {raw:.3} mm, smoothed {smooth:.3} mm");
+        assert!(
+            smooth < raw / 2.5,
+            "raw {raw:.3} mm, smoothed {smooth:.3} mm"
+        );
         // The filter's SD and its actual scatter agree within a factor of two.
-        assert!(sd > smooth / 2.0 && sd < smooth * 2.0, "sd {sd:.3}, error {smooth:.3}");
+        assert!(
+            sd > smooth / 2.0 && sd < smooth * 2.0,
+            "sd {sd:.3}, error {smooth:.3}"
+        );
     }
 
     #[test]
@@ -311,10 +326,17 @@ mod tests {
         assert!(s.gated && (s.length_mm - 157.0).abs() < 0.05, "{s:?}");
         let mut last = s;
         for k in 1..=RESTART_AFTER {
-            last = f.update(0.5 + k as f64 / 200.0, &measured(20.0, 90.0, 167.0, sd)).unwrap();
+            last = f
+                .update(0.5 + k as f64 / 200.0, &measured(20.0, 90.0, 167.0, sd))
+                .unwrap();
         }
-        assert!(!last.gated && (last.length_mm - 167.0).abs() < 0.2, "{last:?}");
-        assert!(f.update(0.6, &Estimate::without_shape(Status::FitFailed)).is_none());
+        assert!(
+            !last.gated && (last.length_mm - 167.0).abs() < 0.2,
+            "{last:?}"
+        );
+        assert!(f
+            .update(0.6, &Estimate::without_shape(Status::FitFailed))
+            .is_none());
         // Across ϕ = 0/360 and through θ = 0 there is no jump.
         let a = f.update(2.0, &measured(10.0, 359.0, 157.0, sd)).unwrap();
         let b = f.update(2.005, &measured(10.0, 1.0, 157.0, sd)).unwrap();

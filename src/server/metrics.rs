@@ -1,6 +1,7 @@
 //! Service counters and latency histograms, exposed in Prometheus' text format by
 //! `prometheus-client`.
 
+use crate::monitor::{AlarmEvent, AlarmKind, Transition};
 use prometheus_client::encoding::text::encode;
 use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
@@ -8,7 +9,6 @@ use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
 use prometheus_client::registry::Registry;
-use crate::monitor::{AlarmEvent, AlarmKind, Transition};
 
 /// Pipeline stages, in the order of [`crate::pipeline::Timings`].
 pub const STAGES: [&str; 5] = ["segment", "stereo", "fit", "model", "total"];
@@ -191,6 +191,40 @@ impl Metrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn alarm_gauges_follow_raises_and_clears() {
+        use crate::monitor::{AlarmEvent, AlarmKind, Transition};
+        let m = Metrics::default();
+        let mut limits = crate::model::Limits::none(2);
+        limits.per_tendon[1].max_tension_n = Some(12.0);
+        m.alarm_limits(&limits);
+        let event = |event| AlarmEvent {
+            event,
+            tendon: 2,
+            kind: AlarmKind::MaxTension,
+            time_s: 1.0,
+            since_s: 1.0,
+            limit: 12.0,
+            value: 12.5,
+        };
+        let gauge = |text: &str| {
+            text.contains("tendonscope_alarms_active{tendon=\"2\",kind=\"max_tension\"} 1")
+        };
+        assert!(!gauge(&m.render()) && !m.render().contains("tendon=\"1\""));
+        m.alarm(&event(Transition::Raised));
+        assert!(gauge(&m.render()));
+        m.alarm(&event(Transition::Cleared));
+        m.alarm(&event(Transition::Raised));
+        let text = m.render();
+        assert!(gauge(&text), "{text}");
+        assert!(
+            text.contains("tendonscope_alarms_total{tendon=\"2\",kind=\"max_tension\"} 2"),
+            "{text}"
+        );
+        m.alarm(&event(Transition::Cleared));
+        assert!(!gauge(&m.render()));
+    }
 
     #[test]
     fn counts_failures_and_buckets_latencies() {

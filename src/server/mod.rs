@@ -147,7 +147,9 @@ pub fn spawn_worker(
                 Err(e) => (Estimate::without_shape(e.into()), None),
             };
             let watched = monitor.observe(f.time_s, &estimate);
-            publish(&state, frame, f.time_s, captured, estimate, &watched, images);
+            publish(
+                &state, frame, f.time_s, captured, estimate, &watched, images,
+            );
             frame += 1;
         }
     })
@@ -201,9 +203,7 @@ pub fn publish(
 }
 
 fn encode(msg: &impl Serialize) -> Utf8Bytes {
-    Utf8Bytes::from(
-        serde_json::to_string(msg).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}")),
-    )
+    Utf8Bytes::from(serde_json::to_string(msg).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}")))
 }
 
 /// A running service: its address, and the switch that shuts it down gracefully.
@@ -236,7 +236,14 @@ pub async fn start(
     source_name: String,
     bind: SocketAddr,
 ) -> anyhow::Result<Running> {
-    start_with(pipeline, source, source_name, bind, ServiceOptions::default()).await
+    start_with(
+        pipeline,
+        source,
+        source_name,
+        bind,
+        ServiceOptions::default(),
+    )
+    .await
 }
 
 /// [`start`] with access rules (a token, allowed Origins) and what to watch.

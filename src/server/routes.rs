@@ -90,9 +90,11 @@ async fn index(State(s): State<Arc<AppState>>, q: axum::extract::RawQuery) -> Re
         (Some(t), Some(_)) => {
             let enc: String =
                 serde_urlencoded::to_string([("token", t.as_str())]).unwrap_or_default();
-            let page = ASSETS.iter().fold(INDEX_HTML.to_string(), |page, (path, _, _)| {
-                page.replace(&format!("\"{path}\""), &format!("\"{path}?{enc}\""))
-            });
+            let page = ASSETS
+                .iter()
+                .fold(INDEX_HTML.to_string(), |page, (path, _, _)| {
+                    page.replace(&format!("\"{path}\""), &format!("\"{path}?{enc}\""))
+                });
             Html(page).into_response()
         }
         _ => Html(INDEX_HTML).into_response(),

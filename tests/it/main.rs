@@ -5,6 +5,7 @@ mod cli;
 mod edges;
 mod fuzz;
 mod model;
+mod monitor;
 mod pipeline;
 mod register;
 mod robot_file;

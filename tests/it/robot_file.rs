@@ -82,3 +82,40 @@ fn missing_file_is_an_error_naming_it() {
         .to_string();
     assert!(e.contains("/nonexistent/robot.yaml"), "{e}");
 }
+
+#[test]
+fn limits_load_per_tendon_round_trip_and_bad_ones_name_their_field() {
+    let text = format!(
+        "{GOOD}limits:\n  max_tension_n: 12\n  min_tension_n: 0.05\n  tendons:\n    - tendon: 3\n      max_tension_n: 9\n      max_rate_n_per_s: 40\n"
+    );
+    let r = Robot::from_yaml_str(&text, "mem").unwrap();
+    let l = &r.limits.per_tendon;
+    assert_eq!(l[0].max_tension_n, Some(12.0));
+    assert_eq!(l[2].max_tension_n, Some(9.0));
+    assert_eq!(l[2].max_rate_n_per_s, Some(40.0));
+    assert_eq!(l[2].min_tension_n, Some(0.05));
+    assert_eq!(l[1].max_rate_n_per_s, None);
+    assert_eq!(
+        Robot::from_yaml_str(&r.to_yaml_string(), "round trip").unwrap(),
+        r
+    );
+    // Without a block the file round-trips without one.
+    let plain = Robot::from_yaml_str(GOOD, "mem").unwrap();
+    assert!(plain.limits.is_empty() && !plain.to_yaml_string().contains("limits"));
+    for (block, field) in [
+        ("limits:\n  max_tension_n: .nan\n", "limits.max_tension_n"),
+        (
+            "limits:\n  tendons:\n    - tendon: 0\n",
+            "limits.tendons[0].tendon",
+        ),
+        ("limits:\n  min_duration_s: -1\n", "limits.min_duration_s"),
+    ] {
+        let e = Robot::from_yaml_str(&format!("{GOOD}{block}"), "mem")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&format!("`{field}`")), "{block}: {e}");
+    }
+    let typo =
+        Robot::from_yaml_str(&format!("{GOOD}limits:\n  max_tension: 3\n"), "mem").unwrap_err();
+    assert!(typo.to_string().contains("max_tension"), "{typo}");
+}
