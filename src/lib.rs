@@ -27,6 +27,7 @@
 //!   reported as slack, never clamped.
 
 pub mod eval;
+pub mod export;
 pub mod fit;
 pub mod model;
 pub mod monitor;

@@ -10,6 +10,7 @@ mod calibrate;
 mod design;
 mod eval;
 mod image;
+mod inspect;
 mod loadtest;
 mod monitor;
 mod plot;
@@ -47,8 +48,10 @@ enum Command {
     Calibrate(calibrate::Args),
     /// Register the catheter's base frame from a rest recording and bent-by-one-tendon recordings.
     RegisterBase(register::Args),
-    /// Process a stereo recording into θ, ϕ, Lc and tensions per frame.
+    /// Process a stereo recording (folder, two videos or a ROS 2 bag) into θ, ϕ, Lc and tensions per frame.
     Process(process::Args),
+    /// List a ROS 2 bag's (MCAP) topics, types, counts and rates.
+    Inspect(inspect::Args),
     /// Accuracy benchmark over randomised looks and rigs (render, register, measure).
     Eval(eval::Args),
     /// Pipeline speed on one thread over a recording decoded in memory.
@@ -96,6 +99,7 @@ pub fn run() -> Result<ExitCode> {
         Command::Calibrate(a) => calibrate::run(a),
         Command::RegisterBase(a) => register::run(a),
         Command::Process(a) => process::run(a),
+        Command::Inspect(a) => inspect::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Eval(a) => eval::run_cli(a),
         Command::Serve(a) => serve::run(a),

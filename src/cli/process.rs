@@ -5,9 +5,12 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::eval::{accuracy, Distribution, Measurement};
+use tendonscope::export::overlay::overlay;
+use tendonscope::export::McapExport;
 use tendonscope::model::{LoadModel, Robot};
 use tendonscope::monitor::Observed;
 use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
+use tendonscope::source::bag;
 use tendonscope::source::recording::{read_pair_within, Recording};
 use tendonscope::source::video::VideoPair;
 use tendonscope::vision::centreline::Polarity;
@@ -15,9 +18,22 @@ use tendonscope::vision::Rig;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Recording folder (left/, right/, optional truth.csv, rig.yaml, robot.yaml).
+    /// Recording folder (left/, right/, optional truth.csv, rig.yaml, robot.yaml), or a
+    /// ROS 2 bag (`.mcap`).
     #[arg(required_unless_present = "left_video")]
     rec: Option<PathBuf>,
+    /// The bag's left image topic (default: of its two image topics, the one named
+    /// `left`).
+    #[arg(long)]
+    left_topic: Option<String>,
+    #[arg(long)]
+    right_topic: Option<String>,
+    /// Pair the bag's images to the nearest stamp within this (0: exact stamps).
+    #[arg(long, default_value_t = 0.0)]
+    pair_tolerance_ms: f64,
+    /// Also write the results as MCAP (estimates, transforms, the tube, the overlay).
+    #[arg(long)]
+    mcap_out: Option<PathBuf>,
     /// Read the recording from two video files instead (frame counts must match).
     #[arg(long, requires = "right_video")]
     left_video: Option<PathBuf>,
@@ -231,8 +247,18 @@ pub fn json_row(frame: usize, t: f64, e: &Estimate, watched: &Observed) -> serde
 /// Decoded video frames processed per parallel batch (bounded memory).
 const VIDEO_BATCH: usize = 64;
 
+/// Whether a path names a bag rather than a recording folder.
+pub fn is_bag(p: &std::path::Path) -> bool {
+    p.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+}
+
 pub fn run(a: Args) -> Result<ExitCode> {
-    let rec = a.rec.as_ref().map(Recording::open).transpose()?;
+    let bag_path = a.rec.clone().filter(|p| is_bag(p));
+    let rec = match &a.rec {
+        Some(p) if !is_bag(p) => Some(Recording::open(p)?),
+        _ => None,
+    };
     let pipe = match &rec {
         Some(r) => setup(r, a.rig.clone(), a.robot.clone(), a.image.polarity())?,
         None => setup_files(a.rig.clone(), a.robot.clone(), a.image.polarity())?,
@@ -241,6 +267,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let start = std::time::Instant::now();
     // (frame, time, estimate), one per input frame whatever happens to it.
     let mut rows: Vec<(usize, f64, Estimate)> = Vec::new();
+    // A bag's header stamps (ns), for the MCAP written back.
+    let mut stamps: Vec<u64> = Vec::new();
+    let mut bag_source: Option<bag::Bag> = None;
     if let (Some(lv), Some(rv)) = (&a.left_video, &a.right_video) {
         let mut video = VideoPair::open(lv, rv)?;
         video.grey_from = a.image.grey_from();
@@ -266,6 +295,62 @@ pub fn run(a: Args) -> Result<ExitCode> {
             rows.extend(done);
         }
         bar.finish_and_clear();
+    } else if let Some(path) = &bag_path {
+        if !(a.pair_tolerance_ms.is_finite() && a.pair_tolerance_ms >= 0.0) {
+            anyhow::bail!(
+                "--pair-tolerance-ms must be ≥ 0, got {}",
+                a.pair_tolerance_ms
+            );
+        }
+        let bag = bag::open(
+            path,
+            a.left_topic.as_deref(),
+            a.right_topic.as_deref(),
+            a.pair_tolerance_ms,
+        )?;
+        println!(
+            "bag {}: {} pairs from {} and {}; unpaired: {} left, {} right",
+            path.display(),
+            bag.pairs.len(),
+            bag.left_topic,
+            bag.right_topic,
+            bag.unpaired_left,
+            bag.unpaired_right
+        );
+        if let Some(why) = &bag.stopped {
+            println!("warning: the bag ends early ({why}); processed what was read");
+        }
+        let how = a.image.grey_from();
+        let max = (pipe.rig().image_width, pipe.rig().image_height);
+        let bar = super::render::progress(bag.pairs.len() as u64);
+        let decoded: Vec<(usize, f64, Estimate, Option<String>)> = bag
+            .pairs
+            .par_iter()
+            .map(|p| {
+                let (e, why) = match bag::decode_pair(p, how, max) {
+                    Ok(f) => (pipe.process(f.left.view(), f.right.view()), None),
+                    Err(err) => (
+                        Estimate::without_shape(Status::UnreadableImage),
+                        Some(err.0),
+                    ),
+                };
+                bar.inc(1);
+                (p.index, p.time_s, e, why)
+            })
+            .collect();
+        bar.finish_and_clear();
+        let mut reasons: BTreeMap<String, usize> = BTreeMap::new();
+        for (_, _, _, why) in &decoded {
+            if let Some(w) = why {
+                *reasons.entry(w.clone()).or_default() += 1;
+            }
+        }
+        for (why, count) in &reasons {
+            println!("  {count} frames unreadable: {why}");
+        }
+        stamps = bag.pairs.iter().map(|p| p.stamp_ns).collect();
+        bag_source = Some(bag);
+        rows = decoded.into_iter().map(|(i, t, e, _)| (i, t, e)).collect();
     } else if let Some(rec) = &rec {
         let how = a.image.grey_from();
         let max = (pipe.rig().image_width, pipe.rig().image_height);
@@ -312,6 +397,37 @@ pub fn run(a: Args) -> Result<ExitCode> {
             out.write_record(record)?;
         }
         out.flush()?;
+    }
+    if let Some(path) = &a.mcap_out {
+        let n_rows = rows.len();
+        let mut out = McapExport::create(path)?;
+        let how = a.image.grey_from();
+        let max = (pipe.rig().image_width, pipe.rig().image_height);
+        for (k, ((i, t, e), w)) in rows.iter().zip(&watched).enumerate() {
+            let stamp_ns = stamps
+                .get(k)
+                .copied()
+                .unwrap_or((t * 1e9).round().max(0.0) as u64);
+            let left = match (&bag_source, &rec) {
+                (Some(bag), _) => bag::decode(&bag.pairs[k].left, how, max).ok(),
+                (None, Some(r)) => r
+                    .frames
+                    .get(k)
+                    .and_then(|f| tendonscope::vision::io::read_grey(&f.left, how).ok()),
+                _ => None,
+            };
+            let overlay = left.and_then(|l| overlay(pipe.rig(), &l, e).ok());
+            out.frame(
+                stamp_ns,
+                &json_row(*i, *t, e, w),
+                e,
+                pipe.rig(),
+                pipe.model().robot(),
+                overlay.as_deref(),
+            )?;
+        }
+        out.finish()?;
+        eprintln!("wrote {} ({n_rows} frames)", path.display());
     }
     let results: Vec<Estimate> = rows.iter().map(|r| r.2.clone()).collect();
     let mut by: BTreeMap<&str, usize> = BTreeMap::new();

@@ -41,6 +41,13 @@ pub struct Args {
     allow_origin: Vec<String>,
     #[command(flatten)]
     monitor: super::monitor::MonitorArgs,
+    /// For a bag source: its image topics and the pairing tolerance (as for process).
+    #[arg(long)]
+    left_topic: Option<String>,
+    #[arg(long)]
+    right_topic: Option<String>,
+    #[arg(long, default_value_t = 0.0)]
+    pair_tolerance_ms: f64,
 }
 
 /// OpenCV's own limit on the pixels of one decoded image (its default is 2^30): the
@@ -89,6 +96,46 @@ pub fn run(a: Args) -> Result<ExitCode> {
             rig,
             robot,
             "the synthetic twin (rendered live)".to_string(),
+        )
+    } else if super::process::is_bag(std::path::Path::new(&spec)) {
+        let bag = tendonscope::source::bag::open(
+            std::path::Path::new(&spec),
+            a.left_topic.as_deref(),
+            a.right_topic.as_deref(),
+            a.pair_tolerance_ms,
+        )?;
+        if let Some(why) = &bag.stopped {
+            eprintln!("warning: the bag ends early ({why}); replaying what was read");
+        }
+        let rig = a
+            .rig
+            .clone()
+            .unwrap_or_else(|| super::default_calib("rig.yaml"));
+        let max = {
+            let r = Rig::load(&rig)?;
+            (r.image_width, r.image_height)
+        };
+        eprintln!(
+            "decoding {} pairs of {spec} into memory ({} left, {} right unpaired)…",
+            bag.pairs.len(),
+            bag.unpaired_left,
+            bag.unpaired_right
+        );
+        let frames = bag
+            .pairs
+            .iter()
+            .map(|p| {
+                let pair = tendonscope::source::bag::decode_pair(p, how, max)
+                    .map(std::sync::Arc::new)
+                    .map_err(Into::into);
+                (p.time_s, pair)
+            })
+            .collect();
+        (
+            Source::replay_frames(frames, !a.no_loop),
+            rig,
+            super::default_calib("robot.yaml"),
+            format!("bag {spec}"),
         )
     } else if let Some(devs) = spec.strip_prefix("camera:") {
         let mut it = devs.splitn(2, ',');

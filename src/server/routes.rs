@@ -5,10 +5,7 @@ use super::{AppState, FRAMES_BODY_LIMIT, JSON_BODY_LIMIT};
 use crate::model::{Configuration, ModelError};
 use crate::pipeline::Estimate;
 use crate::vision::image::GreyFrame;
-use crate::vision::io::{
-    decode_grey_bounded, header_dimensions, overlay_jpeg, ImageError, OverlayLine,
-};
-use crate::vision::View;
+use crate::vision::io::{decode_grey_bounded, header_dimensions, ImageError};
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
@@ -329,7 +326,10 @@ async fn latest_jpg(State(s): State<Arc<AppState>>) -> Response {
         );
     };
     let pipe = s.pipeline.clone();
-    let jpg = tokio::task::spawn_blocking(move || overlay(&pipe, &images.left, &est)).await;
+    let jpg = tokio::task::spawn_blocking(move || {
+        crate::export::overlay::overlay(pipe.rig(), &images.left, &est)
+    })
+    .await;
     match jpg {
         Ok(Ok(bytes)) => (
             [
@@ -342,41 +342,6 @@ async fn latest_jpg(State(s): State<Arc<AppState>>) -> Response {
         Ok(Err(e)) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
         Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()),
     }
-}
-
-/// The left view with the traced centreline (green) and the fitted arc (red).
-fn overlay(
-    pipe: &crate::pipeline::Pipeline,
-    left: &GreyFrame,
-    est: &Estimate,
-) -> opencv::Result<Vec<u8>> {
-    let arc: Vec<_> = match (est.theta_deg, est.length_mm) {
-        (Some(th), Some(l)) => {
-            let q = Configuration::from_degrees(th, est.phi_deg.unwrap_or(0.0), l);
-            (0..=60)
-                .filter_map(|i| {
-                    pipe.rig().project_base(
-                        View::Left,
-                        &crate::model::arc_point(&q, l * i as f64 / 60.0),
-                    )
-                })
-                .collect()
-        }
-        _ => Vec::new(),
-    };
-    overlay_jpeg(
-        left,
-        &[
-            OverlayLine {
-                points_px: &est.centrelines[0],
-                bgr: [0.0, 220.0, 0.0],
-            },
-            OverlayLine {
-                points_px: &arc,
-                bgr: [0.0, 0.0, 255.0],
-            },
-        ],
-    )
 }
 
 /// A client whose send has not completed for this long (its socket buffers, megabytes

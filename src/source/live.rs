@@ -91,6 +91,14 @@ impl Source {
             .iter()
             .map(|f| (f.time_s, read_pair_as(f, how).map(Arc::new)))
             .collect();
+        Self::replay_frames(frames, looping)
+    }
+
+    /// Frames already decoded (a bag's), replayed at their times.
+    pub fn replay_frames(
+        frames: Vec<(f64, Result<Arc<StereoFrame>, FrameError>)>,
+        looping: bool,
+    ) -> Self {
         let dt = if frames.len() > 1 {
             (frames[frames.len() - 1].0 - frames[0].0) / (frames.len() - 1) as f64
         } else {

@@ -2,6 +2,7 @@
 //! (replayed recordings, the twin, cameras). A source reports its own
 //! [`FrameError`]; the pipeline's [`Status`] takes it in as the frame's status.
 
+pub mod bag;
 pub mod live;
 pub mod recording;
 pub mod video;

@@ -57,6 +57,30 @@ pub fn decode_grey_bounded(
     decode_grey(bytes)
 }
 
+/// [`decode_grey_bounded`] with the grey made from a colour image as `how` says.
+pub fn decode_as(
+    bytes: &[u8],
+    how: GreyFrom,
+    max_width: u32,
+    max_height: u32,
+) -> Result<GreyFrame, ImageError> {
+    if how == GreyFrom::Luminance {
+        return decode_grey_bounded(bytes, max_width, max_height);
+    }
+    let (width, height) = header_dimensions(bytes).ok_or(ImageError::Unsupported)?;
+    if width > max_width || height > max_height {
+        return Err(ImageError::TooLarge {
+            width,
+            height,
+            max_width,
+            max_height,
+        });
+    }
+    let m = imgcodecs::imdecode(&Vector::<u8>::from_slice(bytes), imgcodecs::IMREAD_COLOR)
+        .map_err(|_| ImageError::Unreadable)?;
+    grey_from_mat(&m, how).ok_or(ImageError::Unreadable)
+}
+
 /// Reads an image file as grey, made from a colour one as `how` says.
 pub fn read_grey(path: &Path, how: GreyFrom) -> Result<GreyFrame, ImageError> {
     if !path.exists() {

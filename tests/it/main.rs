@@ -1,5 +1,6 @@
 //! One integration-test binary (STYLE.md): modules per concern.
 
+mod bag;
 mod calibrate;
 mod cli;
 mod edges;
