@@ -22,15 +22,8 @@ pub struct Args {
     /// ROS 2 bag (`.mcap`).
     #[arg(required_unless_present = "left_video")]
     rec: Option<PathBuf>,
-    /// The bag's left image topic (default: of its two image topics, the one named
-    /// `left`).
-    #[arg(long)]
-    left_topic: Option<String>,
-    #[arg(long)]
-    right_topic: Option<String>,
-    /// Pair the bag's images to the nearest stamp within this (0: exact stamps).
-    #[arg(long, default_value_t = 0.0)]
-    pair_tolerance_ms: f64,
+    #[command(flatten)]
+    bag: super::bag::BagArgs,
     /// Also write the results as MCAP (estimates, transforms, the tube, the overlay).
     #[arg(long)]
     mcap_out: Option<PathBuf>,
@@ -296,18 +289,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         bar.finish_and_clear();
     } else if let Some(path) = &bag_path {
-        if !(a.pair_tolerance_ms.is_finite() && a.pair_tolerance_ms >= 0.0) {
-            anyhow::bail!(
-                "--pair-tolerance-ms must be ≥ 0, got {}",
-                a.pair_tolerance_ms
-            );
-        }
-        let bag = bag::open(
-            path,
-            a.left_topic.as_deref(),
-            a.right_topic.as_deref(),
-            a.pair_tolerance_ms,
-        )?;
+        let bag = a.bag.open(path)?;
         println!(
             "bag {}: {} pairs from {} and {}; unpaired: {} left, {} right",
             path.display(),

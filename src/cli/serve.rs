@@ -41,13 +41,9 @@ pub struct Args {
     allow_origin: Vec<String>,
     #[command(flatten)]
     monitor: super::monitor::MonitorArgs,
-    /// For a bag source: its image topics and the pairing tolerance (as for process).
-    #[arg(long)]
-    left_topic: Option<String>,
-    #[arg(long)]
-    right_topic: Option<String>,
-    #[arg(long, default_value_t = 0.0)]
-    pair_tolerance_ms: f64,
+    /// For a bag source: its image topics and the pairing (as for process).
+    #[command(flatten)]
+    bag: super::bag::BagArgs,
 }
 
 /// OpenCV's own limit on the pixels of one decoded image (its default is 2^30): the
@@ -98,12 +94,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "the synthetic twin (rendered live)".to_string(),
         )
     } else if super::process::is_bag(std::path::Path::new(&spec)) {
-        let bag = tendonscope::source::bag::open(
-            std::path::Path::new(&spec),
-            a.left_topic.as_deref(),
-            a.right_topic.as_deref(),
-            a.pair_tolerance_ms,
-        )?;
+        let bag = a.bag.open(std::path::Path::new(&spec))?;
         if let Some(why) = &bag.stopped {
             eprintln!("warning: the bag ends early ({why}); replaying what was read");
         }

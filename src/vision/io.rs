@@ -45,6 +45,12 @@ pub fn decode_grey_bounded(
     max_width: u32,
     max_height: u32,
 ) -> Result<GreyFrame, ImageError> {
+    check_size(bytes, max_width, max_height)?;
+    decode_grey(bytes)
+}
+
+/// Refuses, from its header alone, an encoded image larger than the bound.
+fn check_size(bytes: &[u8], max_width: u32, max_height: u32) -> Result<(), ImageError> {
     let (width, height) = header_dimensions(bytes).ok_or(ImageError::Unsupported)?;
     if width > max_width || height > max_height {
         return Err(ImageError::TooLarge {
@@ -54,7 +60,7 @@ pub fn decode_grey_bounded(
             max_height,
         });
     }
-    decode_grey(bytes)
+    Ok(())
 }
 
 /// [`decode_grey_bounded`] with the grey made from a colour image as `how` says.
@@ -67,15 +73,7 @@ pub fn decode_as(
     if how == GreyFrom::Luminance {
         return decode_grey_bounded(bytes, max_width, max_height);
     }
-    let (width, height) = header_dimensions(bytes).ok_or(ImageError::Unsupported)?;
-    if width > max_width || height > max_height {
-        return Err(ImageError::TooLarge {
-            width,
-            height,
-            max_width,
-            max_height,
-        });
-    }
+    check_size(bytes, max_width, max_height)?;
     let m = imgcodecs::imdecode(&Vector::<u8>::from_slice(bytes), imgcodecs::IMREAD_COLOR)
         .map_err(|_| ImageError::Unreadable)?;
     grey_from_mat(&m, how).ok_or(ImageError::Unreadable)

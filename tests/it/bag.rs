@@ -84,17 +84,7 @@ fn process(bag: &Path, dir: &Path, extra: &[&str]) -> (bool, String, Vec<Vec<Str
 
 /// Mean |θ − θ_true| and |Lc − Lc_true| of the ok rows (rows are frames 0…).
 fn errors(rows: &[Vec<String>]) -> (usize, f64, f64) {
-    let truth: Vec<Vec<f64>> =
-        std::fs::read_to_string(crate::crate_path("fixtures/sweep/truth.csv"))
-            .unwrap()
-            .lines()
-            .skip(1)
-            .map(|l| {
-                l.split(',')
-                    .map(|x| x.parse().unwrap_or(f64::NAN))
-                    .collect()
-            })
-            .collect();
+    let truth = crate::numbers_csv("fixtures/sweep/truth.csv");
     let ok: Vec<&Vec<String>> = rows.iter().filter(|r| r[2] == "ok").collect();
     let (mut th, mut l) = (0.0, 0.0);
     for r in &ok {

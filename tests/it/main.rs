@@ -27,6 +27,20 @@ pub fn scratch() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// A CSV of numbers in the crate, header skipped (a cell that is not a number: NaN).
+pub fn numbers_csv(rel: &str) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(crate_path(rel))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .collect()
+}
+
 /// A JSON array of numbers as a vector (panics, as a test should, on anything else).
 pub fn f64s(v: &serde_json::Value) -> Vec<f64> {
     v.as_array()

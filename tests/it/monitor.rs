@@ -148,17 +148,7 @@ fn rms_error(
 fn smoothing_beats_the_raw_rows_and_leaves_them_raw() {
     let (raw, _) = jsonl(&[]);
     let (smooth, summary) = jsonl(&["--smooth"]);
-    let truth: Vec<Vec<f64>> =
-        std::fs::read_to_string(crate::crate_path("fixtures/sweep/truth.csv"))
-            .unwrap()
-            .lines()
-            .skip(1)
-            .map(|l| {
-                l.split(',')
-                    .map(|x| x.parse().unwrap_or(f64::NAN))
-                    .collect()
-            })
-            .collect();
+    let truth = crate::numbers_csv("fixtures/sweep/truth.csv");
     // Raw numbers identical with and without smoothing.
     for (a, b) in raw.iter().zip(&smooth) {
         assert_eq!(a["theta_deg"], b["theta_deg"]);
