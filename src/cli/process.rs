@@ -311,10 +311,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             .map(|p| {
                 let (e, why) = match bag::decode_pair(p, how, max) {
                     Ok(f) => (pipe.process(f.left.view(), f.right.view()), None),
-                    Err(err) => (
-                        Estimate::without_shape(Status::UnreadableImage),
-                        Some(err.0),
-                    ),
+                    Err(err) => (Estimate::without_shape(err.1.into()), Some(err.0)),
                 };
                 bar.inc(1);
                 (p.index, p.time_s, e, why)

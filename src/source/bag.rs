@@ -344,15 +344,22 @@ fn pair(
     (pairs, unpaired_left, unpaired_right)
 }
 
-/// Why an image message cannot be used (the status is `unreadable_image`; the
-/// reason names the encoding).
+/// Why an image message cannot be used: the reason names the encoding or the
+/// sizes. An image larger than the rig's is `size_mismatch`, as in a folder; any
+/// other `unreadable_image`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{0}")]
-pub struct DecodeError(pub String);
+pub struct DecodeError(pub String, pub FrameError);
+
+impl DecodeError {
+    fn unreadable(reason: String) -> Self {
+        DecodeError(reason, FrameError::UnreadableImage)
+    }
+}
 
 impl From<DecodeError> for FrameError {
-    fn from(_: DecodeError) -> Self {
-        FrameError::UnreadableImage
+    fn from(e: DecodeError) -> Self {
+        e.1
     }
 }
 
@@ -360,23 +367,26 @@ impl From<DecodeError> for FrameError {
 /// pixels are touched.
 pub fn decode(m: &ImageMessage, how: GreyFrom, max: (u32, u32)) -> Result<GreyFrame, DecodeError> {
     let too_large = |w: u32, h: u32| {
-        DecodeError(format!(
-            "{w}x{h} is larger than the rig's {}x{}",
-            max.0, max.1
-        ))
+        DecodeError(
+            format!("{w}x{h} is larger than the rig's {}x{}", max.0, max.1),
+            FrameError::TooLarge,
+        )
     };
     if m.schema == COMPRESSED_TYPE {
-        let c: CompressedImage = cdr(&m.cdr).map_err(DecodeError)?;
+        let c: CompressedImage = cdr(&m.cdr).map_err(DecodeError::unreadable)?;
         let format = c.format.to_ascii_lowercase();
         if !(format.contains("jpeg") || format.contains("jpg") || format.contains("png")) {
-            return Err(DecodeError(format!(
+            return Err(DecodeError::unreadable(format!(
                 "compressed format `{}` (JPEG and PNG are read)",
                 c.format
             )));
         }
-        return decode_as(c.data, how, max.0, max.1).map_err(|e| DecodeError(e.to_string()));
+        return decode_as(c.data, how, max.0, max.1).map_err(|e| {
+            let frame = FrameError::from(e);
+            DecodeError(e.to_string(), frame)
+        });
     }
-    let r: RawImage = cdr(&m.cdr).map_err(DecodeError)?;
+    let r: RawImage = cdr(&m.cdr).map_err(DecodeError::unreadable)?;
     if r.width > max.0 || r.height > max.1 {
         return Err(too_large(r.width, r.height));
     }
@@ -386,14 +396,14 @@ pub fn decode(m: &ImageMessage, how: GreyFrom, max: (u32, u32)) -> Result<GreyFr
         "mono16" => 2,
         "rgb8" | "bgr8" => 3,
         other => {
-            return Err(DecodeError(format!(
+            return Err(DecodeError::unreadable(format!(
                 "image encoding `{other}` (read: {})",
                 RAW_ENCODINGS.join(", ")
             )))
         }
     };
     if step < w * bytes_per_pixel || r.data.len() < step * h {
-        return Err(DecodeError(format!(
+        return Err(DecodeError::unreadable(format!(
             "{w}x{h} {} needs {} bytes in rows of {step}, got {}",
             r.encoding,
             step * h,
@@ -418,7 +428,7 @@ pub fn decode(m: &ImageMessage, how: GreyFrom, max: (u32, u32)) -> Result<GreyFr
                 height: h,
             })
         }
-        "mono8" | "mono16" => Err(DecodeError(format!(
+        "mono8" | "mono16" => Err(DecodeError::unreadable(format!(
             "`{}` is grey: --channel and --colour need a colour image",
             r.encoding
         ))),
@@ -436,8 +446,9 @@ pub fn decode(m: &ImageMessage, how: GreyFrom, max: (u32, u32)) -> Result<GreyFr
             }
             let mat = Mat::new_rows_cols_with_data(h as i32, w as i32, &bgr)
                 .and_then(|m| m.try_clone())
-                .map_err(|e| DecodeError(e.to_string()))?;
-            grey_from_mat(&mat, how).ok_or_else(|| DecodeError("colour conversion failed".into()))
+                .map_err(|e| DecodeError::unreadable(e.to_string()))?;
+            grey_from_mat(&mat, how)
+                .ok_or_else(|| DecodeError::unreadable("colour conversion failed".into()))
         }
     }
 }
