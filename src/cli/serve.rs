@@ -41,6 +41,10 @@ pub struct Args {
     allow_origin: Vec<String>,
     #[command(flatten)]
     monitor: super::monitor::MonitorArgs,
+    /// Also speak the Foxglove WebSocket protocol here (e.g. 127.0.0.1:8765): the
+    /// estimate, transforms, tube and overlay, at the stream's rate.
+    #[arg(long)]
+    foxglove: Option<SocketAddr>,
     /// For a bag source: its image topics and the pairing (as for process).
     #[command(flatten)]
     bag: super::bag::BagArgs,
@@ -62,6 +66,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "warning: serving {} without a token (--insecure-no-token): anyone who can reach it reads the stream and posts frames",
             a.bind
         );
+    }
+    if let Some(fx) = a.foxglove {
+        if !fx.ip().is_loopback() && !a.insecure_no_token {
+            anyhow::bail!(
+                "the Foxglove WebSocket has no token: binding it to {fx} (not loopback) would let anyone on the network read it; bind it to 127.0.0.1 (tunnel or proxy it), or pass --insecure-no-token"
+            );
+        }
     }
     if std::env::var_os("OPENCV_IO_MAX_IMAGE_PIXELS").is_none() {
         // Read by OpenCV at its first decode, which is below.
@@ -176,6 +187,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         },
         limits: Some(limits),
         smoothing,
+        foxglove: a.foxglove,
     };
     rt.block_on(tendonscope::server::serve(
         pipeline, source, name, a.bind, options,

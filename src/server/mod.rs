@@ -4,6 +4,7 @@
 //! others. Routes are built by [`app`] so tests can call them without a port.
 
 mod access;
+pub mod foxglove;
 mod metrics;
 mod routes;
 
@@ -53,6 +54,8 @@ pub struct ServiceOptions {
     pub limits: Option<Limits>,
     /// Smooth the shape for the display and the alarms.
     pub smoothing: Option<SmoothingOptions>,
+    /// Also serve the Foxglove WebSocket protocol on this address.
+    pub foxglove: Option<SocketAddr>,
 }
 
 impl From<Access> for ServiceOptions {
@@ -78,6 +81,8 @@ pub struct AppState {
     pub access: Access,
     /// Frame uploads decoded and processed at once; more wait for none (503).
     pub frame_posts: Arc<tokio::sync::Semaphore>,
+    /// The live Foxglove view, when asked for.
+    pub foxglove: Option<foxglove::FoxgloveLive>,
 }
 
 /// Frame uploads in flight at once: beyond this a post gets 503 (they would starve
@@ -189,6 +194,18 @@ pub fn publish(
         smoothed: watched.smoothed.as_ref(),
     };
     let text = encode(&msg);
+    if let Some(fx) = &state.foxglove {
+        let stamp_ns = (captured_unix_ms * 1e6).max(0.0) as u64;
+        let left = images.as_ref().map(|i| &i.left);
+        fx.publish(
+            stamp_ns,
+            text.as_bytes(),
+            &estimate,
+            state.pipeline.rig(),
+            state.model.robot(),
+            left,
+        );
+    }
     let _ = state.tx.send(Outgoing {
         text: text.clone(),
         always: false,
@@ -224,6 +241,9 @@ impl Running {
         self.stop.store(true, Ordering::Relaxed);
         let w = self.worker;
         let _ = tokio::task::spawn_blocking(move || w.join()).await;
+        if let Some(fx) = &self.state.foxglove {
+            fx.stop().await;
+        }
         Ok(())
     }
 }
@@ -263,6 +283,14 @@ pub async fn start_with(
         .unwrap_or_else(|| model.robot().limits.clone());
     let metrics = Metrics::default();
     metrics.alarm_limits(&limits);
+    let foxglove = match options.foxglove {
+        Some(addr) => Some(
+            foxglove::FoxgloveLive::start(addr)
+                .await
+                .map_err(|e| anyhow::anyhow!(e))?,
+        ),
+        None => None,
+    };
     let state = Arc::new(AppState {
         pipeline: Arc::new(pipeline),
         model,
@@ -275,6 +303,7 @@ pub async fn start_with(
         source_name,
         access: options.access,
         frame_posts: Arc::new(tokio::sync::Semaphore::new(CONCURRENT_FRAME_POSTS)),
+        foxglove,
     });
     let listener = tokio::net::TcpListener::bind(bind)
         .await
@@ -318,6 +347,12 @@ pub async fn serve(
         "tendonscope serving {} on http://{addr}/  (dashboard; stream ws://{addr}/api/v1/stream)",
         running.state.source_name
     );
+    if let Some(fx) = &running.state.foxglove {
+        println!(
+            "Foxglove WebSocket on ws://{}  (subprotocol foxglove.sdk.v1)",
+            fx.addr
+        );
+    }
     let ctrl_c = tokio::signal::ctrl_c();
     #[cfg(unix)]
     {

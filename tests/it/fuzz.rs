@@ -178,6 +178,7 @@ fn router() -> axum::Router {
         source_name: "fuzz".into(),
         access: Access::default(),
         frame_posts: Arc::new(tokio::sync::Semaphore::new(64)),
+        foxglove: None,
     });
     tendonscope::server::app(state)
 }

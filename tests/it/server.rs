@@ -618,3 +618,110 @@ fn a_token_guards_every_route_and_the_origin_is_checked() {
         s.shutdown().await.unwrap();
     });
 }
+
+/// The Foxglove WebSocket (`serve --foxglove`): the channels advertised, a
+/// subscription answered with the frames' transforms, older clients refused.
+#[test]
+fn the_foxglove_websocket_advertises_and_streams_the_channels() {
+    use futures_util::SinkExt;
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    use tokio_tungstenite::tungstenite::Message;
+    rt().block_on(async {
+        let rec = Recording::open(crate::crate_path("fixtures/paper-grid")).unwrap();
+        let rig = Rig::load(crate::crate_path("fixtures/paper-grid/rig.yaml")).unwrap();
+        let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
+        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+        let options = tendonscope::server::ServiceOptions {
+            foxglove: Some("127.0.0.1:0".parse().unwrap()),
+            ..Default::default()
+        };
+        let s = tendonscope::server::start_with(
+            pipe,
+            Source::replay(&rec, true),
+            "grid".into(),
+            "127.0.0.1:0".parse().unwrap(),
+            options,
+        )
+        .await
+        .unwrap();
+        let fx = s.state.foxglove.as_ref().unwrap().addr;
+        let request = |protocol: &str| {
+            let mut r = format!("ws://{fx}/").into_client_request().unwrap();
+            r.headers_mut()
+                .insert("sec-websocket-protocol", protocol.parse().unwrap());
+            r
+        };
+        // The crate speaks foxglove.sdk.v1 only: an older client is refused (README).
+        assert!(
+            tokio_tungstenite::connect_async(request("foxglove.websocket.v1"))
+                .await
+                .is_err()
+        );
+        let (mut ws, _) = tokio_tungstenite::connect_async(request("foxglove.sdk.v1"))
+            .await
+            .unwrap();
+        let mut channels = std::collections::BTreeMap::new();
+        let until = tokio::time::Instant::now() + Duration::from_secs(10);
+        while channels.len() < 4 {
+            let m = tokio::time::timeout_at(until, ws.next()).await;
+            let Ok(Some(Ok(Message::Text(t)))) = m else {
+                panic!("no advertisement: {channels:?}, got {m:?}");
+            };
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for c in v["channels"].as_array().unwrap() {
+                    channels.insert(
+                        c["topic"].as_str().unwrap().to_string(),
+                        (
+                            c["id"].as_u64().unwrap(),
+                            c["schemaName"].as_str().unwrap().to_string(),
+                        ),
+                    );
+                }
+            }
+        }
+        assert_eq!(channels["/tf"].1, "foxglove.FrameTransform");
+        assert_eq!(channels["/tendonscope/tube"].1, "foxglove.SceneUpdate");
+        assert_eq!(
+            channels["/tendonscope/left/overlay"].1,
+            "foxglove.CompressedImage"
+        );
+        let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": [
+            {"id": 7, "channelId": channels["/tf"].0},
+            {"id": 8, "channelId": channels["/tendonscope/estimate"].0},
+        ]});
+        ws.send(Message::Text(subscribe.to_string().into()))
+            .await
+            .unwrap();
+        // Binary message data: opcode 1, subscription id (u32 LE), log time (u64 LE),
+        // then the JSON payload.
+        let (mut tips, mut rows) = (0, 0);
+        while tips < 3 || rows < 3 {
+            let Ok(Some(Ok(m))) = tokio::time::timeout_at(until, ws.next()).await else {
+                panic!("{tips} tip transforms, {rows} rows");
+            };
+            let Message::Binary(b) = m else { continue };
+            assert_eq!(b[0], 1);
+            let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+            let v: serde_json::Value = serde_json::from_slice(&b[13..]).unwrap();
+            match sub {
+                7 if v["child_frame_id"] == "catheter_tip" => {
+                    assert_eq!(v["parent_frame_id"], "catheter_base");
+                    let q = &v["rotation"];
+                    let norm: f64 = ["x", "y", "z", "w"]
+                        .iter()
+                        .map(|k| q[*k].as_f64().unwrap().powi(2))
+                        .sum();
+                    assert!((norm - 1.0).abs() < 1e-9, "{v}");
+                    tips += 1;
+                }
+                8 => {
+                    assert!(v["frame"].is_u64() && v["status"].is_string(), "{v}");
+                    rows += 1;
+                }
+                _ => {}
+            }
+        }
+        s.shutdown().await.unwrap();
+    });
+}
