@@ -9,6 +9,7 @@ pub(crate) mod cvt;
 pub mod image;
 pub mod io;
 pub mod rig;
+pub mod ros_calib;
 pub mod stereo;
 
 pub use camera::Camera;

@@ -10,6 +10,7 @@ mod monitor;
 mod pipeline;
 mod register;
 mod robot_file;
+mod ros_calib;
 mod server;
 mod twin;
 
