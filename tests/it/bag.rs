@@ -28,6 +28,27 @@ fn write_bag(
     frames: usize,
     truncate: usize,
 ) -> PathBuf {
+    let args = [
+        "--left".to_string(),
+        left.into(),
+        "--right".into(),
+        right.into(),
+        "--right-offset-ms".into(),
+        offset_ms.to_string(),
+        "--frames".into(),
+        frames.to_string(),
+        "--truncate-bytes".into(),
+        truncate.to_string(),
+    ];
+    write_bag_with(
+        dir,
+        name,
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    )
+}
+
+/// The sweep written as a bag by the reference writer with `args` (bagtool.py).
+fn write_bag_with(dir: &Path, name: &str, args: &[&str]) -> PathBuf {
     let out = dir.join(name);
     let o = Command::new(python())
         .arg(crate::crate_path("tests/tools/bagtool.py"))
@@ -36,14 +57,7 @@ fn write_bag(
             crate::crate_path("fixtures/sweep").to_str().unwrap(),
         ])
         .arg(&out)
-        .args(["--left", left, "--right", right])
-        .args(["--right-offset-ms", &offset_ms.to_string()])
-        .args([
-            "--frames",
-            &frames.to_string(),
-            "--truncate-bytes",
-            &truncate.to_string(),
-        ])
+        .args(args)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -221,5 +235,61 @@ fn colour_and_16_bit_images_decode_and_bad_bags_say_what_is_wrong() {
         "200.0",
     ] {
         assert!(listing.contains(want), "{want} in {listing}");
+    }
+}
+
+/// The bar of #10: the whole sweep in one bag, as raw mono8 and as its JPEGs; each
+/// gives the folder's rows (raw: to the printed digit).
+#[test]
+fn the_sweep_twice_in_a_bag_gives_the_folders_rows() {
+    let tmp = crate::scratch();
+    let bag = write_bag_with(tmp.path(), "twice.mcap", &["--twice"]);
+    let folder_csv = tmp.path().join("folder.csv");
+    let o = bin()
+        .args(["process", "fixtures/sweep", "--out"])
+        .arg(&folder_csv)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let folder: Vec<Vec<String>> = std::fs::read_to_string(&folder_csv)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let header = &folder[0];
+    let col = |n: &str| header.iter().position(|h| h == n).unwrap();
+    let robot = crate::crate_path("fixtures/sweep/robot.yaml");
+    for (topic, exact) in [("image_raw", true), ("image_raw/compressed", false)] {
+        let (ok, text, rows) = process(
+            &bag,
+            tmp.path(),
+            &[
+                "--robot",
+                robot.to_str().unwrap(),
+                "--left-topic",
+                &format!("/stereo/left/{topic}"),
+                "--right-topic",
+                &format!("/stereo/right/{topic}"),
+            ],
+        );
+        assert!(ok, "{text}");
+        assert_eq!(rows.len(), 200, "{text}");
+        for (f, b) in folder[1..].iter().zip(&rows) {
+            if exact {
+                for (i, (x, y)) in f.iter().zip(b).enumerate() {
+                    if header[i] != "total_ms" {
+                        assert_eq!(x, y, "frame {}, {}", f[0], header[i]);
+                    }
+                }
+            } else {
+                assert_eq!(f[2], b[2], "frame {} status", f[0]);
+                for (name, tol) in [("theta_deg", 0.05), ("length_mm", 0.05)] {
+                    let (x, y) = (&f[col(name)], &b[col(name)]);
+                    if let (Ok(x), Ok(y)) = (x.parse::<f64>(), y.parse::<f64>()) {
+                        assert!((x - y).abs() <= tol, "frame {} {name}: {x} vs {y}", f[0]);
+                    }
+                }
+            }
+        }
     }
 }

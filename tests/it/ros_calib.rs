@@ -40,6 +40,72 @@ fn rig_cli(args: &[&str], out: &Path) -> std::process::Output {
         .unwrap()
 }
 
+/// The bar of #10: points in front of the rig, projected through the imported rig
+/// (tendonscope's model), land within 1e-6 px of `cv::projectPoints` with the
+/// original parameters.
+fn assert_projects_like_opencv(original: &Rig, imported: &Rig) {
+    use nalgebra::Vector3;
+    use opencv::core::{Point2d, Point3d, Vector};
+    use tendonscope::vision::rig::PoseExt;
+    let points: Vec<Vector3<f64>> = (0..60)
+        .map(|i| {
+            let a = i as f64 * 0.37;
+            Vector3::new(
+                60.0 * a.sin(),
+                40.0 * (1.3 * a).cos(),
+                330.0 + 90.0 * (0.7 * a).sin(),
+            )
+        })
+        .collect();
+    let cv_points: Vector<Point3d> = points.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+    let mut worst: f64 = 0.0;
+    for right in [false, true] {
+        let (cam, imported_cam) = if right {
+            (&original.right, &imported.right)
+        } else {
+            (&original.left, &imported.left)
+        };
+        let (rvec, tvec) = if right {
+            let r = mat(
+                3,
+                3,
+                original
+                    .right_from_left
+                    .rotation
+                    .matrix()
+                    .transpose()
+                    .as_slice(),
+            );
+            let mut rv = Mat::default();
+            opencv::calib3d::rodrigues_def(&r, &mut rv).unwrap();
+            let t = original.right_from_left.translation.vector;
+            (rv, mat(3, 1, &[t.x, t.y, t.z]))
+        } else {
+            (mat(3, 1, &[0.0; 3]), mat(3, 1, &[0.0; 3]))
+        };
+        let mut out = Vector::<Point2d>::new();
+        opencv::calib3d::project_points_def(
+            &cv_points,
+            &rvec,
+            &tvec,
+            &mat(3, 3, cam.k.transpose().as_slice()),
+            &mat(1, 8, &cam.dist),
+            &mut out,
+        )
+        .unwrap();
+        for (p, q) in points.iter().zip(out.iter()) {
+            let x = if right {
+                imported.right_from_left.apply(p)
+            } else {
+                *p
+            };
+            let px = imported_cam.project(&x).unwrap();
+            worst = worst.max((px.x - q.x).abs().max((px.y - q.y).abs()));
+        }
+    }
+    assert!(worst < 1e-6, "worst {worst:e} px from cv::projectPoints");
+}
+
 /// Both rigs agree: cameras exactly, the extrinsic to rounding.
 fn assert_same_rig(a: &Rig, b: &Rig, dist_len: usize) {
     assert_eq!(
@@ -133,6 +199,7 @@ fn camera_info_files_from_a_stereo_calibration_give_back_the_rig() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("register-base"));
     let back = Rig::load(&out).unwrap();
     assert_same_rig(&rig, &back, 5);
+    assert_projects_like_opencv(&rig, &back);
     assert!(back.left_from_base.is_none());
     // The right file without a baseline is refused, naming the field.
     let flat = write("right", &rig.right, &r2, &values(&p1));
@@ -197,7 +264,9 @@ fn a_kalibr_camchain_gives_back_the_rig_and_fisheye_models_are_refused() {
     let out = tmp.path().join("rig.yaml");
     let o = rig_cli(&["--kalibr", path.to_str().unwrap()], &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_same_rig(&rig, &Rig::load(&out).unwrap(), 4);
+    let back = Rig::load(&out).unwrap();
+    assert_same_rig(&rig, &back, 4);
+    assert_projects_like_opencv(&rig, &back);
     std::fs::write(
         &path,
         text.replacen(

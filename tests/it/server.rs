@@ -725,3 +725,74 @@ fn the_foxglove_websocket_advertises_and_streams_the_channels() {
         s.shutdown().await.unwrap();
     });
 }
+
+/// Measurement, not a test (run with `--ignored --nocapture`): for 5 s, the messages
+/// per second a Foxglove client receives on the estimate channel and a JSON-stream
+/// client receives, both at once.
+#[test]
+#[ignore]
+fn foxglove_and_json_stream_rates() {
+    use futures_util::SinkExt;
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    use tokio_tungstenite::tungstenite::Message;
+    rt().block_on(async {
+        let rec = Recording::open(crate::crate_path("fixtures/sweep")).unwrap();
+        let rig = Rig::load(crate::crate_path("fixtures/sweep/rig.yaml")).unwrap();
+        let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
+        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+        let options = tendonscope::server::ServiceOptions {
+            foxglove: Some("127.0.0.1:0".parse().unwrap()),
+            ..Default::default()
+        };
+        let s = tendonscope::server::start_with(
+            pipe,
+            Source::replay(&rec, true),
+            "sweep".into(),
+            "127.0.0.1:0".parse().unwrap(),
+            options,
+        )
+        .await
+        .unwrap();
+        let fx = s.state.foxglove.as_ref().unwrap().addr;
+        let mut req = format!("ws://{fx}/").into_client_request().unwrap();
+        req.headers_mut()
+            .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        let mut estimate = None;
+        while estimate.is_none() {
+            if let Some(Ok(Message::Text(t))) = ws.next().await {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                if v["op"] == "advertise" {
+                    estimate = v["channels"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|c| c["topic"] == "/tendonscope/estimate")
+                        .map(|c| c["id"].as_u64().unwrap());
+                }
+            }
+        }
+        let sub = serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": estimate.unwrap()}]});
+        ws.send(Message::Text(sub.to_string().into())).await.unwrap();
+        let (mut json, _) = tokio_tungstenite::connect_async(format!("ws://{}/api/v1/stream", s.addr))
+            .await
+            .unwrap();
+        let secs = 5.0;
+        let fox = tokio::spawn(async move {
+            let until = tokio::time::Instant::now() + Duration::from_secs_f64(secs);
+            let mut n = 0u64;
+            while let Ok(Some(Ok(m))) = tokio::time::timeout_at(until, ws.next()).await {
+                n += matches!(m, Message::Binary(_)) as u64;
+            }
+            n
+        });
+        let js = collect(&mut json, secs).await.len();
+        let fox = fox.await.unwrap();
+        eprintln!(
+            "over {secs} s: Foxglove estimate channel {:.1} msg/s, JSON stream {:.1} msg/s",
+            fox as f64 / secs,
+            js as f64 / secs
+        );
+        s.shutdown().await.unwrap();
+    });
+}

@@ -3,7 +3,7 @@ recording folder with the reference `mcap-ros2-support` writer, and summarise an
 file with the reference `mcap` reader.
 
     bagtool.py write REC OUT --left mono8 --right jpeg [--right-offset-ms 0.3]
-                   [--frames N] [--truncate-bytes N]
+                   [--frames N] [--truncate-bytes N] [--twice]
     bagtool.py summary FILE        # JSON: per topic schema, encoding, count, first message
 """
 import argparse
@@ -27,6 +27,9 @@ STRING_DEF = "string data\n"
 def image_message(path, kind, stamp_ns, frame_id):
     img = Image.open(path)
     header = {"stamp": {"sec": stamp_ns // 10**9, "nanosec": stamp_ns % 10**9}, "frame_id": frame_id}
+    if kind == "jpeg" and Path(path).suffix.lower() in (".jpg", ".jpeg"):
+        # The file's own bytes: the same JPEG the folder holds.
+        return "compressed", {"header": header, "format": "jpeg", "data": Path(path).read_bytes()}
     if kind in ("jpeg", "png"):
         buf = io.BytesIO()
         img.convert("L").save(buf, format="JPEG" if kind == "jpeg" else "PNG", quality=95)
@@ -61,9 +64,14 @@ def write(args):
                    "compressed": w.register_msgdef("sensor_msgs/msg/CompressedImage", COMPRESSED_DEF)}
         note = w.register_msgdef("std_msgs/msg/String", STRING_DEF)
         w.write_message(topic="/notes", schema=note, message={"data": "test bag"}, log_time=start_ns, publish_time=start_ns)
+        # --twice: the recording as raw mono8 and as its JPEGs, on four topics.
+        sides = [("left", lefts, args.left, 0.0), ("right", rights, args.right, args.right_offset_ms)]
+        if args.twice:
+            sides = [(s, f, k, 0.0) for s, f in (("left", lefts), ("right", rights)) for k in ("mono8", "jpeg")]
         for i in range(n):
             t_ns = start_ns + round(times[i] * 1e9)
-            for side, path, kind, offset in (("left", lefts[i], args.left, 0.0), ("right", rights[i], args.right, args.right_offset_ms)):
+            for side, files, kind, offset in sides:
+                path = files[i]
                 stamp = t_ns + round(offset * 1e6)
                 topic = f"/stereo/{side}/image_raw" + ("/compressed" if kind in ("jpeg", "png") else "")
                 which, msg = image_message(path, kind, stamp, f"camera_{side}")
@@ -96,6 +104,7 @@ wp.add_argument("--right", default="jpeg")
 wp.add_argument("--right-offset-ms", type=float, default=0.0)
 wp.add_argument("--frames", type=int, default=0)
 wp.add_argument("--truncate-bytes", type=int, default=0)
+wp.add_argument("--twice", action="store_true")
 sp = sub.add_parser("summary")
 sp.add_argument("file")
 a = p.parse_args()
