@@ -150,16 +150,11 @@ pub fn inspect(path: &Path) -> Result<(Vec<TopicSummary>, Option<String>), BagEr
     let mut topics: BTreeMap<String, TopicSummary> = BTreeMap::new();
     let stopped = for_each_message(path, &bytes, |m| {
         let t = topics
-            .entry(m.channel.topic.clone())
+            .entry(m.topic.to_string())
             .or_insert_with(|| TopicSummary {
-                topic: m.channel.topic.clone(),
-                schema: m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default(),
-                encoding: m.channel.message_encoding.clone(),
+                topic: m.topic.to_string(),
+                schema: m.schema.to_string(),
+                encoding: m.encoding.to_string(),
                 messages: 0,
                 first_ns: m.log_time,
                 last_ns: m.log_time,
@@ -178,29 +173,161 @@ fn read(path: &Path) -> Result<Vec<u8>, BagError> {
     })
 }
 
+/// A chunk declaring more than this uncompressed is not decompressed: a damaged or
+/// hostile size field would otherwise be allocated as it stands (petabytes).
+/// Recorders write chunks of kilobytes to a few megabytes.
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// One message as the bag reader hands it on.
+struct BagMessage<'a> {
+    topic: &'a str,
+    schema: &'a str,
+    encoding: &'a str,
+    log_time: u64,
+    data: &'a [u8],
+}
+
+/// What the records so far have declared.
+#[derive(Default)]
+struct Declared {
+    schemas: BTreeMap<u16, String>,
+    /// Channel id → (topic, schema id, message encoding).
+    channels: BTreeMap<u16, (String, u16, String)>,
+}
+
 /// Calls `f` on every message it can read; returns where and why it stopped early.
+///
+/// Chunks are decompressed here, bounded by their declared size, and their records
+/// parsed with `mcap::parse_record` checking every length against what is left:
+/// the `mcap` crate's own chunk reader allocates a damaged record length as it
+/// stands (a one-byte flip in a chunk aborted the process on 5.9 PB).
 fn for_each_message(
     path: &Path,
     bytes: &[u8],
-    mut f: impl FnMut(&mcap::Message),
+    mut f: impl FnMut(&BagMessage),
 ) -> Result<Option<String>, BagError> {
-    let stream =
-        mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| BagError::NotMcap {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
+    let records = mcap::read::LinearReader::new_with_options(
+        bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    )
+    .map_err(|e| BagError::NotMcap {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let mut declared = Declared::default();
     let mut read = 0usize;
-    for m in stream {
-        match m {
-            Ok(m) => {
-                f(&m);
-                read += 1;
-            }
+    for r in records {
+        let r = match r {
+            Ok(r) => r,
             Err(e) => return Ok(Some(format!("after {read} messages: {e}"))),
+        };
+        if let mcap::records::Record::Chunk { header, data } = &r {
+            if header.uncompressed_size > MAX_CHUNK_BYTES {
+                return Ok(Some(format!(
+                    "after {read} messages: a chunk declares {} bytes uncompressed (over {} MiB)",
+                    header.uncompressed_size,
+                    MAX_CHUNK_BYTES >> 20
+                )));
+            }
+            let raw = match decompress(&header.compression, data, header.uncompressed_size as usize)
+            {
+                Ok(raw) => raw,
+                Err(e) => return Ok(Some(format!("after {read} messages: chunk: {e}"))),
+            };
+            let mut at = 0usize;
+            while at < raw.len() {
+                let Some((op, body, next)) = split_record(&raw, at) else {
+                    return Ok(Some(format!(
+                        "after {read} messages: a record in a chunk runs past its end"
+                    )));
+                };
+                at = next;
+                match mcap::parse_record(op, body) {
+                    Ok(inner) => read += take(&mut declared, &inner, &mut f),
+                    Err(e) => return Ok(Some(format!("after {read} messages: {e}"))),
+                }
+            }
+        } else {
+            read += take(&mut declared, &r, &mut f);
         }
     }
     Ok(None)
+}
+
+/// One record: schemas and channels are remembered, a message on a known channel is
+/// handed to `f`. Returns the messages handed on (0 or 1).
+fn take(
+    declared: &mut Declared,
+    r: &mcap::records::Record,
+    f: &mut impl FnMut(&BagMessage),
+) -> usize {
+    use mcap::records::Record;
+    match r {
+        Record::Schema { header, .. } => {
+            declared.schemas.insert(header.id, header.name.clone());
+            0
+        }
+        Record::Channel(c) => {
+            declared.channels.insert(
+                c.id,
+                (c.topic.clone(), c.schema_id, c.message_encoding.clone()),
+            );
+            0
+        }
+        Record::Message { header, data } => {
+            let Some((topic, schema_id, encoding)) = declared.channels.get(&header.channel_id)
+            else {
+                return 0;
+            };
+            let schema = declared
+                .schemas
+                .get(schema_id)
+                .map(String::as_str)
+                .unwrap_or("");
+            f(&BagMessage {
+                topic,
+                schema,
+                encoding,
+                log_time: header.log_time,
+                data,
+            });
+            1
+        }
+        _ => 0,
+    }
+}
+
+/// The record at `at` of a decompressed chunk: opcode, body, and where the next
+/// begins; `None` when its length runs past the end.
+fn split_record(raw: &[u8], at: usize) -> Option<(u8, &[u8], usize)> {
+    let op = *raw.get(at)?;
+    let len = u64::from_le_bytes(raw.get(at + 1..at + 9)?.try_into().ok()?);
+    let start = at + 9;
+    let end = start.checked_add(usize::try_from(len).ok()?)?;
+    Some((op, raw.get(start..end)?, end))
+}
+
+/// A chunk's records, decompressed to at most `size` bytes (and exactly that many).
+fn decompress(compression: &str, data: &[u8], size: usize) -> Result<Vec<u8>, String> {
+    let raw = match compression {
+        "" => data.to_vec(),
+        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?,
+        "lz4" => {
+            use std::io::Read;
+            let mut out = Vec::with_capacity(size);
+            lz4::Decoder::new(data)
+                .map_err(|e| format!("lz4: {e}"))?
+                .take(size as u64 + 1)
+                .read_to_end(&mut out)
+                .map_err(|e| format!("lz4: {e}"))?;
+            out
+        }
+        other => return Err(format!("compression `{other}` is not read")),
+    };
+    if raw.len() != size {
+        return Err(format!("{} bytes decompressed, {size} declared", raw.len()));
+    }
+    Ok(raw)
 }
 
 /// Opens a bag's two image topics (`None`: the two image topics it has, the one
@@ -261,23 +388,17 @@ pub fn open(
     let bytes = read(path)?;
     let (mut lefts, mut rights) = (Vec::new(), Vec::new());
     let stopped = for_each_message(path, &bytes, |m| {
-        let side = if m.channel.topic == left_topic {
+        let side = if m.topic == left_topic {
             &mut lefts
-        } else if m.channel.topic == right_topic {
+        } else if m.topic == right_topic {
             &mut rights
         } else {
             return;
         };
-        let schema = m
-            .channel
-            .schema
-            .as_ref()
-            .map(|s| s.name.clone())
-            .unwrap_or_default();
-        let stamp = message_stamp(&m.data).unwrap_or(m.log_time);
+        let stamp = message_stamp(m.data).unwrap_or(m.log_time);
         side.push(ImageMessage {
             stamp_ns: stamp,
-            schema,
+            schema: m.schema.to_string(),
             cdr: m.data.to_vec(),
         });
     })?;

@@ -1,5 +1,5 @@
-//! Generated inputs for every parser a user or a network client can reach: no panic,
-//! no 5xx. The case count per target comes from TENDONSCOPE_FUZZ_CASES (default
+//! Generated inputs for every parser a user or a network client can reach (ROS 2 bags
+//! included): no panic, no abort, no 5xx. The case count per target comes from TENDONSCOPE_FUZZ_CASES (default
 //! 2 000: the test run; `make fuzz` runs 200 000 per target, 1 M in all; the HTTP
 //! target sends two requests per case).
 
@@ -241,5 +241,121 @@ fn json_and_multipart_requests_never_get_a_5xx() {
         });
         prop_assert!(!status.0.is_server_error(), "tensions: {}", status.0);
         prop_assert!(!status.1.is_server_error(), "frames: {}", status.1);
+    });
+}
+
+/// A small bag of two mono8 images per side, written in-process (the `mcap` writer,
+/// CDR by `cdr-encoding`), for mutation.
+fn small_bag() -> Vec<u8> {
+    use std::collections::BTreeMap;
+    #[derive(serde::Serialize)]
+    struct Time {
+        sec: i32,
+        nanosec: u32,
+    }
+    #[derive(serde::Serialize)]
+    struct Header {
+        stamp: Time,
+        frame_id: String,
+    }
+    #[derive(serde::Serialize)]
+    struct Image {
+        header: Header,
+        height: u32,
+        width: u32,
+        encoding: String,
+        is_bigendian: u8,
+        step: u32,
+        data: Vec<u8>,
+    }
+    let mut out = std::io::Cursor::new(Vec::new());
+    {
+        let mut w = mcap::Writer::new(&mut out).unwrap();
+        let schema = w
+            .add_schema("sensor_msgs/msg/Image", "ros2msg", b"")
+            .unwrap();
+        let channels =
+            ["/l", "/r"].map(|t| w.add_channel(schema, t, "cdr", &BTreeMap::new()).unwrap());
+        for k in 0..2u32 {
+            for ch in channels {
+                let img = Image {
+                    header: Header {
+                        stamp: Time {
+                            sec: 1,
+                            nanosec: k * 5_000_000,
+                        },
+                        frame_id: "c".into(),
+                    },
+                    height: 6,
+                    width: 8,
+                    encoding: "mono8".into(),
+                    is_bigendian: 0,
+                    step: 8,
+                    data: (0..48).map(|i| (i * 5) as u8).collect(),
+                };
+                let mut data = vec![0u8, 1, 0, 0];
+                data.extend(cdr_encoding::to_vec::<_, byteorder::LittleEndian>(&img).unwrap());
+                let header = mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: k,
+                    log_time: 1_000_000_000 + k as u64 * 5_000_000,
+                    publish_time: 0,
+                };
+                w.write_to_known_channel(&header, &data).unwrap();
+            }
+        }
+        w.finish().unwrap();
+    }
+    out.into_inner()
+}
+
+#[test]
+fn bags_never_panic() {
+    use tendonscope::source::bag;
+    use tendonscope::vision::colour::GreyFrom;
+    let n = Count("ROS 2 bags", AtomicU64::new(0));
+    let good = small_bag();
+    let tmp = crate::scratch();
+    let path = tmp.path().join("bag.mcap");
+    // The unmutated bag is read: two pairs of 8x6 images.
+    std::fs::write(&path, &good).unwrap();
+    let b = bag::open(&path, Some("/l"), Some("/r"), 0.0).unwrap();
+    assert_eq!(b.pairs.len(), 2);
+    assert_eq!(
+        bag::decode_pair(&b.pairs[0], GreyFrom::Luminance, (8, 6))
+            .unwrap()
+            .left
+            .width,
+        8
+    );
+    let len = good.len();
+    // Every single byte set to 0, 0x7f and 0xff: one of them (in the zstd data of
+    // the chunk) made the mcap crate's chunk reader allocate 5.9 PB and abort.
+    for at in 0..len {
+        for byte in [0u8, 0x7f, 0xff] {
+            let mut bytes = good.clone();
+            bytes[at] = byte;
+            std::fs::write(&path, &bytes).unwrap();
+            let _ = bag::inspect(&path);
+        }
+    }
+    proptest!(config(), |(cut in 0usize..=len, at in 0usize..len, byte in any::<u8>(), payload in prop::collection::vec(any::<u8>(), 0..200))| {
+        n.hit();
+        let mut bytes = good[..cut].to_vec();
+        if at < bytes.len() {
+            bytes[at] = byte;
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        if let Ok(b) = bag::open(&path, Some("/l"), Some("/r"), 1.0) {
+            for p in &b.pairs {
+                let _ = bag::decode_pair(p, GreyFrom::Luminance, (8, 6));
+            }
+        }
+        let _ = bag::inspect(&path);
+        // Any payload as an image message of either type.
+        for schema in [bag::IMAGE_TYPE, bag::COMPRESSED_TYPE] {
+            let m = bag::ImageMessage { stamp_ns: 0, schema: schema.into(), cdr: payload.clone() };
+            let _ = bag::decode(&m, GreyFrom::Luminance, (640, 480));
+        }
     });
 }
