@@ -216,16 +216,6 @@ async fn frames(
         Ok(m) => m,
         Err(e) => return error(e.status(), format!("multipart: {}", e.body_text())),
     };
-    let Ok(_permit) = s.frame_posts.clone().try_acquire_owned() else {
-        return (
-            StatusCode::SERVICE_UNAVAILABLE,
-            [(header::RETRY_AFTER, "1")],
-            Json(serde_json::json!({
-                "error": format!("{} frame uploads are already being processed; retry", super::CONCURRENT_FRAME_POSTS)
-            })),
-        )
-            .into_response();
-    };
     let (mut left, mut right) = (None, None);
     let max = (s.pipeline.rig().image_width, s.pipeline.rig().image_height);
     loop {
@@ -288,6 +278,19 @@ async fn frames(
             StatusCode::BAD_REQUEST,
             "multipart needs both fields `left` and `right`".into(),
         );
+    };
+    // Receiving and the header checks cost no CPU to speak of: every upload gets
+    // them, so an oversized one is refused at once however many arrive. Decoding and
+    // measuring are what would starve the pipeline thread: only so many at a time.
+    let Ok(_permit) = s.frame_posts.clone().try_acquire_owned() else {
+        return (
+            StatusCode::SERVICE_UNAVAILABLE,
+            [(header::RETRY_AFTER, "1")],
+            Json(serde_json::json!({
+                "error": format!("{} frame uploads are already being processed; retry", super::CONCURRENT_FRAME_POSTS)
+            })),
+        )
+            .into_response();
     };
     let (l, r) = match (decode(&l, "left", max), decode(&r, "right", max)) {
         (Ok(l), Ok(r)) => (l, r),
