@@ -52,6 +52,11 @@ pub fn decode_grey_bounded(
 /// Refuses, from its header alone, an encoded image larger than the bound.
 fn check_size(bytes: &[u8], max_width: u32, max_height: u32) -> Result<(), ImageError> {
     let (width, height) = header_dimensions(bytes).ok_or(ImageError::Unsupported)?;
+    within(width, height, max_width, max_height)
+}
+
+/// `TooLarge` when `width × height` exceeds the bound.
+fn within(width: u32, height: u32, max_width: u32, max_height: u32) -> Result<(), ImageError> {
     if width > max_width || height > max_height {
         return Err(ImageError::TooLarge {
             width,
@@ -112,14 +117,7 @@ pub fn read_grey_within(
         .and_then(|r| r.with_guessed_format().ok())
         .and_then(|r| r.into_dimensions().ok());
     if let Some((width, height)) = dims {
-        if width > max_width || height > max_height {
-            return Err(ImageError::TooLarge {
-                width,
-                height,
-                max_width,
-                max_height,
-            });
-        }
+        within(width, height, max_width, max_height)?;
     }
     read_grey(path, how)
 }

@@ -28,6 +28,29 @@ pub fn scratch() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// A fixture recording replayed (looping) with the default robot by a service on an
+/// ephemeral loopback port.
+pub async fn replay_service(
+    fixture: &str,
+    options: tendonscope::server::ServiceOptions,
+) -> tendonscope::server::Running {
+    use tendonscope::model::{LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions};
+    let rec = tendonscope::source::recording::Recording::open(crate_path(fixture)).unwrap();
+    let rig = tendonscope::vision::Rig::load(crate_path(&format!("{fixture}/rig.yaml"))).unwrap();
+    let robot = Robot::from_file(crate_path("calib/robot.yaml")).unwrap();
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    tendonscope::server::start_with(
+        pipe,
+        tendonscope::source::live::Source::replay(&rec, true),
+        fixture.into(),
+        "127.0.0.1:0".parse().unwrap(),
+        options,
+    )
+    .await
+    .unwrap()
+}
+
 /// A CSV of numbers in the crate, header skipped (a cell that is not a number: NaN).
 pub fn numbers_csv(rel: &str) -> Vec<Vec<f64>> {
     std::fs::read_to_string(crate_path(rel))

@@ -5,11 +5,8 @@ use crate::cli::bin;
 use futures_util::StreamExt;
 use std::time::Duration;
 use tendonscope::model::{LoadModel, Robot, TendonLimits};
-use tendonscope::pipeline::{Pipeline, PipelineOptions};
 use tendonscope::server::ServiceOptions;
-use tendonscope::source::live::Source;
 use tendonscope::source::recording::Recording;
-use tendonscope::vision::Rig;
 
 const LIMIT_N: f64 = 12.0;
 
@@ -197,8 +194,6 @@ fn the_stream_carries_alarms_events_and_the_metrics_count_them() {
         .build()
         .unwrap();
     rt.block_on(async {
-        let rec = Recording::open(crate::crate_path("fixtures/sweep")).unwrap();
-        let rig = Rig::load(crate::crate_path("fixtures/sweep/rig.yaml")).unwrap();
         let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
         let limits = robot
             .limits
@@ -208,20 +203,11 @@ fn the_stream_carries_alarms_events_and_the_metrics_count_them() {
                 ..Default::default()
             })
             .unwrap();
-        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
         let options = ServiceOptions {
             limits: Some(limits),
             ..Default::default()
         };
-        let s = tendonscope::server::start_with(
-            pipe,
-            Source::replay(&rec, true),
-            "sweep".into(),
-            "127.0.0.1:0".parse().unwrap(),
-            options,
-        )
-        .await
-        .unwrap();
+        let s = crate::replay_service("fixtures/sweep", options).await;
         // A 10 Hz client still gets every raise and clear.
         let url = format!("ws://{}/api/v1/stream?hz=10", s.addr);
         let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();

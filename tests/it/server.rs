@@ -627,23 +627,11 @@ fn the_foxglove_websocket_advertises_and_streams_the_channels() {
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     use tokio_tungstenite::tungstenite::Message;
     rt().block_on(async {
-        let rec = Recording::open(crate::crate_path("fixtures/paper-grid")).unwrap();
-        let rig = Rig::load(crate::crate_path("fixtures/paper-grid/rig.yaml")).unwrap();
-        let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
-        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
         let options = tendonscope::server::ServiceOptions {
             foxglove: Some("127.0.0.1:0".parse().unwrap()),
             ..Default::default()
         };
-        let s = tendonscope::server::start_with(
-            pipe,
-            Source::replay(&rec, true),
-            "grid".into(),
-            "127.0.0.1:0".parse().unwrap(),
-            options,
-        )
-        .await
-        .unwrap();
+        let s = crate::replay_service("fixtures/paper-grid", options).await;
         let fx = s.state.foxglove.as_ref().unwrap().addr;
         let request = |protocol: &str| {
             let mut r = format!("ws://{fx}/").into_client_request().unwrap();
@@ -736,23 +724,11 @@ fn foxglove_and_json_stream_rates() {
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     use tokio_tungstenite::tungstenite::Message;
     rt().block_on(async {
-        let rec = Recording::open(crate::crate_path("fixtures/sweep")).unwrap();
-        let rig = Rig::load(crate::crate_path("fixtures/sweep/rig.yaml")).unwrap();
-        let robot = Robot::from_file(crate::crate_path("calib/robot.yaml")).unwrap();
-        let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
         let options = tendonscope::server::ServiceOptions {
             foxglove: Some("127.0.0.1:0".parse().unwrap()),
             ..Default::default()
         };
-        let s = tendonscope::server::start_with(
-            pipe,
-            Source::replay(&rec, true),
-            "sweep".into(),
-            "127.0.0.1:0".parse().unwrap(),
-            options,
-        )
-        .await
-        .unwrap();
+        let s = crate::replay_service("fixtures/sweep", options).await;
         let fx = s.state.foxglove.as_ref().unwrap().addr;
         let mut req = format!("ws://{fx}/").into_client_request().unwrap();
         req.headers_mut()
