@@ -100,9 +100,13 @@ try {
   });
   check(drawn > 0.02, `3-D view drawn (${(100 * drawn).toFixed(1)} % of its pixels)`);
   // The alarm banner: tendons 3 and 4 cross 12 N once per 1 s loop of the sweep.
-  await page.waitForFunction(() => document.getElementById("alarm-banner").classList.contains("on"), null, { timeout: 10000 });
-  const banner = await page.textContent("#alarm-banner");
-  const marked = await page.$$eval("#tension-bars .bar.alarm", (b) => b.map((x) => x.dataset.tendon));
+  // Read in the same evaluation that sees it on: an alarm lasts 0.15–0.26 s.
+  const seenOn = await page.waitForFunction(() => {
+    const b = document.getElementById("alarm-banner");
+    if (!b.classList.contains("on") || !b.textContent) return null;
+    return { banner: b.textContent, marked: [...document.querySelectorAll("#tension-bars .bar.alarm")].map((x) => x.dataset.tendon) };
+  }, null, { timeout: 10000 });
+  const { banner, marked } = await seenOn.jsonValue();
   check(/TENDON [34] over its limit/.test(banner) && marked.length > 0 && marked.every((t) => t === "3" || t === "4"),
     `alarm banner shown ("${banner}"), bars marked: ${marked.join(", ")}`);
   const big = await page.$eval("#alarm-banner", (b) => parseFloat(getComputedStyle(b).fontSize));
