@@ -59,16 +59,20 @@ try {
   check(true, "status shows ok");
   await page.waitForFunction(() => document.getElementById("conn").textContent === "LIVE");
   check(true, "connection shows live");
+  // Sampled until three different readings have been shown (no time bound but the
+  // wait's own: a loaded machine only makes it slower).
   const seen = new Set();
-  for (let i = 0; i < 12; i++) {
+  for (let i = 0; i < 400 && seen.size < 3; i++) {
     seen.add(`${await page.textContent("#theta")}/${await page.textContent("#phi")}`);
-    await sleep(90);
+    await sleep(50);
   }
   check(seen.size >= 3, `θ/ϕ update (${[...seen].slice(0, 6).join(", ")} …)`);
   const bars = await page.$$eval("#tension-bars .bar", (b) => b.length);
   check(bars === 4, `four tension bars (${bars})`);
   const vals = await page.$$eval("#tension-bars .val", (v) => v.map((x) => x.textContent));
   check(vals.every((v) => /-?\d+\.\d\d/.test(v)), `tension values shown: ${vals.join(" | ")}`);
+  // The rate is shown once a second has been counted.
+  await page.waitForFunction(() => parseFloat(document.getElementById("fps").textContent) > 0, null, { timeout: 15000 });
   const rate = parseFloat(await page.textContent("#fps"));
   check(rate > 5, `message rate shown (${rate} Hz)`);
   // One chart per unit: uPlot canvases with drawn (non-blank) pixels.
@@ -126,21 +130,26 @@ try {
   check(slack.length > 0 && slack.every(([w, v]) => w === "0%" && v.startsWith("slack")), `slack bars at zero (${JSON.stringify(slack)})`);
   // Pause holds the charts' window; scrolling back moves it; resume goes live.
   const xmax = () => page.evaluate(() => window.dashboard.ui.charts.tensions.scales.x.max);
+  // At least 3 s charted, so that scrolling back 2 s is not clamped at the start.
+  await page.waitForFunction(() => { const t = window.dashboard.ui.buf.t; return t.length && t[t.length - 1] - t[0] > 3; }, null, { timeout: 20000 });
+  // Two animation frames: the charts have been redrawn since the last change.
+  const redrawn = () => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
   await page.click("#pause");
   const frozen = await page.textContent("#theta");
   await sleep(400);
   check(await page.textContent("#theta") === frozen && await page.textContent("#pause") === "Resume", `pause holds the display (θ ${frozen})`);
   check(await page.isEnabled("#scroll"), "scroll-back enabled while paused");
+  await redrawn();
   const held = await xmax();
   await sleep(300);
   check(await xmax() === held, `paused charts hold their window (ends at ${held.toFixed(2)} s)`);
   await page.$eval("#scroll", (el) => { el.value = "2"; el.dispatchEvent(new Event("input")); });
-  await sleep(200);
+  await redrawn();
   const moved = held - await xmax();
   check(Math.abs(moved - 2) < 0.01, `scrolling back 2 s moves the window by ${moved.toFixed(3)} s`);
   await page.click("#pause");
-  await sleep(300);
-  check(await page.textContent("#theta") !== frozen, "resume goes live again");
+  await page.waitForFunction((f) => document.getElementById("theta").textContent !== f, frozen, { timeout: 15000 });
+  check(true, "resume goes live again");
   await page.waitForFunction(() => document.getElementById("camera").naturalWidth > 0, null, { timeout: 10000 });
   check(true, "camera overlay image loads");
   await page.screenshot({ path: path.join(shots, "dashboard.png") });
