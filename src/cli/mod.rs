@@ -21,6 +21,7 @@ mod render;
 mod rig;
 mod serve;
 mod tensions;
+mod track;
 
 /// Sensorless tendon-tension monitoring for tendon-driven catheters.
 #[derive(Parser, Debug)]

@@ -9,7 +9,7 @@ use tendonscope::export::overlay::overlay;
 use tendonscope::export::McapExport;
 use tendonscope::model::{LoadModel, Robot};
 use tendonscope::monitor::Observed;
-use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
+use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status, TimeVerdict};
 use tendonscope::source::bag;
 use tendonscope::source::recording::{read_pair_within, Recording};
 use tendonscope::source::video::VideoPair;
@@ -48,6 +48,8 @@ pub struct Args {
     image: super::image::ImageArgs,
     #[command(flatten)]
     monitor: super::monitor::MonitorArgs,
+    #[command(flatten)]
+    track: super::track::TrackArgs,
 }
 
 /// Rig and robot: flags, then the recording's own files, then calib/.
@@ -347,6 +349,39 @@ pub fn run(a: Args) -> Result<ExitCode> {
             })
             .collect();
         bar.finish_and_clear();
+    }
+    // The check against time needs the frames in order: a pass after the parallel
+    // one, measuring a frame again (from the previous shape) where it jumped.
+    if let Some(mut check) = a.track.time_check()? {
+        let how = a.image.grey_from();
+        let max = (pipe.rig().image_width, pipe.rig().image_height);
+        let mut verdicts: BTreeMap<&'static str, usize> = BTreeMap::new();
+        for (k, (_, t, e)) in rows.iter_mut().enumerate() {
+            let again = |q: &tendonscope::model::Configuration| -> Option<Estimate> {
+                if let Some(rec) = &rec {
+                    let f = read_pair_within(rec.frames.get(k)?, how, max).ok()?;
+                    Some(pipe.process_from(f.left.view(), f.right.view(), q))
+                } else if let Some(bag) = &bag_source {
+                    let f = bag::decode_pair(bag.pairs.get(k)?, how, max).ok()?;
+                    Some(pipe.process_from(f.left.view(), f.right.view(), q))
+                } else {
+                    None
+                }
+            };
+            let taken = std::mem::replace(e, Estimate::without_shape(Status::MissingImage));
+            let (checked, verdict) = check.observe(*t, taken, again);
+            *e = checked;
+            let name = match verdict {
+                TimeVerdict::Kept => continue,
+                TimeVerdict::Remeasured => "measured again from the previous shape",
+                TimeVerdict::Flagged => "flagged inconsistent",
+                TimeVerdict::Moved => "taken as a real move",
+            };
+            *verdicts.entry(name).or_default() += 1;
+        }
+        for (name, count) in verdicts {
+            println!("time check: {count} frames {name}");
+        }
     }
     let secs = start.elapsed().as_secs_f64();
     // Alarms and smoothing need the frames in time order: one pass after the

@@ -41,6 +41,12 @@ pub struct Args {
     allow_origin: Vec<String>,
     #[command(flatten)]
     monitor: super::monitor::MonitorArgs,
+    #[command(flatten)]
+    time: super::track::TrackArgs,
+    /// Start each frame's fit from the previous frame's shape (skips the
+    /// triangulation and the grid of starting bends; the full search where it fails).
+    #[arg(long)]
+    track: bool,
     /// Also speak the Foxglove WebSocket protocol here (e.g. 127.0.0.1:8765): the
     /// estimate, transforms, tube and overlay, at the stream's rate.
     #[arg(long)]
@@ -188,6 +194,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         limits: Some(limits),
         smoothing,
         foxglove: a.foxglove,
+        motion: a.time.time_check()?.map(|_| a.time.limits()),
+        tracking: a.track,
     };
     rt.block_on(tendonscope::server::serve(
         pipeline, source, name, a.bind, options,

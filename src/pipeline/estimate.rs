@@ -1,6 +1,7 @@
 //! What one stereo frame yields: a status, and for a measured frame the shape, its
 //! uncertainty and the tensions it implies.
 
+use super::check::ImageCheck;
 use super::covariance::tension_sd_n;
 use super::refine::Refinement;
 use crate::model::{LoadModel, SlackRule};
@@ -30,6 +31,11 @@ pub enum Status {
     /// frame projects: the fit's fixed base is wrong, so are its numbers (register
     /// the base).
     BaseOff,
+    /// The fit disagrees with the images (edges missing along the fitted body, or
+    /// more tube past its end) or, in a recording or live source, with the previous
+    /// frames (a move faster than the catheter can make, still there when measured
+    /// again from the previous shape). The shape stays in `rejected`.
+    Inconsistent,
 }
 
 impl Status {
@@ -46,6 +52,7 @@ impl Status {
             Status::Unreachable => "unreachable",
             Status::Ambiguous => "ambiguous",
             Status::BaseOff => "base_off",
+            Status::Inconsistent => "inconsistent",
         }
     }
 }
@@ -93,6 +100,8 @@ pub struct Estimate {
     /// For a frame measured and then flagged (see [`Status::BaseOff`]): the shape
     /// the fit gave, for diagnosis only (JSONL); the frame's numbers stay empty.
     pub rejected: Option<RejectedShape>,
+    /// The fitted shape checked against both images (see [`Status::Inconsistent`]).
+    pub image_check: Option<ImageCheck>,
     /// Image centrelines (px), for overlays.
     #[serde(skip)]
     pub centrelines: [Vec<Vector2<f64>>; 2],
@@ -146,6 +155,7 @@ impl Estimate {
             tip_seen: [false, false],
             base_offset_px: None,
             rejected: None,
+            image_check: None,
             centrelines: [Vec::new(), Vec::new()],
             timings: Timings::default(),
         }
@@ -162,6 +172,7 @@ impl Estimate {
                 rms_px: self.rms_px,
             }),
             base_offset_px: self.base_offset_px,
+            image_check: self.image_check,
             centrelines: self.centrelines,
             timings: self.timings,
             ..Estimate::without_shape(status)
@@ -210,6 +221,7 @@ impl Estimate {
             tip_seen: frame.tip_seen,
             base_offset_px: None,
             rejected: None,
+            image_check: None,
             centrelines: frame.centrelines,
             timings: Timings::default(),
         }

@@ -11,6 +11,7 @@
 
 mod acquire;
 mod ambiguity;
+mod check;
 mod covariance;
 mod ends;
 mod estimate;
@@ -18,9 +19,12 @@ mod image_model;
 mod measure;
 mod refine;
 mod start;
+mod track;
 
+pub use check::{ImageCheck, ViewCheck};
 pub use estimate::{Estimate, RejectedShape, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
 pub use measure::ViewMeasure;
+pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};
 
 use crate::model::{Configuration, LoadModel};
 use crate::vision::centreline::{Centreline, GreyView, Polarity, TraceFailure};
@@ -28,6 +32,7 @@ use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, Rig, View};
 use estimate::{MeasuredFrame, StageMarks};
 use nalgebra::{Vector2, Vector3};
+use start::Triangulated;
 use std::time::Instant;
 
 /// The trace starts this far below the base, clear of the mount's lower face …
@@ -76,6 +81,8 @@ pub struct Pipeline {
     model: LoadModel,
     options: PipelineOptions,
     starts: [TraceStart; 2],
+    /// Arc length (mm) where the trace starts: the body below is the mount's.
+    start_s_mm: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -120,6 +127,7 @@ impl Pipeline {
             model,
             options,
             starts,
+            start_s_mm: below_mm,
         })
     }
 
@@ -132,7 +140,20 @@ impl Pipeline {
 
     /// Runs on two grey images.
     pub fn process(&self, left: GreyImage, right: GreyImage) -> Estimate {
-        self.run(left, right, None)
+        self.run(left, right, None, None)
+    }
+
+    /// [`Self::process`] starting the fit from `prior` (the previous frame's shape)
+    /// instead of the triangulated centreline and the grid of starting bends: for
+    /// tracking a recording or a live source, and for measuring a frame again that
+    /// moved farther than the catheter can.
+    pub fn process_from(
+        &self,
+        left: GreyImage,
+        right: GreyImage,
+        prior: &Configuration,
+    ) -> Estimate {
+        self.run(left, right, None, Some(prior))
     }
 
     /// [`Self::process`], and for an `ok` frame what its final fit used: the tube
@@ -144,7 +165,7 @@ impl Pipeline {
         right: GreyImage,
     ) -> (Estimate, Option<Vec<ViewMeasure>>) {
         let mut kept = Vec::new();
-        let e = self.run(left, right, Some(&mut kept));
+        let e = self.run(left, right, Some(&mut kept), None);
         let m = (e.status == Status::Ok).then_some(kept);
         (e, m)
     }
@@ -155,6 +176,7 @@ impl Pipeline {
         left: GreyImage,
         right: GreyImage,
         kept: Option<&mut Vec<ViewMeasure>>,
+        prior: Option<&Configuration>,
     ) -> Estimate {
         let t0 = Instant::now();
         let views = [left, right];
@@ -163,17 +185,21 @@ impl Pipeline {
         }
         match self.trace_pair(&views) {
             Ok(t) => {
-                let mut e = self.fit_traced(&views, &t.lines, t0, kept);
+                let mut e = self.fit_traced(&views, &t.lines, t0, kept, prior);
                 e.base_offset_px = Some(t.base_offset_px);
                 let off = t
                     .base_offset_px
                     .iter()
                     .zip(&self.starts)
                     .any(|(o, s)| *o > BASE_OFF_WIDTHS * s.width_px);
-                if off && e.status == Status::Ok {
-                    e.flagged(Status::BaseOff)
-                } else {
-                    e
+                match e.status {
+                    Status::Ok if off => e.flagged(Status::BaseOff),
+                    // A wrong base explains the disagreement: say that.
+                    Status::Inconsistent if off => Estimate {
+                        status: Status::BaseOff,
+                        ..e
+                    },
+                    _ => e,
                 }
             }
             Err(TraceFailure::NoCatheter) => {
@@ -192,6 +218,7 @@ impl Pipeline {
         lines: &[Centreline],
         t0: Instant,
         kept: Option<&mut Vec<ViewMeasure>>,
+        prior: Option<&Configuration>,
     ) -> Estimate {
         let segment = t0.elapsed();
         let centrelines = [lines[0].points.clone(), lines[1].points.clone()];
@@ -199,11 +226,22 @@ impl Pipeline {
             return Estimate::traced(Status::TipNotVisible, centrelines).with_total(t0.elapsed());
         }
         let measures = measure::measure(lines);
-        let Some(tri) = self.triangulate_centreline(lines) else {
-            return Estimate::without_shape(Status::FitFailed);
+        // From a prior the centrelines need not be triangulated: it is the start.
+        let tri = match prior {
+            Some(_) => Triangulated {
+                points: Vec::new(),
+                arc: None,
+            },
+            None => match self.triangulate_centreline(lines) {
+                Some(t) => t,
+                None => return Estimate::without_shape(Status::FitFailed),
+            },
         };
         let stereo = t0.elapsed();
-        let q0 = self.best_start(tri.arc.map(|f| f.configuration), &measures);
+        let q0 = match prior {
+            Some(q) => *q,
+            None => self.best_start(tri.arc.map(|f| f.configuration), &measures),
+        };
         let refined = self.refine(q0, &measures);
         let settled = self.settle_ends(views, lines, refined, measures);
         let measures = settled.measures;
@@ -243,6 +281,8 @@ impl Pipeline {
         if let Some(k) = kept {
             k.clone_from(&measures);
         }
+        let refinement_q = refinement.configuration;
+        let overruled = [0, 1].map(|k| lines[k].tip.is_some() && measures[k].tip.is_none());
         let e = Estimate::measured(
             &self.model,
             MeasuredFrame {
@@ -253,10 +293,17 @@ impl Pipeline {
                 centrelines,
             },
         );
-        if e.status == Status::Ok {
-            e.with_timings(&marks, t0.elapsed())
+        if e.status != Status::Ok {
+            return e.with_total(t0.elapsed());
+        }
+        let check =
+            self.check_against_images(views.map(|v| self.grey_view(v)), &refinement_q, overruled);
+        let mut e = e.with_timings(&marks, t0.elapsed());
+        e.image_check = check;
+        if check.is_some_and(|c| !c.consistent()) {
+            e.flagged(Status::Inconsistent)
         } else {
-            e.with_total(t0.elapsed())
+            e
         }
     }
 

@@ -14,7 +14,7 @@ pub use metrics::Metrics;
 
 use crate::model::{Limits, LoadModel};
 use crate::monitor::{ActiveAlarm, AlarmEvent, Monitor, Observed, Smoothed, SmoothingOptions};
-use crate::pipeline::{Estimate, Pipeline, Status};
+use crate::pipeline::{Estimate, MotionLimits, Pipeline, Status, Tracker};
 use crate::source::live::Source;
 use crate::vision::image::StereoFrame;
 use axum::extract::ws::Utf8Bytes;
@@ -56,6 +56,10 @@ pub struct ServiceOptions {
     pub smoothing: Option<SmoothingOptions>,
     /// Also serve the Foxglove WebSocket protocol on this address.
     pub foxglove: Option<SocketAddr>,
+    /// Check each frame against the frames before it (`None`: no check).
+    pub motion: Option<MotionLimits>,
+    /// Start each frame's fit from the previous frame's shape.
+    pub tracking: bool,
 }
 
 impl From<Access> for ServiceOptions {
@@ -83,6 +87,9 @@ pub struct AppState {
     pub frame_posts: Arc<tokio::sync::Semaphore>,
     /// The live Foxglove view, when asked for.
     pub foxglove: Option<foxglove::FoxgloveLive>,
+    /// The check against time and tracking of the live source.
+    pub motion: Option<MotionLimits>,
+    pub tracking: bool,
 }
 
 /// Frame uploads in flight at once: beyond this a post gets 503 (they would starve
@@ -134,6 +141,7 @@ pub fn spawn_worker(
         let mut first_time: Option<f64> = None;
         let mut frame = 0u64;
         let mut monitor = Monitor::new(&state.model, state.limits.clone(), state.smoothing);
+        let mut tracker = Tracker::new(&state.pipeline, state.motion, state.tracking);
         while !stop.load(Ordering::Relaxed) {
             let Some(f) = source.next_frame() else { break };
             if source.paced() {
@@ -146,7 +154,7 @@ pub fn spawn_worker(
             let captured = unix_ms();
             let (estimate, images) = match f.pair {
                 Ok(pair) => {
-                    let e = state.pipeline.process(pair.left.view(), pair.right.view());
+                    let e = tracker.process(f.time_s, pair.left.view(), pair.right.view());
                     (e, Some(pair))
                 }
                 Err(e) => (Estimate::without_shape(e.into()), None),
@@ -296,6 +304,8 @@ pub async fn start_with(
         model,
         limits,
         smoothing: options.smoothing,
+        motion: options.motion,
+        tracking: options.tracking,
         tx,
         latest: Mutex::new(None),
         metrics,

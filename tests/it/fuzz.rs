@@ -179,6 +179,8 @@ fn router() -> axum::Router {
         access: Access::default(),
         frame_posts: Arc::new(tokio::sync::Semaphore::new(64)),
         foxglove: None,
+        motion: None,
+        tracking: false,
     });
     tendonscope::server::app(state)
 }

@@ -36,6 +36,19 @@ pub(crate) fn tube_edge(
     maximum: bool,
 ) -> Option<(f64, f64)> {
     let thr = edge_threshold(d, if maximum { 1.0 } else { -1.0 });
+    tube_edge_above(d, predicted, reach, maximum, thr)
+}
+
+/// [`tube_edge`] with the significance threshold `thr` (derivative per sample)
+/// given: where an edge is expected at a known place, any extremum clear of noise
+/// counts, however much stronger the profile's other edge.
+pub(crate) fn tube_edge_above(
+    d: &[f64],
+    predicted: f64,
+    reach: f64,
+    maximum: bool,
+    thr: f64,
+) -> Option<(f64, f64)> {
     let (i, g) = nearest_extremum(d, predicted, maximum, thr)?;
     let limit = if maximum {
         predicted - reach

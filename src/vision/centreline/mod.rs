@@ -7,11 +7,13 @@
 
 mod edge;
 mod end;
+mod probe;
 mod profile;
 mod trace;
 
 pub use edge::MIN_EDGE_GRADIENT;
 pub use end::{end_candidates, end_gradient, find_end, EndSearch};
+pub use probe::{probe_section, PredictedSection, ProbedEdge, ProbedSection};
 pub use profile::{GreyView, Polarity};
 pub use trace::trace;
 

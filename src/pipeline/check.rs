@@ -1,0 +1,275 @@
+//! The fitted shape checked against both images, independently of what the fit
+//! used: the silhouette it predicts must have its edges where it puts them along
+//! the whole body, and past its end there must not be more tube. A fit that latched
+//! onto clutter, or took a shading band or a highlight for the end, fails one of the
+//! two even when its residuals (on the edges it chose) are small.
+
+use super::Pipeline;
+use crate::model::{arc_frame, Configuration};
+use crate::vision::centreline::{probe_section, GreyView, PredictedSection};
+use crate::vision::rig::{Pose, PoseExt, View};
+use nalgebra::{Vector2, Vector3};
+use serde::Serialize;
+
+/// Body stations probed per view.
+const BODY_STATIONS: usize = 16;
+/// The body probed ends this many tube radii before the end (closer, the end face's
+/// outline may stand out of the body's silhouette) …
+const BODY_END_RADII: f64 = 0.5;
+/// … and is probed densely (every `NEAR_END_STEP_PX`) over the radii before that.
+const NEAR_END_RADII: f64 = 3.0;
+const NEAR_END_STEP_PX: f64 = 3.0;
+const MAX_NEAR_END_STATIONS: usize = 16;
+/// An edge counts as present within this distance of its predicted place: a good
+/// fit's edges lie within ≈ 0.5 px of it; a shape 1 mm off moves them ≈ 2 px.
+const EDGE_TOL_PX: f64 = 1.5;
+/// … or this fraction of the tube's width, whichever is more (a wide tube's dim limb
+/// is less sharp).
+const EDGE_TOL_WIDTHS: f64 = 0.06;
+/// Past the end, cross-sections are probed from this far beyond the far rim (tube
+/// widths) to this far, at most `BEYOND_STATIONS` of them.
+const BEYOND_FROM_WIDTHS: f64 = 0.5;
+const BEYOND_TO_WIDTHS: f64 = 2.5;
+const BEYOND_STATIONS: usize = 5;
+
+/// A view fails the check when more tube than this (in stations with both edges at
+/// their places, past the fitted end) continues the fitted one …
+const MAX_BEYOND_PAIRS: usize = 2;
+/// … or when its body has a run without either edge longer than this many tube
+/// widths (and at least `MIN_GAP_PX`), or less than this share of its edges present.
+const MAX_GAP_WIDTHS: f64 = 1.5;
+const MIN_GAP_PX: f64 = 10.0;
+const MIN_SUPPORT: f64 = 0.35;
+/// … or when the run without edges reaching its fitted end is longer than this many
+/// widths (at least `MIN_END_GAP_PX`).
+const MAX_END_GAP_WIDTHS: f64 = 0.5;
+const MIN_END_GAP_PX: f64 = 6.0;
+
+/// What one view shows of the fitted shape.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct ViewCheck {
+    /// Share of the body's predicted edges found at their places (0–1).
+    pub support: f64,
+    /// Longest run of body stations with neither edge present and edges after it
+    /// (px along the axis).
+    pub longest_gap_px: f64,
+    /// The run without edges that reaches the fitted end (px): the fit runs on past
+    /// the tube's end.
+    pub end_gap_px: f64,
+    /// Stations past the fitted end where the tube's two edges continue.
+    pub beyond_pairs: usize,
+    /// Body stations inside the image.
+    pub stations: usize,
+    /// This view traced an end of its own that the fit overruled (the other view's
+    /// end decided the length): an edgeless run before the fitted end then says the
+    /// fit ran on past this view's tube. In a view that found no end, or whose end
+    /// the fit used, such a run is a dim or foreshortened end.
+    pub own_end_overruled: bool,
+}
+
+impl ViewCheck {
+    /// The view contradicts the shape.
+    pub fn contradicts(&self, width_px: f64) -> bool {
+        self.stations >= BODY_STATIONS / 2
+            && (self.beyond_pairs > MAX_BEYOND_PAIRS
+                || self.support < MIN_SUPPORT
+                || (self.own_end_overruled
+                    && self.end_gap_px > (MAX_END_GAP_WIDTHS * width_px).max(MIN_END_GAP_PX))
+                || self.longest_gap_px > (MAX_GAP_WIDTHS * width_px).max(MIN_GAP_PX))
+    }
+}
+
+/// Both views' checks and each view's tube width near the base (px).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct ImageCheck {
+    pub views: [ViewCheck; 2],
+    #[serde(skip)]
+    pub width_px: [f64; 2],
+}
+
+impl ImageCheck {
+    pub fn consistent(&self) -> bool {
+        !self
+            .views
+            .iter()
+            .zip(&self.width_px)
+            .any(|(v, w)| v.contradicts(*w))
+    }
+}
+
+impl Pipeline {
+    /// Checks `q` against both images (see the module's note).
+    pub(super) fn check_against_images(
+        &self,
+        views: [GreyView; 2],
+        q: &Configuration,
+        overruled: [bool; 2],
+    ) -> Option<ImageCheck> {
+        let poses = self.poses()?;
+        let mut out = [ViewCheck {
+            support: 0.0,
+            longest_gap_px: 0.0,
+            end_gap_px: 0.0,
+            beyond_pairs: 0,
+            stations: 0,
+            own_end_overruled: false,
+        }; 2];
+        let mut widths = [0.0; 2];
+        for view in View::BOTH {
+            let k = view.index();
+            widths[k] = self.starts[k].width_px;
+            out[k] = ViewCheck {
+                own_end_overruled: overruled[k],
+                ..self.check_view(&views[k], view, &poses[k], q)?
+            };
+        }
+        Some(ImageCheck {
+            views: out,
+            width_px: widths,
+        })
+    }
+
+    fn check_view(
+        &self,
+        img: &GreyView,
+        view: View,
+        pose: &Pose,
+        q: &Configuration,
+    ) -> Option<ViewCheck> {
+        let r_mm = self.model.robot().outer_radius_mm;
+        let s0 = self.start_s_mm;
+        let s_end = q.length_mm - BODY_END_RADII * r_mm;
+        let s_near = (q.length_mm - NEAR_END_RADII * r_mm).max(s0);
+        // Stations: evenly along the body, then every ≈ 3 px over the last radii, where
+        // a fit that ran on past the tube's end (along clutter in the other view)
+        // has nothing to show.
+        let mut arc: Vec<f64> = Vec::with_capacity(BODY_STATIONS + MAX_NEAR_END_STATIONS);
+        if s_near > s0 {
+            arc.extend(
+                (0..BODY_STATIONS).map(|i| s0 + (s_near - s0) * i as f64 / BODY_STATIONS as f64),
+            );
+        }
+        if s_end > s_near {
+            let a = self.section(view, pose, q, s_near);
+            let b = self.section(view, pose, q, s_end);
+            let px = a
+                .zip(b)
+                .map_or(0.0, |(a, b)| (a.centre_px - b.centre_px).norm());
+            let n = ((px / NEAR_END_STEP_PX) as usize).clamp(2, MAX_NEAR_END_STATIONS);
+            arc.extend((0..=n).map(|i| s_near + (s_end - s_near) * i as f64 / n as f64));
+        }
+        let mut found = 0usize;
+        let mut stations = 0usize;
+        let (mut gap, mut longest) = (0.0f64, 0.0f64);
+        let mut last: Option<Vector2<f64>> = None;
+        for s in arc {
+            let Some(sec) = self.section(view, pose, q, s) else {
+                continue;
+            };
+            let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
+            let p = probe_section(img, &sec, EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w));
+            if p.outside {
+                last = None;
+                gap = 0.0;
+                continue;
+            }
+            stations += 1;
+            found += p.found();
+            let step = last.map_or(0.0, |l| (sec.centre_px - l).norm());
+            last = Some(sec.centre_px);
+            // A run counts for the body when tube follows it; the run reaching the
+            // end is the end's (below).
+            if p.found() == 0 {
+                gap += step;
+            } else {
+                longest = longest.max(gap);
+                gap = 0.0;
+            }
+        }
+        let beyond_pairs = self.beyond_pairs(img, view, pose, q).unwrap_or(0);
+        Some(ViewCheck {
+            support: if stations > 0 {
+                found as f64 / (2 * stations) as f64
+            } else {
+                1.0
+            },
+            longest_gap_px: longest,
+            end_gap_px: gap,
+            beyond_pairs,
+            stations,
+            own_end_overruled: false,
+        })
+    }
+
+    /// Cross-sections of the arc continued past the fitted end (which a longer tube
+    /// would fill) where both edges of a tube are found at their places.
+    fn beyond_pairs(
+        &self,
+        img: &GreyView,
+        view: View,
+        pose: &Pose,
+        q: &Configuration,
+    ) -> Option<usize> {
+        let g = self.tip_geometry(q, view, pose)?;
+        let far = g.centre_px + g.along * g.beyond_px;
+        let r_mm = self.model.robot().outer_radius_mm;
+        let mut pairs = 0;
+        let mut probed = 0;
+        // Steps of half a radius along the continued arc, kept where they project
+        // between the two distances past the far rim.
+        for j in 1..=16 {
+            if probed == BEYOND_STATIONS {
+                break;
+            }
+            let s = q.length_mm + 0.5 * r_mm * j as f64;
+            let Some(sec) = self.section(view, pose, q, s) else {
+                break;
+            };
+            let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
+            let past = (sec.centre_px - far).dot(&g.along);
+            if past < BEYOND_FROM_WIDTHS * w {
+                continue;
+            }
+            if past > BEYOND_TO_WIDTHS * w {
+                break;
+            }
+            let p = probe_section(img, &sec, EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w));
+            if p.outside {
+                break;
+            }
+            probed += 1;
+            pairs += usize::from(p.found() == 2);
+        }
+        Some(pairs)
+    }
+
+    /// The tube's predicted cross-section at arc length `s_mm` of `q` in `view`:
+    /// the projected axis point and the silhouette points ± r across the viewing ray
+    /// (as the image model predicts them).
+    fn section(
+        &self,
+        view: View,
+        pose: &Pose,
+        q: &Configuration,
+        s_mm: f64,
+    ) -> Option<PredictedSection> {
+        let cam = self.rig.camera(view);
+        let r_mm = self.model.robot().outer_radius_mm;
+        let f = arc_frame(q, s_mm);
+        let centre_base: Vector3<f64> = pose.inverse().translation.vector;
+        let u = f
+            .tangent
+            .cross(&(f.point_mm - centre_base))
+            .try_normalize(1e-12)?;
+        let c = cam.project(&pose.apply(&f.point_mm))?;
+        let ahead = cam.project(&pose.apply(&(f.point_mm + f.tangent * r_mm)))?;
+        let a = cam.project(&pose.apply(&(f.point_mm + u * r_mm)))?;
+        let b = cam.project(&pose.apply(&(f.point_mm - u * r_mm)))?;
+        let along = (ahead - c).try_normalize(1e-9)?;
+        Some(PredictedSection {
+            centre_px: c,
+            along,
+            edges_px: [a, b],
+        })
+    }
+}

@@ -1,0 +1,150 @@
+//! A predicted cross-section looked up in an image: are the tube's two edges where
+//! a shape puts them? The fit's checks against the images and the tracker read the
+//! image this way, from a prediction rather than a search.
+
+use super::edge::tube_edge_above;
+use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
+use nalgebra::Vector2;
+
+/// An edge at a predicted place needs this gradient (grey/px): clear of sensor
+/// noise (σ ≈ 4 gives ≈ 1.4 after the profile's smoothing), below a dim limb's.
+const PROBE_MIN_GRADIENT: f64 = 3.0;
+/// Each edge's profile reaches this far (px) beyond the tolerance on either side:
+/// the blurred edge's rise and the shading inside it (the edge model reads 2.5 σ in).
+const WINDOW_MARGIN_PX: f64 = 5.0;
+
+/// A cross-section of the tube as a shape predicts it in one image: the projected
+/// axis point, the axis direction there, and both silhouette points (the first on
+/// the side where `along × (edge − centre)` is negative).
+#[derive(Debug, Clone, Copy)]
+pub struct PredictedSection {
+    pub centre_px: Vector2<f64>,
+    pub along: Vector2<f64>,
+    pub edges_px: [Vector2<f64>; 2],
+}
+
+/// What the image shows at a predicted cross-section: each edge found within the
+/// tolerance of its predicted place, as (position px, gradient grey/px).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ProbedSection {
+    pub edges: [Option<ProbedEdge>; 2],
+    /// The profile left the image.
+    pub outside: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct ProbedEdge {
+    pub px: Vector2<f64>,
+    pub gradient: f64,
+    /// Found minus predicted, across the axis (px).
+    pub offset_px: f64,
+}
+
+impl ProbedSection {
+    /// Edges found at their places: 0, 1 or 2.
+    pub fn found(&self) -> usize {
+        self.edges.iter().filter(|e| e.is_some()).count()
+    }
+}
+
+/// Looks for both edges of `section` in `img`, each the significant gradient
+/// extremum of the tube's polarity nearest its predicted place, taken only within
+/// `tol_px` of it (the same edge model as the trace: outline and shading terms, but
+/// an absolute threshold: a dim limb beside a bright one still counts).
+pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) -> ProbedSection {
+    let across = Vector2::new(-section.along.y, section.along.x);
+    // Predicted edges along `across` relative to the centre; the rising edge (onto a
+    // bright tube) is the one at the lower coordinate.
+    let t = section
+        .edges_px
+        .map(|e| (e - section.centre_px).dot(&across));
+    if !((t[1] - t[0]).abs() > 1.0) {
+        return ProbedSection::default();
+    }
+    // A short profile around each predicted edge: the tolerance, and room for the
+    // edge model's walk to the outline and its look at the shading inside.
+    let half = tol_px + WINDOW_MARGIN_PX;
+    let reach = tol_px / PROFILE_STEP_PX;
+    let thr = PROBE_MIN_GRADIENT * PROFILE_STEP_PX;
+    let mut edges = [None; 2];
+    for (k, e) in edges.iter_mut().enumerate() {
+        let at = section.centre_px + across * t[k];
+        let Some(samples) = img.profile(at, section.along, across, half) else {
+            return ProbedSection {
+                outside: true,
+                ..Default::default()
+            };
+        };
+        let d = derivative(&samples);
+        let rising = t[k] < t[1 - k];
+        let predicted = half / PROFILE_STEP_PX;
+        if let Some((pos, g)) = tube_edge_above(&d, predicted, reach, rising, thr) {
+            let offset = (pos - predicted) * PROFILE_STEP_PX;
+            if offset.abs() <= tol_px {
+                *e = Some(ProbedEdge {
+                    px: at + across * offset,
+                    gradient: g,
+                    offset_px: offset,
+                });
+            }
+        }
+    }
+    ProbedSection {
+        edges,
+        outside: false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bright vertical bar from x = 40.3 to 60.7 on a dark ground, 1-px ramps.
+    fn bar() -> (Vec<u8>, usize, usize) {
+        let (w, h) = (100, 40);
+        let mut data = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let xf = x as f64;
+                let cover =
+                    ((xf + 0.5 - 40.3).clamp(0.0, 1.0)) * ((60.7 - xf + 0.5).clamp(0.0, 1.0));
+                data[y * w + x] = (40.0 + 160.0 * cover) as u8;
+            }
+        }
+        (data, w, h)
+    }
+
+    #[test]
+    fn both_edges_of_a_bar_are_found_where_predicted_and_not_elsewhere() {
+        let (data, w, h) = bar();
+        let img = GreyView {
+            data: &data,
+            w,
+            h,
+            polarity: Default::default(),
+        };
+        let section = PredictedSection {
+            centre_px: Vector2::new(50.0, 20.0),
+            along: Vector2::new(0.0, 1.0),
+            edges_px: [Vector2::new(61.0, 20.0), Vector2::new(40.0, 20.0)],
+        };
+        let p = probe_section(&img, &section, 2.0);
+        assert_eq!(p.found(), 2);
+        // The bar's edges at 40.3 and 60.7 (pixel x covers x ± 0.5), within 0.15 px:
+        // a box-sampled step, found by its gradient peak.
+        let xs: Vec<f64> = p
+            .edges
+            .iter()
+            .map(|e| e.map_or(f64::NAN, |e| e.px.x))
+            .collect();
+        assert!((xs[0] - 60.7).abs() < 0.15, "{xs:?}");
+        assert!((xs[1] - 40.3).abs() < 0.15, "{xs:?}");
+        // Predicted 15 px to the side, nothing is within 2 px of the prediction.
+        let off = PredictedSection {
+            centre_px: Vector2::new(20.0, 20.0),
+            edges_px: [Vector2::new(31.0, 20.0), Vector2::new(10.0, 20.0)],
+            ..section
+        };
+        assert_eq!(probe_section(&img, &off, 2.0).found(), 0);
+    }
+}
