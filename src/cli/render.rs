@@ -6,7 +6,7 @@ use tendonscope::model::{LoadModel, Robot};
 use tendonscope::twin::recording::{write_recording, ImageFormat};
 use tendonscope::twin::{
     board_poses, render_chessboard_pair, trajectory, Appearance, Background, ChessboardSpec,
-    RigSpec, StereoRenderer,
+    ColourRenderer, ColourScene, PairRenderer, RigSpec, StereoRenderer,
 };
 use tendonscope::vision::Rig;
 
@@ -38,6 +38,30 @@ pub struct LookArgs {
     /// Uniform shading (geometric checks).
     #[arg(long)]
     flat: bool,
+    /// A rigid tip cap this long (mm) past the bending section (drawn in the cap's
+    /// colour or at --cap-level).
+    #[arg(long, default_value_t = 0.0)]
+    cap_length_mm: f64,
+    #[arg(long)]
+    cap_level: Option<f64>,
+    /// Colour images of a scene instead of grey: `green-lab` is a white catheter with
+    /// a red cap leaving a green sheath in front of green cloth (the levels above
+    /// are then the scene's).
+    #[arg(long, value_enum)]
+    scene: Option<SceneArg>,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy)]
+pub enum SceneArg {
+    GreenLab,
+}
+
+impl SceneArg {
+    pub fn colours(&self) -> ColourScene {
+        match self {
+            SceneArg::GreenLab => ColourScene::GREEN_LAB,
+        }
+    }
 }
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy)]
@@ -66,6 +90,9 @@ impl LookArgs {
             catheter_level: self.catheter_level,
             flat_shading: self.flat,
             catheter: true,
+            cap_length_mm: self.cap_length_mm,
+            cap_level: self.cap_level,
+            mount_level: None,
         }
     }
 }
@@ -212,9 +239,14 @@ pub fn run(a: Args) -> Result<ExitCode> {
             TrajectoryArg::Grid => trajectory::paper_grid(&model, a.rate_hz)?,
         },
     };
-    let renderer = StereoRenderer::new(&rig, &robot, &look)?;
+    let renderer: Box<dyn PairRenderer> = match a.look.scene {
+        Some(scene) => Box::new(ColourRenderer::new(&rig, &robot, &look, &scene.colours())?),
+        None => Box::new(StereoRenderer::new(&rig, &robot, &look)?),
+    };
     let bar = progress(frames.len() as u64);
-    write_recording(&a.out, &renderer, &robot, &frames, format, &|| bar.inc(1))?;
+    write_recording(&a.out, renderer.as_ref(), &robot, &frames, format, &|| {
+        bar.inc(1)
+    })?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     eprintln!(

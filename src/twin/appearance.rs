@@ -40,6 +40,13 @@ pub struct Appearance {
     pub flat_shading: bool,
     /// Draw the catheter (false: an empty scene, only the mount).
     pub catheter: bool,
+    /// A rigid tip cap this long (mm) past the bending section's end (0: none), of
+    /// this grey level under full light (default: the catheter's).
+    pub cap_length_mm: f64,
+    pub cap_level: Option<f64>,
+    /// The mount's (sheath's) grey level under full light (default: half the
+    /// catheter's).
+    pub mount_level: Option<f64>,
 }
 
 impl Default for Appearance {
@@ -57,6 +64,9 @@ impl Default for Appearance {
             catheter_level: 215.0,
             flat_shading: false,
             catheter: true,
+            cap_length_mm: 0.0,
+            cap_level: None,
+            mount_level: None,
         }
     }
 }
@@ -69,6 +79,39 @@ impl Appearance {
             background: Background::Plain,
             flat_shading: true,
             ..Appearance::default()
+        }
+    }
+}
+
+/// The colours of a colour scene (RGB under full light, 0–255): rendered as one grey
+/// scene per channel with these levels, merged. The light, clutter and noise are the
+/// same in every channel (clutter is grey; noise is correlated across channels).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ColourScene {
+    pub background_rgb: [f64; 3],
+    pub catheter_rgb: [f64; 3],
+    pub cap_rgb: [f64; 3],
+    pub mount_rgb: [f64; 3],
+}
+
+impl ColourScene {
+    /// A white bending section with a red tip cap leaving a green sheath in front of
+    /// green cloth (the other lab's photographs, issue #8).
+    pub const GREEN_LAB: ColourScene = ColourScene {
+        background_rgb: [50.0, 125.0, 60.0],
+        catheter_rgb: [230.0, 230.0, 225.0],
+        cap_rgb: [210.0, 40.0, 35.0],
+        mount_rgb: [35.0, 100.0, 45.0],
+    };
+
+    /// The grey look of channel `k` (0 red, 1 green, 2 blue).
+    pub fn channel(&self, look: &Appearance, k: usize) -> Appearance {
+        Appearance {
+            background_level: self.background_rgb[k],
+            catheter_level: self.catheter_rgb[k],
+            cap_level: Some(self.cap_rgb[k]),
+            mount_level: Some(self.mount_rgb[k]),
+            ..look.clone()
         }
     }
 }

@@ -12,7 +12,7 @@ mod render;
 pub mod rigs;
 pub mod trajectory;
 
-pub use appearance::{Appearance, Background};
+pub use appearance::{Appearance, Background, ColourScene};
 pub use chessboard::{board_poses, render_chessboard_pair, ChessboardSpec, ChessboardView};
-pub use render::{render_pair, RenderError, StereoRenderer};
+pub use render::{render_pair, ColourRenderer, PairRenderer, RenderError, StereoRenderer};
 pub use rigs::RigSpec;

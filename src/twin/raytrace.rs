@@ -41,6 +41,19 @@ pub struct Tube {
     pub radius_mm: f64,
     pub tip: Vector3<f64>,
     pub tip_tangent: Vector3<f64>,
+    /// Arc length where a cap begins (the bending section's end), if there is one.
+    pub cap_from_mm: Option<f64>,
+}
+
+impl Tube {
+    /// Whether a hit is on the cap (its side or its end face).
+    pub fn on_cap(&self, hit: &Hit) -> bool {
+        self.cap_from_mm.is_some_and(|c| match hit.surface {
+            Surface::Body { s_mm } => s_mm > c,
+            Surface::EndFace => true,
+            _ => false,
+        })
+    }
 }
 
 pub struct Mount {
@@ -49,19 +62,33 @@ pub struct Mount {
 }
 
 impl Tube {
-    pub fn new(q: &Configuration, radius_mm: f64) -> Self {
-        let s_mm: Vec<f64> = (0..=TUBE_SEGMENTS)
+    /// The bending section and, past its end, a rigid straight cap of `cap_mm` along
+    /// the tip's tangent (arc lengths beyond `Lc` are the cap's).
+    pub fn with_cap(q: &Configuration, radius_mm: f64, cap_mm: f64) -> Self {
+        let mut s_mm: Vec<f64> = (0..=TUBE_SEGMENTS)
             .map(|i| q.length_mm * i as f64 / TUBE_SEGMENTS as f64)
             .collect();
-        let nodes = s_mm.iter().map(|s| arc_frame(q, *s).point_mm).collect();
+        let mut nodes: Vec<Vector3<f64>> = s_mm.iter().map(|s| arc_frame(q, *s).point_mm).collect();
         let f = arc_frame(q, q.length_mm);
+        let mut tip = f.point_mm;
+        if cap_mm > 0.0 {
+            tip = f.point_mm + f.tangent * cap_mm;
+            nodes.push(tip);
+            s_mm.push(q.length_mm + cap_mm);
+        }
         Tube {
             nodes,
             s_mm,
             radius_mm,
-            tip: f.point_mm,
+            tip,
             tip_tangent: f.tangent,
+            cap_from_mm: (cap_mm > 0.0).then_some(q.length_mm),
         }
+    }
+
+    /// Segments of the centreline (the cap's included).
+    pub fn segments(&self) -> usize {
+        self.nodes.len() - 1
     }
 
     /// Front intersection with the cylinder around segment `j`, clipped to the segment

@@ -1,6 +1,6 @@
 //! Writes a rendered stereo recording in the folder layout of INTERFACES.md.
 
-use super::render::{RenderError, StereoRenderer};
+use super::render::{PairRenderer, RenderError};
 use super::trajectory::Frame;
 use crate::model::Robot;
 use opencv::core::Vector;
@@ -50,7 +50,7 @@ fn werr(path: &Path, e: impl std::fmt::Display) -> RecordingError {
 /// `rig.yaml` and `robot.yaml`; `on_frame` is called after each frame (progress).
 pub fn write_recording(
     dir: &Path,
-    renderer: &StereoRenderer,
+    renderer: &dyn PairRenderer,
     robot: &Robot,
     frames: &[Frame],
     format: ImageFormat,

@@ -1,8 +1,8 @@
 //! Ray-cast rendering of one stereo pair: background, mount, tube, end face; then
 //! optical blur and sensor noise. Edges are anti-aliased by adaptive supersampling.
 
-use super::appearance::{Appearance, Background};
-use super::raytrace::{Hit, Mount, Ray, Surface, Tube, TUBE_SEGMENTS};
+use super::appearance::{Appearance, Background, ColourScene};
+use super::raytrace::{Hit, Mount, Ray, Surface, Tube};
 use crate::model::{Configuration, Robot};
 use crate::vision::rig::{Pose, PoseExt, Rig, View as Cam};
 use crate::vision::Camera;
@@ -142,16 +142,18 @@ impl StereoRenderer {
         }
         let tube = q
             .filter(|_| self.look.catheter)
-            .map(|q| Tube::new(q, self.robot.outer_radius_mm));
+            .map(|q| Tube::with_cap(q, self.robot.outer_radius_mm, self.look.cap_length_mm));
         let a = self.render_view(0, tube.as_ref(), frame)?;
         let b = self.render_view(1, tube.as_ref(), frame)?;
         Ok([a, b])
     }
 
-    fn shade(&self, hit: &Hit, view_dir: &Vector3<f64>) -> f64 {
+    fn shade(&self, hit: &Hit, view_dir: &Vector3<f64>, on_cap: bool) -> f64 {
         let look = &self.look;
         let cat = look.catheter_level;
+        let mount = look.mount_level.unwrap_or(0.5 * cat);
         let (albedo, shininess, spec_gain) = match hit.surface {
+            _ if on_cap => (look.cap_level.unwrap_or(cat), 25.0, 0.2),
             Surface::Body { s_mm } => {
                 let p = self.texture_phase;
                 let tex = if look.flat_shading {
@@ -172,7 +174,7 @@ impl StereoRenderer {
                 } else {
                     1.0
                 };
-                (cat * 0.5 * groove, 60.0, 0.6)
+                (mount * groove, 60.0, 0.6)
             }
         };
         let value = if look.flat_shading {
@@ -214,7 +216,8 @@ impl StereoRenderer {
                 Surface::Body { .. } | Surface::EndFace => 1,
                 _ => 2,
             };
-            (self.shade(&h, &dir), kind)
+            let on_cap = tube.is_some_and(|t| t.on_cap(&h));
+            (self.shade(&h, &dir, on_cap), kind)
         })
     }
 
@@ -311,7 +314,7 @@ impl StereoRenderer {
             view.camera.project(&pc).map(|px| (px, pc.z))
         };
         if let Some(t) = tube {
-            for j in 0..TUBE_SEGMENTS {
+            for j in 0..t.segments() {
                 let (Some((a, za)), Some((b, zb))) =
                     (project(&t.nodes[j]), project(&t.nodes[j + 1]))
                 else {
@@ -602,4 +605,63 @@ pub fn render_pair(
     q: Option<&Configuration>,
 ) -> Result<[Mat; 2], RenderError> {
     StereoRenderer::new(rig, robot, look)?.render(q, 0)
+}
+
+/// Anything that renders a stereo pair of a configuration (or of the empty scene).
+pub trait PairRenderer: Sync {
+    fn render(&self, q: Option<&Configuration>, frame: u64) -> Result<[Mat; 2], RenderError>;
+    /// The rig it renders through.
+    fn rig(&self) -> &Rig;
+}
+
+impl PairRenderer for StereoRenderer {
+    fn render(&self, q: Option<&Configuration>, frame: u64) -> Result<[Mat; 2], RenderError> {
+        StereoRenderer::render(self, q, frame)
+    }
+    fn rig(&self) -> &Rig {
+        StereoRenderer::rig(self)
+    }
+}
+
+/// A colour scene: one grey renderer per channel (R, G, B), merged into BGR images.
+pub struct ColourRenderer {
+    channels: [StereoRenderer; 3],
+}
+
+impl ColourRenderer {
+    pub fn new(
+        rig: &Rig,
+        robot: &Robot,
+        look: &Appearance,
+        scene: &ColourScene,
+    ) -> Result<Self, RenderError> {
+        Ok(ColourRenderer {
+            channels: [
+                StereoRenderer::new(rig, robot, &scene.channel(look, 0))?,
+                StereoRenderer::new(rig, robot, &scene.channel(look, 1))?,
+                StereoRenderer::new(rig, robot, &scene.channel(look, 2))?,
+            ],
+        })
+    }
+}
+
+impl PairRenderer for ColourRenderer {
+    fn render(&self, q: Option<&Configuration>, frame: u64) -> Result<[Mat; 2], RenderError> {
+        let [r, g, b] = [0, 1, 2].map(|k| self.channels[k].render(q, frame));
+        let (r, g, b) = (r?, g?, b?);
+        let merge = |side: usize| -> Result<Mat, RenderError> {
+            let mut v = opencv::core::Vector::<Mat>::new();
+            // OpenCV's channel order is B, G, R.
+            v.push(b[side].clone());
+            v.push(g[side].clone());
+            v.push(r[side].clone());
+            let mut out = Mat::default();
+            opencv::core::merge(&v, &mut out)?;
+            Ok(out)
+        };
+        Ok([merge(0)?, merge(1)?])
+    }
+    fn rig(&self) -> &Rig {
+        self.channels[0].rig()
+    }
 }

@@ -1043,3 +1043,96 @@ fn the_six_sweeps_with_the_light_moved_give_no_confident_gross_error() {
         );
     }
 }
+
+/// The colour twin of the other lab's rig: a white 2.5 mm bending section with a
+/// 2 mm red cap leaving a green sheath in front of green cloth, cameras 90° apart at
+/// 190 and 230 mm (`render --scene green-lab --cap-length-mm 2`). The images are
+/// colour and show the scene's colours where the renderer puts them; `--colour` at
+/// the catheter's white measures every frame, the cap's near edge read as the end
+/// of the bending section (README). Today's level (docs/NOTES.md, session 5): θ 0.58°,
+/// Lc 0.20 mm mean; by luminance alone the larger bends are still `no_catheter`.
+#[test]
+fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
+    use opencv::prelude::*;
+    let tmp = crate::scratch();
+    let rec = tmp.path().join("green");
+    let robot = crate::crate_path("calib/robots/small-2.5mm.yaml");
+    let o = bin()
+        .args(["render", "--out"])
+        .arg(&rec)
+        .arg("--robot")
+        .arg(&robot)
+        .args([
+            "--focal-px",
+            "630",
+            "--distance-mm",
+            "190",
+            "--distance-right-mm",
+            "230",
+        ])
+        .args(["--separation-deg", "90", "--aim-z-mm", "12", "--seed", "21"])
+        .args(["--trajectory", "sweep", "--duration-s", "0.2"])
+        .args(["--scene", "green-lab", "--cap-length-mm", "2"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Frame 0 is straight: the cap's centre projects where the truth's tip + 1 mm
+    // along the axis does; background far from the tube is green.
+    let img = opencv::imgcodecs::imread(
+        rec.join("left/000000.png").to_str().unwrap(),
+        opencv::imgcodecs::IMREAD_COLOR,
+    )
+    .unwrap();
+    assert_eq!(img.channels(), 3);
+    let rig = tendonscope::vision::Rig::load(rec.join("rig.yaml")).unwrap();
+    let pose = rig
+        .cam_from_base(tendonscope::vision::rig::View::Left)
+        .unwrap();
+    use tendonscope::vision::rig::PoseExt;
+    let cap_px = rig
+        .left
+        .project(&pose.apply(&nalgebra::Vector3::new(0.0, 0.0, 24.0)))
+        .unwrap();
+    let px = |x: f64, y: f64| -> [f64; 3] {
+        let v = img
+            .at_2d::<opencv::core::Vec3b>(y.round() as i32, x.round() as i32)
+            .unwrap();
+        [v[2] as f64, v[1] as f64, v[0] as f64]
+    };
+    let cap = px(cap_px.x, cap_px.y);
+    assert!(
+        cap[0] > cap[1] + 60.0 && cap[0] > cap[2] + 60.0,
+        "cap {cap:?}"
+    );
+    let cloth = px(40.0, 460.0);
+    assert!(
+        cloth[1] > cloth[0] + 30.0 && cloth[1] > cloth[2] + 30.0,
+        "cloth {cloth:?}"
+    );
+    // Luminance would hide the cap (≈ 90 against the cloth's ≈ 95); its colour
+    // distance from white is large: the tube ends where the cap begins.
+    let (csv, summary) = run_process(
+        rec.to_str().unwrap(),
+        &[
+            "--robot",
+            robot.to_str().unwrap(),
+            "--colour",
+            "230,230,225",
+        ],
+    );
+    eprintln!("{summary}");
+    let e = errors(&csv, &rec);
+    assert!(e.ok >= 38, "{} of 40 measured", e.ok);
+    assert_within(
+        "colour twin, red cap, by colour",
+        &e,
+        &Bars {
+            theta_mean_deg: 0.75,
+            theta_max_deg: 6.0,
+            phi_mean_deg: 0.9,
+            length_mean_mm: 0.3,
+            length_max_mm: 2.5,
+            tension_mean_n: 0.3,
+        },
+    );
+}
