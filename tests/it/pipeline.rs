@@ -1050,7 +1050,9 @@ fn the_six_sweeps_with_the_light_moved_give_no_confident_gross_error() {
 /// colour and show the scene's colours where the renderer puts them; `--colour` at
 /// the catheter's white measures every frame, the cap's near edge read as the end
 /// of the bending section (README). Today's level (docs/NOTES.md, session 5): θ 0.58°,
-/// Lc 0.20 mm mean; by luminance alone the larger bends are still `no_catheter`.
+/// Lc 0.20 mm mean. By luminance alone the larger bends are `no_catheter`: the white
+/// tube's shadowed limb (≈ 103 grey) matches the green cloth's luminance (≈ 95) — the
+/// case `--colour` is for.
 #[test]
 fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
     use opencv::prelude::*;
