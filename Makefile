@@ -1,6 +1,6 @@
 # The README's two commands: `make demo` (main job on the bundled default) and
 # `make test` (the whole test suite). Both install what is missing first.
-.PHONY: demo test deps bench fixtures fmt fuzz
+.PHONY: demo test deps bench fixtures fmt fuzz licences
 
 deps:
 	./scripts/ensure-deps.sh
@@ -14,6 +14,11 @@ demo: deps
 test: deps
 	cargo test --all-targets
 	./scripts/browser-test.sh
+	./scripts/licence-check.sh
+
+# Dependencies' licences (cargo-deny, deny.toml).
+licences:
+	./scripts/licence-check.sh
 
 bench: deps
 	cargo bench
