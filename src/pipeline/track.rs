@@ -1,7 +1,8 @@
 //! Frames in time: a shape that moved farther in one frame interval than the
 //! catheter can is measured again from the previous shape, and flagged
-//! `inconsistent` if it still disagrees; with tracking on, every frame starts its
-//! fit from the previous one's shape.
+//! `inconsistent` if it still disagrees; a frame the images contradict is measured
+//! again from the previous shape too; with tracking on, every frame starts its fit
+//! from the previous one's shape.
 
 use super::{Estimate, Pipeline, Status};
 use crate::model::Configuration;
@@ -146,15 +147,28 @@ impl TimeCheck {
         e: Estimate,
         remeasure: impl FnOnce(&Configuration) -> Option<Estimate>,
     ) -> (Estimate, TimeVerdict) {
+        let reference = self
+            .reference
+            .filter(|r| (time_s - r.time_s).abs() <= MAX_REFERENCE_AGE_S);
+        // A fit the images contradict (a wrong end, clutter): measured again from
+        // the previous shape, it is taken if the images and the motion agree.
+        if let (Status::Inconsistent, Some(r), Some(limits)) = (e.status, reference, self.limits) {
+            if let Some(again) = remeasure(&r.q) {
+                if let Some(s) = Seen::of(time_s, &again)
+                    .filter(|s| again.status == Status::Ok && r.reaches(s, &limits))
+                {
+                    self.accept(s);
+                    return (again, TimeVerdict::Remeasured);
+                }
+            }
+            return (e, TimeVerdict::Kept);
+        }
         if e.status != Status::Ok {
             return (e, TimeVerdict::Kept);
         }
         let Some(seen) = Seen::of(time_s, &e) else {
             return (e, TimeVerdict::Kept);
         };
-        let reference = self
-            .reference
-            .filter(|r| (time_s - r.time_s).abs() <= MAX_REFERENCE_AGE_S);
         let (Some(reference), Some(limits)) = (reference, self.limits) else {
             self.accept(seen);
             return (e, TimeVerdict::Kept);
@@ -298,6 +312,22 @@ mod tests {
         // A length jump of 5 mm in 5 ms (1000 mm/s) is flagged too.
         let (_, v) = c.observe(0.020, ok(40.0, 0.0, 155.0, 0.1, 0.3), |_| None);
         assert_eq!(v, TimeVerdict::Flagged);
+    }
+
+    #[test]
+    fn a_frame_the_images_contradict_is_measured_again_from_the_previous_shape() {
+        let mut c = TimeCheck::new(MotionLimits::default());
+        c.observe(0.0, ok(50.0, 0.0, 150.0, 0.1, 0.3), |_| None);
+        let flagged = ok(57.0, 0.0, 162.0, 0.1, 0.3).flagged(Status::Inconsistent);
+        // Measured again from 50°: 50.5°, within the limits: taken.
+        let (e, v) = c.observe(0.005, flagged.clone(), |q| {
+            assert!((q.theta_rad.to_degrees() - 50.0).abs() < 1e-9);
+            Some(ok(50.5, 0.0, 150.1, 0.1, 0.3))
+        });
+        assert_eq!((e.status, v), (Status::Ok, TimeVerdict::Remeasured));
+        // Measured again it is still contradicted (or jumps): it stays flagged.
+        let (e, v) = c.observe(0.010, flagged.clone(), |_| Some(flagged.clone()));
+        assert_eq!((e.status, v), (Status::Inconsistent, TimeVerdict::Kept));
     }
 
     #[test]
