@@ -97,6 +97,13 @@ impl ImageCheck {
     }
 }
 
+/// A view's camera pose (camera from base) and its centre in the base frame,
+/// computed once per frame rather than at every cross-section.
+struct Eye {
+    pose: Pose,
+    centre_base: Vector3<f64>,
+}
+
 impl Pipeline {
     /// Checks `q` against both images (see the module's note).
     pub(super) fn check_against_images(
@@ -118,9 +125,13 @@ impl Pipeline {
         for view in View::BOTH {
             let k = view.index();
             widths[k] = self.starts[k].width_px;
+            let eye = Eye {
+                pose: poses[k],
+                centre_base: poses[k].inverse().translation.vector,
+            };
             out[k] = ViewCheck {
                 own_end_overruled: overruled[k],
-                ..self.check_view(&views[k], view, &poses[k], q)?
+                ..self.check_view(&views[k], view, &eye, q)?
             };
         }
         Some(ImageCheck {
@@ -133,7 +144,7 @@ impl Pipeline {
         &self,
         img: &GreyView,
         view: View,
-        pose: &Pose,
+        eye: &Eye,
         q: &Configuration,
     ) -> Option<ViewCheck> {
         let r_mm = self.model.robot().outer_radius_mm;
@@ -150,8 +161,8 @@ impl Pipeline {
             );
         }
         if s_end > s_near {
-            let a = self.section(view, pose, q, s_near);
-            let b = self.section(view, pose, q, s_end);
+            let a = self.section(view, eye, q, s_near);
+            let b = self.section(view, eye, q, s_end);
             let px = a
                 .zip(b)
                 .map_or(0.0, |(a, b)| (a.centre_px - b.centre_px).norm());
@@ -163,7 +174,7 @@ impl Pipeline {
         let (mut gap, mut longest) = (0.0f64, 0.0f64);
         let mut last: Option<Vector2<f64>> = None;
         for s in arc {
-            let Some(sec) = self.section(view, pose, q, s) else {
+            let Some(sec) = self.section(view, eye, q, s) else {
                 continue;
             };
             let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
@@ -186,7 +197,7 @@ impl Pipeline {
                 gap = 0.0;
             }
         }
-        let beyond_pairs = self.beyond_pairs(img, view, pose, q).unwrap_or(0);
+        let beyond_pairs = self.beyond_pairs(img, view, eye, q).unwrap_or(0);
         Some(ViewCheck {
             support: if stations > 0 {
                 found as f64 / (2 * stations) as f64
@@ -207,10 +218,10 @@ impl Pipeline {
         &self,
         img: &GreyView,
         view: View,
-        pose: &Pose,
+        eye: &Eye,
         q: &Configuration,
     ) -> Option<usize> {
-        let g = self.tip_geometry(q, view, pose)?;
+        let g = self.tip_geometry(q, view, &eye.pose)?;
         let far = g.centre_px + g.along * g.beyond_px;
         let r_mm = self.model.robot().outer_radius_mm;
         let mut pairs = 0;
@@ -222,7 +233,7 @@ impl Pipeline {
                 break;
             }
             let s = q.length_mm + 0.5 * r_mm * j as f64;
-            let Some(sec) = self.section(view, pose, q, s) else {
+            let Some(sec) = self.section(view, eye, q, s) else {
                 break;
             };
             let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
@@ -249,14 +260,14 @@ impl Pipeline {
     fn section(
         &self,
         view: View,
-        pose: &Pose,
+        eye: &Eye,
         q: &Configuration,
         s_mm: f64,
     ) -> Option<PredictedSection> {
+        let (pose, centre_base) = (&eye.pose, eye.centre_base);
         let cam = self.rig.camera(view);
         let r_mm = self.model.robot().outer_radius_mm;
         let f = arc_frame(q, s_mm);
-        let centre_base: Vector3<f64> = pose.inverse().translation.vector;
         let u = f
             .tangent
             .cross(&(f.point_mm - centre_base))
