@@ -1,6 +1,7 @@
 //! Load test of the WebSocket stream: N clients on loopback (some of them stalled,
 //! never reading), per-client message rate, latency from `captured_unix_ms` to
-//! receipt, and the server's resident memory over time.
+//! receipt, and the server's resident memory over time; optionally with clients
+//! posting a stereo pair to `/api/v1/frames` over and over, their answers timed.
 
 use anyhow::{Context, Result};
 use futures_util::StreamExt;
@@ -27,6 +28,51 @@ pub struct Args {
     server_pid: Option<u32>,
     #[arg(long)]
     json: bool,
+    /// Also post this stereo pair (`LEFT,RIGHT` image files) to the frames route from
+    /// `--uploaders` clients at once, each posting again as soon as it is answered.
+    #[arg(long)]
+    upload: Option<String>,
+    #[arg(long, default_value_t = 20)]
+    uploaders: usize,
+    #[arg(long, default_value = "http://127.0.0.1:8080/api/v1/frames")]
+    upload_url: String,
+}
+
+/// One client posting the same pair until `until`: (HTTP status, ms to the answer)
+/// per post; a post the server cut off mid-send counts as status 0.
+async fn upload_loop(
+    url: String,
+    left: axum::body::Bytes,
+    right: axum::body::Bytes,
+    measure_from: Instant,
+    until: Instant,
+) -> Vec<(u16, f64)> {
+    let client = reqwest::Client::new();
+    let mut out = Vec::new();
+    while Instant::now() < until {
+        let form = reqwest::multipart::Form::new()
+            .part(
+                "left",
+                reqwest::multipart::Part::stream(left.clone()).file_name("left.png"),
+            )
+            .part(
+                "right",
+                reqwest::multipart::Part::stream(right.clone()).file_name("right.png"),
+            );
+        let t0 = Instant::now();
+        let status = match client.post(&url).multipart(form).send().await {
+            Ok(r) => {
+                let s = r.status().as_u16();
+                let _ = r.bytes().await;
+                s
+            }
+            Err(_) => 0,
+        };
+        if t0 >= measure_from {
+            out.push((status, t0.elapsed().as_secs_f64() * 1e3));
+        }
+    }
+    out
 }
 
 fn rss_kib(pid: u32) -> Option<u64> {
@@ -73,6 +119,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 (count, lat)
             }));
         }
+        let mut uploads = Vec::new();
+        if let Some(spec) = &a.upload {
+            let (l, r) = spec.split_once(',').context("--upload wants LEFT,RIGHT (two image files)")?;
+            let left = axum::body::Bytes::from(std::fs::read(l).with_context(|| format!("--upload: cannot read {l}"))?);
+            let right = axum::body::Bytes::from(std::fs::read(r).with_context(|| format!("--upload: cannot read {r}"))?);
+            for _ in 0..a.uploaders {
+                uploads.push(tokio::spawn(upload_loop(a.upload_url.clone(), left.clone(), right.clone(), measure_from, until)));
+            }
+        }
         let mut rss = Vec::new();
         while Instant::now() < until {
             if let Some(pid) = a.server_pid {
@@ -90,6 +145,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
             lat.extend(l);
         }
         drop(stalled);
+        let mut posts = Vec::new();
+        for u in uploads {
+            posts.extend(u.await?);
+        }
+        let mut statuses = std::collections::BTreeMap::<u16, usize>::new();
+        for (s, _) in &posts {
+            *statuses.entry(*s).or_default() += 1;
+        }
+        let mut post_ms: Vec<f64> = posts.iter().map(|p| p.1).collect();
+        post_ms.sort_by(f64::total_cmp);
+        let pq = |p: f64| if post_ms.is_empty() { f64::NAN } else { post_ms[((post_ms.len() as f64 - 1.0) * p).round() as usize] };
         lat.sort_by(f64::total_cmp);
         let q = |p: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() as f64 - 1.0) * p).round() as usize] };
         let min_rate = rates.iter().cloned().fold(f64::MAX, f64::min);
@@ -99,11 +165,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "min_rate_hz": min_rate, "mean_rate_hz": mean_rate,
             "latency_p50_ms": q(0.5), "latency_p99_ms": q(0.99), "latency_max_ms": q(1.0),
             "rss_kib_first": rss.first(), "rss_kib_last": rss.last(), "rss_kib_max": rss.iter().max(),
+            "uploads": posts.len(), "upload_statuses": statuses,
+            "upload_p50_ms": pq(0.5), "upload_p95_ms": pq(0.95), "upload_p99_ms": pq(0.99), "upload_max_ms": pq(1.0),
         });
         if a.json {
             println!("{report}");
         } else {
             println!("{} reading clients ({} stalled): rate min {:.1} Hz, mean {:.1} Hz; latency p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", rates.len(), a.stalled, min_rate, mean_rate, q(0.5), q(0.99), q(1.0));
+            if !posts.is_empty() {
+                let counts: Vec<String> = statuses.iter().map(|(s, n)| if *s == 0 { format!("{n} cut off") } else { format!("{n} × {s}") }).collect();
+                println!("{} uploads from {} clients ({}): answered p50 {:.2} ms, p95 {:.2} ms, p99 {:.2} ms, max {:.2} ms", posts.len(), a.uploaders, counts.join(", "), pq(0.5), pq(0.95), pq(0.99), pq(1.0));
+            }
             if !rss.is_empty() {
                 println!("server RSS: first {} KiB, last {} KiB, max {} KiB ({} samples)", rss[0], rss[rss.len() - 1], rss.iter().max().unwrap_or(&0), rss.len());
             }

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use tendonscope::model::Robot;
 use tendonscope::register::BentFrames;
 use tendonscope::register::{register_base, RestLength};
-use tendonscope::source::recording::read_pairs;
+use tendonscope::source::recording::read_pairs_as;
 use tendonscope::source::recording::Recording;
 use tendonscope::vision::rig::pose;
 use tendonscope::vision::Rig;
@@ -49,6 +49,9 @@ pub struct Args {
     /// mount's edge, where the base frame starts, is not where that length begins).
     #[arg(long)]
     fit_rest_length: bool,
+    /// How the images are read, as for `process` (the rest and bent recordings alike).
+    #[command(flatten)]
+    image: super::image::ImageArgs,
 }
 
 fn vec3(s: &str, what: &str) -> Result<Vector3<f64>> {
@@ -92,7 +95,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
             .clone()
             .unwrap_or_else(|| super::default_calib("robot.yaml")),
     )?;
-    let rest = read_pairs(&Recording::open(&a.rest)?, a.frames);
+    let how = a.image.grey_from();
+    let rest = read_pairs_as(&Recording::open(&a.rest)?, a.frames, how);
     let mut bents = Vec::new();
     for spec in &a.bent {
         let (path, tendon) = match spec.rsplit_once(':') {
@@ -101,7 +105,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
             }
             _ => (spec.clone(), 1),
         };
-        bents.push((read_pairs(&Recording::open(&path)?, a.frames), tendon));
+        bents.push((
+            read_pairs_as(&Recording::open(&path)?, a.frames, how),
+            tendon,
+        ));
     }
     let refs: Vec<BentFrames> = bents
         .iter()
@@ -115,7 +122,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     } else {
         RestLength::Known
     };
-    let reg = register_base(&rig, &robot, &rest, &refs, rest_length)?;
+    let options = tendonscope::pipeline::PipelineOptions {
+        polarity: a.image.polarity(),
+    };
+    let reg = register_base(&rig, &robot, &rest, &refs, rest_length, options)?;
     if let Some(old) = rig.left_from_base {
         let d = (reg.left_from_base.translation.vector - old.translation.vector).norm();
         let ang = ((old.rotation.matrix().transpose() * reg.left_from_base.rotation.matrix())

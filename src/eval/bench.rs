@@ -251,22 +251,28 @@ fn run_look(
             tendon: second,
         },
     ];
-    let (registered, registration_error, offset) =
-        match register_base(&guess, robot, &rest, &bent, RestLength::Known) {
-            Ok(reg) => {
-                let mut r = rig.clone();
-                r.left_from_base = Some(reg.left_from_base);
-                let offset = rig
-                    .left_from_base
-                    .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());
-                (
-                    Some(measure(&r, robot, &frames, &shapes, &in_view)?),
-                    None,
-                    offset,
-                )
-            }
-            Err(e) => (None, Some(e.to_string()), None),
-        };
+    let (registered, registration_error, offset) = match register_base(
+        &guess,
+        robot,
+        &rest,
+        &bent,
+        RestLength::Known,
+        PipelineOptions::default(),
+    ) {
+        Ok(reg) => {
+            let mut r = rig.clone();
+            r.left_from_base = Some(reg.left_from_base);
+            let offset = rig
+                .left_from_base
+                .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());
+            (
+                Some(measure(&r, robot, &frames, &shapes, &in_view)?),
+                None,
+                offset,
+            )
+        }
+        Err(e) => (None, Some(e.to_string()), None),
+    };
     Ok(LookResult {
         index,
         look,

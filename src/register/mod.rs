@@ -23,6 +23,7 @@ mod solve;
 pub use report::{BentReport, Registration};
 
 use crate::model::Robot;
+use crate::pipeline::PipelineOptions;
 use crate::vision::image::StereoFrame;
 use crate::vision::Rig;
 
@@ -58,17 +59,19 @@ pub struct BentFrames<'a> {
 ///
 /// `rest_length`: [`RestLength::Known`] (the robot's `L0`, the default of the CLI)
 /// or [`RestLength::Fitted`] when the mount's edge is not where `L0` begins.
+/// `options`: as the frames will be processed (the polarity the tube is traced by).
 pub fn register_base(
     rig: &Rig,
     robot: &Robot,
     rest: &[StereoFrame],
     bent: &[BentFrames],
     rest_length: RestLength,
+    options: PipelineOptions,
 ) -> Result<Registration, RegisterError> {
-    let first = solve::register_once(rig, robot, rest, bent, rest_length)?;
+    let first = solve::register_once(rig, robot, rest, bent, rest_length, options)?;
     let mut refined = rig.clone();
     refined.left_from_base = Some(first.left_from_base);
-    let reg = solve::register_once(&refined, robot, rest, bent, rest_length)?;
+    let reg = solve::register_once(&refined, robot, rest, bent, rest_length, options)?;
     // A frame that does not fit its recordings is no frame: say so rather than
     // write it. On the twin's looks registered frames fit to an RMS of 0.04–2.1 px
     // (clutter's outliers included; the median miss is 0.02–0.15 px) and a wrong

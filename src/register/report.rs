@@ -67,15 +67,11 @@ pub(super) fn agreement(
     base: &Pose,
     bends: &[Bend],
     bent: &[BentFrames],
+    options: PipelineOptions,
 ) -> Vec<f64> {
     let mut rig2 = rig.clone();
     rig2.left_from_base = Some(*base);
-    let alone = Pipeline::new(
-        rig2,
-        LoadModel::new(robot.clone()),
-        PipelineOptions::default(),
-    )
-    .ok();
+    let alone = Pipeline::new(rig2, LoadModel::new(robot.clone()), options).ok();
     bends
         .iter()
         .zip(bent)

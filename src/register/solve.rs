@@ -204,16 +204,13 @@ pub(super) fn register_once(
     rest: &[StereoFrame],
     bent: &[BentFrames],
     rest_length: RestLength,
+    pipeline_options: PipelineOptions,
 ) -> Result<Registration, RegisterError> {
     let guess = rig
         .left_from_base
         .ok_or_else(|| RegisterError::Input("the rig has no base frame to start from: give a rough one (--guess-base-mm, --guess-axis)".into()))?;
-    let pipe = Pipeline::new(
-        rig.clone(),
-        LoadModel::new(robot.clone()),
-        PipelineOptions::default(),
-    )
-    .map_err(|e| RegisterError::Input(e.to_string()))?;
+    let pipe = Pipeline::new(rig.clone(), LoadModel::new(robot.clone()), pipeline_options)
+        .map_err(|e| RegisterError::Input(e.to_string()))?;
     let rest_m = measure(&pipe, robot, rest, "rest")?;
     let bends = bends(&pipe, robot, bent)?;
     let x0 = start(robot, &rest_m, &bends, rest_length).pack();
@@ -264,7 +261,7 @@ pub(super) fn register_once(
         cov[(k, k)] = 0.0;
     }
     let base = params.base(&guess);
-    let agree = agreement(rig, robot, &base, &bends, bent);
+    let agree = agreement(rig, robot, &base, &bends, bent, pipeline_options);
     Ok(Registration::new(
         base,
         &params,

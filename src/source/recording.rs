@@ -222,9 +222,14 @@ pub fn read_pair_within(
 /// Reads the first `max_frames` readable pairs of a recording (a frame that cannot
 /// be read is skipped: a caller that needs every frame reads them itself).
 pub fn read_pairs(rec: &Recording, max_frames: usize) -> Vec<StereoFrame> {
+    read_pairs_as(rec, max_frames, GreyFrom::Luminance)
+}
+
+/// As [`read_pairs`], each image made grey as `how` says.
+pub fn read_pairs_as(rec: &Recording, max_frames: usize, how: GreyFrom) -> Vec<StereoFrame> {
     rec.frames
         .iter()
         .take(max_frames)
-        .filter_map(|f| read_pair(f).ok())
+        .filter_map(|f| read_pair_as(f, how).ok())
         .collect()
 }

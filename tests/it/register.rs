@@ -2,6 +2,7 @@
 
 use nalgebra::{Rotation3, Vector3};
 use tendonscope::model::{Configuration, LoadModel, Robot};
+use tendonscope::pipeline::PipelineOptions;
 use tendonscope::register::{register_base, BentFrames, RestLength};
 use tendonscope::source::recording::{read_pairs, Recording};
 use tendonscope::twin::recording::{write_recording, ImageFormat};
@@ -82,7 +83,15 @@ fn registers_the_rendered_base_frame() {
             tendon: 2,
         },
     ];
-    let reg = register_base(&guess, &robot, &rest, &bent, RestLength::Known).unwrap();
+    let reg = register_base(
+        &guess,
+        &robot,
+        &rest,
+        &bent,
+        RestLength::Known,
+        PipelineOptions::default(),
+    )
+    .unwrap();
     assert!(
         reg.converged,
         "still moving after {} iterations",
@@ -128,18 +137,30 @@ fn register_refuses_an_unbent_recording() {
         frames: &rest,
         tendon: 1,
     }];
-    let e = register_base(&truth, &robot, &rest, &unbent, RestLength::Known)
-        .unwrap_err()
-        .to_string();
+    let e = register_base(
+        &truth,
+        &robot,
+        &rest,
+        &unbent,
+        RestLength::Known,
+        PipelineOptions::default(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("bent"), "{e}");
     let mut none = truth.clone();
     none.left_from_base = None;
-    assert!(
-        register_base(&none, &robot, &rest, &unbent, RestLength::Known)
-            .unwrap_err()
-            .to_string()
-            .contains("base frame")
-    );
+    assert!(register_base(
+        &none,
+        &robot,
+        &rest,
+        &unbent,
+        RestLength::Known,
+        PipelineOptions::default()
+    )
+    .unwrap_err()
+    .to_string()
+    .contains("base frame"));
 }
 
 /// A user with a straight frame only: `register-base` from the rest recording alone
@@ -166,7 +187,15 @@ fn registers_point_and_axis_from_a_rest_recording_alone() {
         tilt.matrix() * r,
         t.translation.vector + r * Vector3::new(3.7, 0.0, 0.0),
     ));
-    let reg = register_base(&guess, &robot, &rest, &[], RestLength::Known).unwrap();
+    let reg = register_base(
+        &guess,
+        &robot,
+        &rest,
+        &[],
+        RestLength::Known,
+        PipelineOptions::default(),
+    )
+    .unwrap();
     assert!(!reg.rotation_about_axis_measured);
     let got = reg.left_from_base;
     let dt = (got.translation.vector - t.translation.vector).norm();
