@@ -39,9 +39,10 @@ pub struct LookArgs {
     #[arg(long)]
     flat: bool,
     /// A rigid tip cap this long (mm) past the bending section (drawn in the cap's
-    /// colour or at --cap-level).
-    #[arg(long, default_value_t = 0.0)]
-    cap_length_mm: f64,
+    /// colour or at --cap-level); default: the robot file's `tip_cap_mm`, else none.
+    /// The recording's robot.yaml declares it.
+    #[arg(long)]
+    cap_length_mm: Option<f64>,
     #[arg(long)]
     cap_level: Option<f64>,
     /// Colour images of a scene instead of grey: `green-lab` is a white catheter with
@@ -90,7 +91,7 @@ impl LookArgs {
             catheter_level: self.catheter_level,
             flat_shading: self.flat,
             catheter: true,
-            cap_length_mm: self.cap_length_mm,
+            cap_length_mm: self.cap_length_mm.unwrap_or(0.0),
             cap_level: self.cap_level,
             mount_level: None,
         }
@@ -198,11 +199,17 @@ pub fn load_rig(rig: Option<PathBuf>, spec: &RigSpecArgs) -> Result<Rig> {
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let rig = load_rig(a.rig.clone(), &a.rig_spec)?;
-    let robot = Robot::from_file(
+    let mut robot = Robot::from_file(
         a.robot
             .clone()
             .unwrap_or_else(|| super::default_calib("robot.yaml")),
     )?;
+    if let Some(c) = a.look.cap_length_mm {
+        if !(c.is_finite() && c >= 0.0) {
+            bail!("--cap-length-mm must be ≥ 0, got {c}");
+        }
+        robot.tip_cap_mm = (c > 0.0).then_some(c);
+    }
     let format = match a.format.as_str() {
         "png" => ImageFormat::Png,
         "jpg" | "jpeg" => {
@@ -213,7 +220,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         other => bail!("--format must be png or jpg, got {other}"),
     };
-    let look = a.look.appearance();
+    let look = Appearance {
+        cap_length_mm: robot.tip_cap_mm.unwrap_or(0.0),
+        ..a.look.appearance()
+    };
     let start = std::time::Instant::now();
     if let Some(count) = a.chessboard {
         render_chessboards(&a, &rig, &look, format, count)?;

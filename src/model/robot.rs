@@ -48,6 +48,10 @@ struct RobotFile {
     /// Safe loads, for the alarms; absent from files that set none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     limits: Option<LimitsFile>,
+    /// A rigid cap or marker past the bending section, of another colour or
+    /// brightness: its length.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    tip_cap_mm: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -96,6 +100,9 @@ pub struct Robot {
     pub tendon: Option<TendonMaterial>,
     /// Tension limits for the alarms (none unless the file sets them).
     pub limits: Limits,
+    /// Length of a rigid tip cap or marker past the bending section (`tip_cap_mm`):
+    /// the bending section's end is then its boundary with the cap, not a free end.
+    pub tip_cap_mm: Option<f64>,
 }
 
 impl Robot {
@@ -135,6 +142,7 @@ impl Robot {
                 rest_length_mm: Some(t.rest_length_mm),
             }),
             limits: self.limits.to_file(),
+            tip_cap_mm: self.tip_cap_mm,
         };
         serde_saphyr::to_string(&file).unwrap_or_default()
     }
@@ -192,6 +200,9 @@ impl Robot {
             ));
         }
         positive("youngs_modulus_mpa", f.youngs_modulus_mpa)?;
+        if let Some(c) = f.tip_cap_mm {
+            positive("tip_cap_mm", c)?;
+        }
         let tendon = match f.tendon {
             None => None,
             Some(t) => {
@@ -225,6 +236,7 @@ impl Robot {
             tendon_offset_mm: f.tendon_offset_mm,
             youngs_modulus_mpa: f.youngs_modulus_mpa,
             tendon,
+            tip_cap_mm: f.tip_cap_mm,
         })
     }
 
@@ -244,6 +256,7 @@ impl Robot {
                 rest_length_mm: 160.0,
             }),
             limits: Limits::none(tendons),
+            tip_cap_mm: None,
         }
     }
 

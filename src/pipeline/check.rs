@@ -5,7 +5,7 @@
 //! two even when its residuals (on the edges it chose) are small.
 
 use super::Pipeline;
-use crate::model::{arc_frame, Configuration};
+use crate::model::{arc_frame, arc_point, Configuration};
 use crate::vision::centreline::{probe_section, GreyView, PredictedSection};
 use crate::vision::rig::{Pose, PoseExt, View};
 use nalgebra::{Vector2, Vector3};
@@ -222,8 +222,17 @@ impl Pipeline {
         q: &Configuration,
     ) -> Option<usize> {
         let g = self.tip_geometry(q, view, &eye.pose)?;
-        let far = g.centre_px + g.along * g.beyond_px;
         let r_mm = self.model.robot().outer_radius_mm;
+        // Past a cap, not past the bending section: the cap is a tube too.
+        let cap_mm = self.model.robot().tip_cap_mm.unwrap_or(0.0);
+        let far = if cap_mm > 0.0 {
+            self.rig
+                .camera(view)
+                .project(&eye.pose.apply(&arc_point(q, q.length_mm + cap_mm)))?
+                + g.along * g.beyond_px
+        } else {
+            g.centre_px + g.along * g.beyond_px
+        };
         let mut pairs = 0;
         let mut probed = 0;
         // Steps of half a radius along the continued arc, kept where they project
@@ -232,7 +241,7 @@ impl Pipeline {
             if probed == BEYOND_STATIONS {
                 break;
             }
-            let s = q.length_mm + 0.5 * r_mm * j as f64;
+            let s = q.length_mm + cap_mm + 0.5 * r_mm * j as f64;
             let Some(sec) = self.section(view, eye, q, s) else {
                 break;
             };

@@ -220,7 +220,9 @@ impl Pipeline {
         };
         let g = self.grey_view(*img);
         let cands = self.end_along_model(&g, view, q, line.width_px, line.background_grey);
-        let face_seen = self.face_rim_gap_px(q, view).is_some_and(|d| d > 1.0);
+        // A cap hides the face: which rim is seen follows from the geometry alone.
+        let face_seen = self.model.robot().tip_cap_mm.is_none()
+            && self.face_rim_gap_px(q, view).is_some_and(|d| d > 1.0);
         let searched = cands.len();
         let w = line.width_px;
         let beyond = line

@@ -52,6 +52,24 @@ pub struct TipGeometry {
     /// before it (the two differ under perspective: the nearer half is imaged larger).
     pub beyond_px: f64,
     pub before_px: f64,
+    /// The tip points towards this camera: its end face, or its cap, faces it.
+    pub towards_camera: bool,
+}
+
+impl TipGeometry {
+    /// Where the tube's outline ends along the axis. A free end: the far rim, or,
+    /// for `near`, the near rim of a face seen from its front. A tube ending in a
+    /// cap (`capped`): the half of its boundary circle that faces the camera,
+    /// whatever `near` — the near rim when the tip points towards the camera (the
+    /// cap, nearer, hides the rest), the far rim otherwise.
+    pub fn outline_end(&self, near: bool, capped: bool) -> Vector2<f64> {
+        let near = if capped { self.towards_camera } else { near };
+        if near {
+            self.centre_px - self.along * self.before_px
+        } else {
+            self.centre_px + self.along * self.beyond_px
+        }
+    }
 }
 
 impl Pipeline {
@@ -202,11 +220,13 @@ impl Pipeline {
                 before = before.max(-d);
             }
         }
+        let cam_centre = pose.inverse().translation.vector;
         Some(TipGeometry {
             centre_px: tip_px,
             along: dir,
             beyond_px: beyond,
             before_px: before,
+            towards_camera: tipf.tangent.dot(&(cam_centre - tipf.point_mm)) > 0.0,
         })
     }
 
@@ -228,11 +248,7 @@ impl Pipeline {
         near: bool,
     ) -> Option<f64> {
         let g = self.tip_geometry(q, view, pose)?;
-        let predicted = if near {
-            g.centre_px - g.along * g.before_px
-        } else {
-            g.centre_px + g.along * g.beyond_px
-        };
+        let predicted = g.outline_end(near, self.model.robot().tip_cap_mm.is_some());
         Some((measured - predicted).dot(&g.along))
     }
 }

@@ -27,7 +27,7 @@ pub use measure::ViewMeasure;
 pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};
 
 use crate::model::{Configuration, LoadModel};
-use crate::vision::centreline::{Centreline, GreyView, Polarity, TraceFailure};
+use crate::vision::centreline::{Centreline, GreyView, Polarity, TraceFailure, TubeEnd};
 use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, Rig, View};
 use estimate::{MeasuredFrame, StageMarks};
@@ -322,6 +322,10 @@ impl Pipeline {
             w: img.width,
             h: img.height,
             polarity: self.options.polarity,
+            tube_end: match self.model.robot().tip_cap_mm {
+                Some(_) => TubeEnd::Cap,
+                None => TubeEnd::Free,
+            },
         }
     }
 

@@ -41,15 +41,17 @@ pub struct Tube {
     pub radius_mm: f64,
     pub tip: Vector3<f64>,
     pub tip_tangent: Vector3<f64>,
-    /// Arc length where a cap begins (the bending section's end), if there is one.
-    pub cap_from_mm: Option<f64>,
+    /// Where a cap begins (the bending section's end, on the axis), if there is one.
+    pub cap_from: Option<Vector3<f64>>,
 }
 
 impl Tube {
-    /// Whether a hit is on the cap (its side or its end face).
+    /// Whether a hit is on the cap (its side or its end face): past the plane across
+    /// the axis where the bending section ends. (Not by arc length: the segments
+    /// overlap at their joints, and there the arc length is clamped to the joint's.)
     pub fn on_cap(&self, hit: &Hit) -> bool {
-        self.cap_from_mm.is_some_and(|c| match hit.surface {
-            Surface::Body { s_mm } => s_mm > c,
+        self.cap_from.is_some_and(|c| match hit.surface {
+            Surface::Body { .. } => (hit.point - c).dot(&self.tip_tangent) > 0.0,
             Surface::EndFace => true,
             _ => false,
         })
@@ -82,7 +84,7 @@ impl Tube {
             radius_mm,
             tip,
             tip_tangent: f.tangent,
-            cap_from_mm: (cap_mm > 0.0).then_some(q.length_mm),
+            cap_from: (cap_mm > 0.0).then_some(f.point_mm),
         }
     }
 

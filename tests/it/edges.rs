@@ -52,6 +52,7 @@ fn left_edge_x(img: &[u8], width_guess_px: f64) -> f64 {
         w: W,
         h: H,
         polarity: Polarity::Bright,
+        tube_end: Default::default(),
     };
     let c = trace(
         &g,

@@ -113,3 +113,51 @@ pub fn recoloured_grid() -> std::path::PathBuf {
     })
     .clone()
 }
+
+/// The other lab's kind of rig rendered by the twin, once per test run (issue 13's
+/// spec): a white 2.5 mm, 23 mm bending section with a 2 mm red cap (declared in
+/// its robot file) leaving a green sheath in front of green cloth, in colour,
+/// f 630 px, cameras 90° apart at 190 and 230 mm, seed 21. `sweep`: 40 frames
+/// (0.2 s at 200 Hz, θ up to 90°); `rest`: three straight frames.
+pub struct GreenLab {
+    pub sweep: std::path::PathBuf,
+    pub rest: std::path::PathBuf,
+}
+
+/// The robot file of the green-lab twin's catheter (`tip_cap_mm: 2`).
+pub fn capped_robot() -> std::path::PathBuf {
+    crate_path("calib/robots/small-2.5mm-red-cap.yaml")
+}
+
+pub fn green_lab() -> &'static GreenLab {
+    static LAB: std::sync::OnceLock<GreenLab> = std::sync::OnceLock::new();
+    LAB.get_or_init(|| {
+        // Kept for the whole run (a static is never dropped); unique to this run.
+        let dir = scratch().keep();
+        let render = |out: &std::path::Path, extra: &[&str]| {
+            let o = std::process::Command::new(env!("CARGO_BIN_EXE_tendonscope"))
+                .args(["render", "--out"])
+                .arg(out)
+                .arg("--robot")
+                .arg(capped_robot())
+                .args(["--focal-px", "630", "--distance-mm", "190"])
+                .args(["--distance-right-mm", "230", "--separation-deg", "90"])
+                .args(["--aim-z-mm", "12", "--seed", "21", "--scene", "green-lab"])
+                .args(extra)
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        };
+        let sweep = dir.join("sweep");
+        render(&sweep, &["--trajectory", "sweep", "--duration-s", "0.2"]);
+        let configs = dir.join("rest.csv");
+        std::fs::write(
+            &configs,
+            "theta_deg,phi_deg,length_mm\n0,0,23\n0,0,23\n0,0,23\n",
+        )
+        .unwrap();
+        let rest = dir.join("rest");
+        render(&rest, &["--configs", configs.to_str().unwrap()]);
+        GreenLab { sweep, rest }
+    })
+}

@@ -801,53 +801,23 @@ fn an_offset_base_still_finds_the_catheter_and_says_how_far_off_it_is() {
     assert!(summary.contains("register-base"), "{summary}");
 }
 
-/// The README's new-rig walkthrough on a twin of a small catheter (r 1.25 mm,
-/// L0 23 mm) seen by cameras 90° apart at 190 and 230 mm, f 630 px: the lab's
+/// The README's new-rig walkthrough on the twin of the other lab's rig
+/// ([`crate::green_lab`]: a white 2.5 mm catheter with a 2 mm red cap in front of
+/// green cloth, in colour, cameras 90° apart at 190 and 230 mm, f 630 px): the lab's
 /// calibration gives world→camera poses with the world origin 3.7 mm beside the
 /// catheter's axis and one rotation at float precision. `rig --from-poses` accepts
 /// it; `process` without registration finds the catheter in every frame and says the
 /// base is off; `register-base --rest` alone moves the base onto the axis; then the
-/// frames are measured.
+/// frames are measured by the catheter's colour, the cap's near edge read as the
+/// bending section's end — the bars: ≥ 95 % measured, θ ≤ 0.5° and
+/// Lc ≤ 0.3 mm mean.
 #[test]
-fn a_new_rig_walkthrough_on_a_small_catheter() {
+fn a_new_rig_walkthrough_on_the_colour_twin_of_a_small_catheter() {
     let tmp = crate::scratch();
-    let robot = crate::crate_path("calib/robots/small-2.5mm.yaml");
-    let rig_opts = [
-        "--focal-px",
-        "630",
-        "--distance-mm",
-        "190",
-        "--distance-right-mm",
-        "230",
-        "--separation-deg",
-        "90",
-        "--aim-z-mm",
-        "12",
-        "--seed",
-        "21",
-    ];
-    let render = |out: &std::path::Path, extra: &[&str]| {
-        let o = bin()
-            .args(["render", "--out"])
-            .arg(out)
-            .arg("--robot")
-            .arg(&robot)
-            .args(rig_opts)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    };
-    let rec = tmp.path().join("sweep");
-    render(&rec, &["--trajectory", "sweep", "--duration-s", "0.2"]);
-    let configs = tmp.path().join("rest.csv");
-    std::fs::write(
-        &configs,
-        "theta_deg,phi_deg,length_mm\n0,0,23\n0,0,23\n0,0,23\n",
-    )
-    .unwrap();
-    let rest = tmp.path().join("rest");
-    render(&rest, &["--configs", configs.to_str().unwrap()]);
+    let robot = crate::capped_robot();
+    let lab = crate::green_lab();
+    let (rec, rest) = (&lab.sweep, &lab.rest);
+    let colour = ["--colour", "230,230,225"];
     // The lab's calibration: world origin 3.7 mm along the base's x, R2 at f32.
     let truth = tendonscope::vision::Rig::load(rec.join("rig.yaml")).unwrap();
     let base = truth.left_from_base.unwrap();
@@ -903,7 +873,7 @@ fn a_new_rig_walkthrough_on_a_small_catheter() {
             String::from_utf8_lossy(&o.stdout).to_string(),
         )
     };
-    let (csv, summary) = process(&[]);
+    let (csv, summary) = process(&colour);
     let r = rows(&csv);
     assert!(r.iter().all(|row| row[2] != "no_catheter"), "{summary}");
     assert!(summary.contains("register-base"), "{summary}");
@@ -912,8 +882,9 @@ fn a_new_rig_walkthrough_on_a_small_catheter() {
         .args(["register-base", "--rig"])
         .arg(&rig)
         .args(["--robot", robot.to_str().unwrap(), "--rest"])
-        .arg(&rest)
+        .arg(rest)
         .args(["--frames", "3"])
+        .args(colour)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -926,21 +897,20 @@ fn a_new_rig_walkthrough_on_a_small_catheter() {
     let moved = (reg.translation.vector - base.translation.vector).norm();
     eprintln!("small catheter: registered base {moved:.3} mm from the renderer's\n{out}");
     assert!(moved < 0.5, "registered base {moved} mm off");
-    let (csv, summary) = process(&[]);
+    let (csv, summary) = process(&colour);
     eprintln!("{summary}");
-    let e = errors(&csv, &rec);
-    // The bars are ≥ 95 % measured; bends beyond ~70° towards a camera on
-    // this 8 px tube still fail (README): at today's level, 90 %.
-    assert!(e.ok >= 36, "{} of 40 measured", e.ok);
+    let e = errors(&csv, rec);
+    assert!(e.ok >= 38, "{} of 40 measured", e.ok);
     let bars = Bars {
         theta_mean_deg: 0.5,
-        theta_max_deg: 4.0,
+        theta_max_deg: 5.0,
         phi_mean_deg: 1.0,
         length_mean_mm: 0.3,
         length_max_mm: 1.0,
         tension_mean_n: 0.3,
     };
-    assert_within("small catheter, registered from rest", &e, &bars);
+    assert_within("colour twin, registered from rest", &e, &bars);
+    assert_eq!(e.gross_covered, e.gross, "a gross error outside 3 SD");
 }
 
 /// A recording frame whose image claims 20000×20000 pixels (a decompression bomb's
@@ -1044,40 +1014,20 @@ fn the_six_sweeps_with_the_light_moved_give_no_confident_gross_error() {
     }
 }
 
-/// The colour twin of the other lab's rig: a white 2.5 mm bending section with a
-/// 2 mm red cap leaving a green sheath in front of green cloth, cameras 90° apart at
-/// 190 and 230 mm (`render --scene green-lab --cap-length-mm 2`). The images are
-/// colour and show the scene's colours where the renderer puts them; `--colour` at
-/// the catheter's white measures every frame, the cap's near edge read as the end
-/// of the bending section (README). Today's level (docs/NOTES.md, session 5): θ 0.58°,
-/// Lc 0.20 mm mean. By luminance alone the larger bends are `no_catheter`: the white
-/// tube's shadowed limb (≈ 103 grey) matches the green cloth's luminance (≈ 95) — the
-/// case `--colour` is for.
+/// The colour twin of the other lab's rig ([`crate::green_lab`]: a white 2.5 mm
+/// bending section with a 2 mm red cap leaving a green sheath in front of green
+/// cloth, cameras 90° apart at 190 and 230 mm) through the renderer's base. The
+/// images are colour and show the scene's colours where the renderer puts them;
+/// `--colour` at the catheter's white measures every frame, the robot file declaring
+/// the cap (`tip_cap_mm`): the end is the half of the cap's boundary circle that
+/// faces the camera (README). Every gross error lies within 3 SD. By luminance alone
+/// the larger bends are `no_catheter`: the white tube's shadowed limb (≈ 103 grey)
+/// matches the green cloth's luminance (≈ 95) — the case `--colour` is for.
 #[test]
 fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
     use opencv::prelude::*;
-    let tmp = crate::scratch();
-    let rec = tmp.path().join("green");
-    let robot = crate::crate_path("calib/robots/small-2.5mm.yaml");
-    let o = bin()
-        .args(["render", "--out"])
-        .arg(&rec)
-        .arg("--robot")
-        .arg(&robot)
-        .args([
-            "--focal-px",
-            "630",
-            "--distance-mm",
-            "190",
-            "--distance-right-mm",
-            "230",
-        ])
-        .args(["--separation-deg", "90", "--aim-z-mm", "12", "--seed", "21"])
-        .args(["--trajectory", "sweep", "--duration-s", "0.2"])
-        .args(["--scene", "green-lab", "--cap-length-mm", "2"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = &crate::green_lab().sweep;
+    let robot = crate::capped_robot();
     // Frame 0 is straight: the cap's centre projects where the truth's tip + 1 mm
     // along the axis does; background far from the tube is green.
     let img = opencv::imgcodecs::imread(
@@ -1129,12 +1079,13 @@ fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
         "colour twin, red cap, by colour",
         &e,
         &Bars {
-            theta_mean_deg: 0.75,
-            theta_max_deg: 6.0,
-            phi_mean_deg: 0.9,
+            theta_mean_deg: 0.5,
+            theta_max_deg: 5.0,
+            phi_mean_deg: 0.7,
             length_mean_mm: 0.3,
-            length_max_mm: 2.5,
+            length_max_mm: 1.0,
             tension_mean_n: 0.3,
         },
     );
+    assert_eq!(e.gross_covered, e.gross, "a gross error outside 3 SD");
 }

@@ -18,6 +18,14 @@ fn bundled_robots_load_with_paper_values() {
     assert_eq!(d.tendons, 4);
     let round = Robot::from_yaml_str(&d.to_yaml_string(), "round trip").unwrap();
     assert_eq!(round, d);
+    // The capped catheter: its cap survives the round trip; the plain one has none.
+    let capped =
+        Robot::from_file(crate::crate_path("calib/robots/small-2.5mm-red-cap.yaml")).unwrap();
+    assert_eq!(capped.tip_cap_mm, Some(2.0));
+    let round = Robot::from_yaml_str(&capped.to_yaml_string(), "round trip").unwrap();
+    assert_eq!(round, capped);
+    let plain = Robot::from_file(crate::crate_path("calib/robots/small-2.5mm.yaml")).unwrap();
+    assert_eq!(plain.tip_cap_mm, None);
 }
 
 #[test]
@@ -42,6 +50,8 @@ fn invalid_files_name_the_field() {
     refused(&GOOD.replace("length_mm: 160.0\n", ""), "length_mm");
     refused(&GOOD.replace("tendons: 4\n", ""), "tendons");
     refused(&format!("{GOOD}colour: red\n"), "colour");
+    refused(&format!("{GOOD}tip_cap_mm: -2\n"), "tip_cap_mm");
+    refused(&format!("{GOOD}tip_cap_mm: .nan\n"), "tip_cap_mm");
     refused(&GOOD.replace("tendons: 4", "tendons: 0"), "tendons");
     refused(
         &GOOD.replace("youngs_modulus_mpa: 5.9", "youngs_modulus_mpa: 0"),

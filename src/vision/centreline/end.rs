@@ -3,7 +3,9 @@
 //! than the tube continues it.
 
 use super::edge::{shading_corrected, MIN_EDGE_GRADIENT, SHADING_SIGMA_PX};
-use super::profile::{derivative, extreme, parabola_offset, smooth, GreyView, PROFILE_STEP_PX};
+use super::profile::{
+    derivative, extreme, parabola_offset, smooth, GreyView, TubeEnd, PROFILE_STEP_PX,
+};
 use nalgebra::Vector2;
 
 /// How far beyond the last centre the end face is searched (tube widths): a face
@@ -23,12 +25,13 @@ const TIP_BACKGROUND_RUN_PX: f64 = 4.0;
 
 /// The end of the tube along the axis profile `p` (sample 0 is `back` px before the
 /// last centre): walking out from the last centre, the first place from which the
-/// profile stays at the background `bg` for a few px; the edge itself is the
+/// profile stays at the background `bg` (or, for a tube ending in a cap, beyond it,
+/// away from the tube's level) for a few px; the edge itself is the
 /// half-level crossing between the level just inside and the background. An end face
 /// seen face-on may be far dimmer than the body: the body–face boundary is an edge
 /// too, but not the end, so "background" is judged in grey levels, not relative to
 /// the body's contrast.
-fn end_edge(p: &[f64], back: f64, bg: f64) -> Option<f64> {
+fn end_edge(p: &[f64], back: f64, bg: f64, tube_end: TubeEnd) -> Option<f64> {
     if !bg.is_finite() || p.len() < 8 {
         return None;
     }
@@ -36,7 +39,15 @@ fn end_edge(p: &[f64], back: f64, bg: f64) -> Option<f64> {
     let body = p[..=centre].iter().cloned().fold(f64::MIN, f64::max);
     let limit = TIP_BACKGROUND_GREY.max(TIP_BACKGROUND_FRACTION * (body - bg).abs());
     let run = (TIP_BACKGROUND_RUN_PX / PROFILE_STEP_PX) as usize;
-    let is_bg = |k: usize| (p[k] - bg).abs() <= limit;
+    // A tube that ends in a cap ends where its level does: the cap may lie beyond
+    // the background, away from the tube's level (darker than the background behind
+    // a bright tube). A free end's face may be dimmer than the background: there
+    // only the background itself ends the tube.
+    let side = (body - bg).signum();
+    let is_bg = |k: usize| match tube_end {
+        TubeEnd::Free => (p[k] - bg).abs() <= limit,
+        TubeEnd::Cap => (p[k] - bg) * side <= limit,
+    };
     let first_bg = (centre..p.len().saturating_sub(run)).find(|&k| (k..k + run).all(is_bg))?;
     // The edge: the last significant gradient extremum (either sign) before the
     // background starts — not the strongest, which may be the body–face boundary.
@@ -196,7 +207,7 @@ pub fn find_end(
     let d = derivative(&prof);
     // Fallback when the profile never settles to the background (clutter beyond the
     // tip): the strongest falling edge.
-    let end = end_edge(&prof, back, bg).or_else(|| {
+    let end = end_edge(&prof, back, bg, img.tube_end).or_else(|| {
         extreme(&d, 1, d.len() - 1, false)
             .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
             .map(|(i, _)| i)

@@ -14,7 +14,7 @@ mod trace;
 pub use edge::MIN_EDGE_GRADIENT;
 pub use end::{end_candidates, end_gradient, find_end, EndSearch};
 pub use probe::{probe_section, PredictedSection, ProbedEdge, ProbedSection};
-pub use profile::{GreyView, Polarity};
+pub use profile::{GreyView, Polarity, TubeEnd};
 pub use trace::trace;
 
 use nalgebra::Vector2;

@@ -122,6 +122,7 @@ mod tests {
             w,
             h,
             polarity: Default::default(),
+            tube_end: Default::default(),
         };
         let section = PredictedSection {
             centre_px: Vector2::new(50.0, 20.0),

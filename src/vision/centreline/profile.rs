@@ -17,12 +17,25 @@ pub enum Polarity {
     Dark,
 }
 
-/// A grey image borrowed as bytes (row-major, `w × h`).
+/// How the tube ends in the image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TubeEnd {
+    /// Its end face, then background.
+    #[default]
+    Free,
+    /// A cap or marker of another colour or brightness: the tube ends where its
+    /// level does, whatever follows.
+    Cap,
+}
+
+/// A grey image borrowed as bytes (row-major, `w × h`), and how the tube differs
+/// from its background in it.
 pub struct GreyView<'a> {
     pub data: &'a [u8],
     pub w: usize,
     pub h: usize,
     pub polarity: Polarity,
+    pub tube_end: TubeEnd,
 }
 
 impl GreyView<'_> {

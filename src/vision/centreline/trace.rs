@@ -56,6 +56,10 @@ enum Station {
         gradient: f64,
         side: f64,
     },
+    /// Two edges a tube's width apart around something darker than its surround
+    /// (for a bright tube): not tube but what lies past its end, a cap or marker of
+    /// another colour.
+    Reversed,
     Miss,
 }
 
@@ -142,7 +146,11 @@ pub fn trace(
                 ga,
                 gb,
             } => s.place_pair(&p, across, (a, ga), (b, gb), width_px, step_px),
-            Station::Miss => {
+            // Past the first stations (the mount's face may look like anything) a
+            // reversed pair is beyond the tube's end: going on through it would trace
+            // whatever lies past the cap.
+            Station::Reversed if s.points.len() >= 3 => break,
+            Station::Reversed | Station::Miss => {
                 s.misses += 1;
                 if s.misses > MAX_MISSES {
                     break;
@@ -180,6 +188,9 @@ impl TraceState {
                 && w <= WIDTH_RANGE.1 * width;
             good.then_some((a, b, w, ga, gb))
         });
+        if pair.is_some_and(|(a, b, ..)| pair_levels(&p.samples, a, b).reversed) {
+            return Station::Reversed;
+        }
         let lopsided = pair.is_some_and(|(a, b, _, ga, gb)| lopsided(p, width, (a, ga), (b, gb)));
         match pair.filter(|_| !lopsided) {
             Some((a, b, width_px, ga, gb)) => Station::Pair {
@@ -249,18 +260,11 @@ impl TraceState {
     ) {
         self.singles_run = 0;
         self.misses = 0;
-        let prof = &p.samples;
         let c = -p.half + (a + b) / 2.0 * PROFILE_STEP_PX;
         let centre = self.pos + across * c;
-        let nprof = prof.len();
-        self.last_bg =
-            (prof[..3].iter().sum::<f64>() + prof[nprof - 3..].iter().sum::<f64>()) / 6.0;
-        // Mean over the middle half of the tube (not its centre sample alone, which a
-        // specular highlight can dominate).
-        let (ia, ib) = ((a + (b - a) * 0.25) as usize, (a + (b - a) * 0.75) as usize);
-        let inner = &prof[ia.min(nprof - 1)..=ib.min(nprof - 1)];
-        self.contrasts
-            .push(inner.iter().sum::<f64>() / inner.len() as f64 - self.last_bg);
+        let levels = pair_levels(&p.samples, a, b);
+        self.last_bg = levels.background;
+        self.contrasts.push(levels.contrast);
         self.points.push(centre);
         self.edges.push([
             Edge {
@@ -346,6 +350,36 @@ impl TraceState {
             background_grey: self.last_bg,
             width_px: self.width,
         })
+    }
+}
+
+/// The grey levels a pair of edges encloses and lies in.
+struct PairLevels {
+    /// Mean of the profile's three outermost samples at each end.
+    background: f64,
+    /// Mean over the middle half between the edges (not its centre sample alone,
+    /// which a specular highlight can dominate), minus the background.
+    contrast: f64,
+    /// The middle is darker than either side: not a bright tube, whatever its edges
+    /// (a tube crossing bright clutter is still brighter than one side).
+    reversed: bool,
+}
+
+/// The levels of a profile `prof` with edges at samples `a` < `b`.
+fn pair_levels(prof: &[f64], a: f64, b: f64) -> PairLevels {
+    let n = prof.len();
+    let (before, after) = (
+        prof[..3].iter().sum::<f64>() / 3.0,
+        prof[n - 3..].iter().sum::<f64>() / 3.0,
+    );
+    let background = (before + after) / 2.0;
+    let (ia, ib) = ((a + (b - a) * 0.25) as usize, (a + (b - a) * 0.75) as usize);
+    let inner = &prof[ia.min(n - 1)..=ib.min(n - 1)];
+    let mean = inner.iter().sum::<f64>() / inner.len() as f64;
+    PairLevels {
+        background,
+        contrast: mean - background,
+        reversed: mean < before.min(after),
     }
 }
 
