@@ -34,22 +34,40 @@ pub struct Args {
     upload: Option<String>,
     #[arg(long, default_value_t = 20)]
     uploaders: usize,
+    /// Each uploader posts once per this many ms, all at the same instants (bursts of
+    /// `--uploaders` posts at once); 0: each posts again as soon as it is answered.
+    #[arg(long, default_value_t = 0)]
+    upload_interval_ms: u64,
     #[arg(long, default_value = "http://127.0.0.1:8080/api/v1/frames")]
     upload_url: String,
 }
 
-/// One client posting the same pair until `until`: (HTTP status, ms to the answer)
-/// per post; a post the server cut off mid-send counts as status 0.
+/// One client posting the same pair until `until`, back to back or on the ticks of
+/// `interval` (shared by every client: they post together): (HTTP status, ms to the
+/// answer) per post; a post the server cut off mid-send counts as status 0.
 async fn upload_loop(
     url: String,
     left: axum::body::Bytes,
     right: axum::body::Bytes,
     measure_from: Instant,
     until: Instant,
+    interval: Option<Duration>,
 ) -> Vec<(u16, f64)> {
     let client = reqwest::Client::new();
     let mut out = Vec::new();
+    let mut ticks = interval.map(|d| {
+        let mut t = tokio::time::interval_at(measure_from.into(), d);
+        // A slow answer skips ticks rather than bunching posts: the clients stay in step.
+        t.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        t
+    });
     while Instant::now() < until {
+        if let Some(t) = ticks.as_mut() {
+            t.tick().await;
+            if Instant::now() >= until {
+                break;
+            }
+        }
         let form = reqwest::multipart::Form::new()
             .part(
                 "left",
@@ -125,7 +143,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let left = axum::body::Bytes::from(std::fs::read(l).with_context(|| format!("--upload: cannot read {l}"))?);
             let right = axum::body::Bytes::from(std::fs::read(r).with_context(|| format!("--upload: cannot read {r}"))?);
             for _ in 0..a.uploaders {
-                uploads.push(tokio::spawn(upload_loop(a.upload_url.clone(), left.clone(), right.clone(), measure_from, until)));
+                let interval = (a.upload_interval_ms > 0).then(|| Duration::from_millis(a.upload_interval_ms));
+                uploads.push(tokio::spawn(upload_loop(a.upload_url.clone(), left.clone(), right.clone(), measure_from, until, interval)));
             }
         }
         let mut rss = Vec::new();

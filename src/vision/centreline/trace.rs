@@ -360,7 +360,7 @@ struct PairLevels {
     /// Mean over the middle half between the edges (not its centre sample alone,
     /// which a specular highlight can dominate), minus the background.
     contrast: f64,
-    /// The middle is darker than either side: not a bright tube, whatever its edges
+    /// The middle is darker than both sides: not a bright tube, whatever its edges
     /// (a tube crossing bright clutter is still brighter than one side).
     reversed: bool,
 }
@@ -458,6 +458,7 @@ fn heading(points: &[Vector2<f64>], along: Vector2<f64>) -> Vector2<f64> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::profile::TubeEnd;
     use super::*;
 
     #[test]
@@ -467,6 +468,57 @@ mod tests {
         let mut fading = steady.clone();
         fading.extend([10.0, 6.0, 5.0, 4.0]);
         assert!(faded(&fading));
+    }
+
+    /// 60 × 140 px: a tube x 26–33 (230) down to y 79, a cap at `cap` grey to y 86,
+    /// the background 110.
+    fn capped_tube(cap: u8) -> Vec<u8> {
+        let w = 60usize;
+        (0..w * 140)
+            .map(|i| match (i % w, i / w) {
+                (26..=33, 0..=79) => 230,
+                (26..=33, 80..=86) => cap,
+                _ => 110,
+            })
+            .collect()
+    }
+
+    fn trace_down(data: &[u8], tube_end: TubeEnd) -> Centreline {
+        let view = GreyView {
+            data,
+            w: 60,
+            h: 140,
+            polarity: super::super::profile::Polarity::Bright,
+            tube_end,
+        };
+        trace(
+            &view,
+            Vector2::new(30.0, 5.0),
+            Vector2::new(0.0, 1.0),
+            8.0,
+            3.0,
+            100,
+        )
+        .unwrap()
+    }
+
+    /// A cap darker than the background: the trace stops at it, and with a declared
+    /// cap the end is the tube–cap edge, not the cap's far end where the background
+    /// resumes (where a free end's search waits for it).
+    #[test]
+    fn a_dark_cap_ends_the_trace_and_the_tube() {
+        let data = capped_tube(30);
+        let capped = trace_down(&data, TubeEnd::Cap);
+        assert!(
+            capped.points.iter().all(|p| p.y < 80.0),
+            "{:?}",
+            capped.points
+        );
+        let tip = capped.tip.unwrap();
+        assert!((tip.y - 80.0).abs() < 1.5, "tip {tip:?}");
+        let free = trace_down(&data, TubeEnd::Free);
+        assert!(free.points.iter().all(|p| p.y < 80.0));
+        assert!(free.tip.is_none_or(|t| t.y > 85.0), "{:?}", free.tip);
     }
 
     #[test]
