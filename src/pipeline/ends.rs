@@ -6,7 +6,7 @@
 use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
 use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
-use crate::model::{arc_frame, arc_point, Configuration};
+use crate::model::{arc_point, Configuration};
 use crate::vision::centreline::{end_candidates, end_gradient, Centreline, GreyView};
 use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, View};
@@ -328,14 +328,8 @@ impl Pipeline {
     /// Along-axis distance (px) between the far and near rims of the end face in
     /// `view`, when that camera sees the face from its front; `None` when it does not.
     fn face_rim_gap_px(&self, q: &Configuration, view: View) -> Option<f64> {
-        let pose = self.rig.cam_from_base(view).ok()?;
-        let tipf = arc_frame(q, q.length_mm);
-        let cam_centre = pose.inverse().translation.vector;
-        if tipf.tangent.dot(&(cam_centre - tipf.point_mm)) <= 0.0 {
-            return None;
-        }
-        let t = self.tip_geometry(q, view, &pose)?;
-        Some(t.beyond_px + t.before_px)
+        let t = self.tip_geometry_in_rig(q, view)?;
+        t.towards_camera.then_some(t.beyond_px + t.before_px)
     }
 
     /// The end of the tube searched along the projected axis of a fitted arc.
