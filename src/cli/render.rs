@@ -91,7 +91,8 @@ impl LookArgs {
             catheter_level: self.catheter_level,
             flat_shading: self.flat,
             catheter: true,
-            cap_length_mm: self.cap_length_mm.unwrap_or(0.0),
+            // The robot file's cap, overridden by the flag: set in `run`.
+            cap_length_mm: 0.0,
             cap_level: self.cap_level,
             mount_level: None,
         }

@@ -203,7 +203,8 @@ impl Pipeline {
     ) -> Option<TipGeometry> {
         let cam = self.rig.camera(view);
         let tipf = arc_frame(q, q.length_mm);
-        let tip_px = cam.project(&pose.apply(&tipf.point_mm))?;
+        let tip_cam = pose.apply(&tipf.point_mm);
+        let tip_px = cam.project(&tip_cam)?;
         let before = cam.project(&pose.apply(&arc_point(
             q,
             q.length_mm * (1.0 - 1.0 / MODEL_SAMPLES as f64),
@@ -220,13 +221,13 @@ impl Pipeline {
                 before = before.max(-d);
             }
         }
-        let cam_centre = pose.inverse().translation.vector;
         Some(TipGeometry {
             centre_px: tip_px,
             along: dir,
             beyond_px: beyond,
             before_px: before,
-            towards_camera: tipf.tangent.dot(&(cam_centre - tipf.point_mm)) > 0.0,
+            // In camera coordinates the camera is the origin.
+            towards_camera: (pose.rotation * tipf.tangent).dot(&-tip_cam) > 0.0,
         })
     }
 
