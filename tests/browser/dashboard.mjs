@@ -71,10 +71,12 @@ try {
   check(bars === 4, `four tension bars (${bars})`);
   const vals = await page.$$eval("#tension-bars .val", (v) => v.map((x) => x.textContent));
   check(vals.every((v) => /-?\d+\.\d\d/.test(v)), `tension values shown: ${vals.join(" | ")}`);
-  // The rate is shown once a second has been counted.
-  await page.waitForFunction(() => parseFloat(document.getElementById("fps").textContent) > 0, null, { timeout: 15000 });
+  // The rate is shown once a second has been counted; the first count may cover
+  // the page's start-up (a partial second on a loaded machine): wait for a real one.
+  const rateOk = await page.waitForFunction(() => parseFloat(document.getElementById("fps").textContent) > 5, null, { timeout: 15000 })
+    .then(() => true, () => false);
   const rate = parseFloat(await page.textContent("#fps"));
-  check(rate > 5, `message rate shown (${rate} Hz)`);
+  check(rateOk && rate > 5, `message rate shown (${rate} Hz)`);
   // One chart per unit: uPlot canvases with drawn (non-blank) pixels.
   const inked = await page.evaluate(() => ["chart-tensions", "chart-angles", "chart-length"].map((id) => {
     let best = 0;
