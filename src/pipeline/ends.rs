@@ -8,7 +8,6 @@ use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
 use crate::model::{arc_point, Configuration};
 use crate::vision::centreline::{end_candidates, end_gradient, Centreline, GreyView};
-use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, View};
 use nalgebra::Vector2;
 
@@ -79,7 +78,7 @@ impl Pipeline {
     /// fit by far more than the other view's.
     pub(super) fn settle_ends(
         &self,
-        views: &[GreyImage; 2],
+        views: &[GreyView; 2],
         lines: &[Centreline],
         mut refined: Option<Refinement>,
         mut measures: Vec<ViewMeasure>,
@@ -163,7 +162,7 @@ impl Pipeline {
     /// tip changed (`None`: none did), and by how much the views' own ends disagree.
     fn choose_ends(
         &self,
-        views: &[GreyImage; 2],
+        views: &[GreyView; 2],
         lines: &[Centreline],
         q: &Configuration,
         measures: &mut [ViewMeasure],
@@ -208,7 +207,7 @@ impl Pipeline {
     /// end (clutter continuing the tube beyond it, typically).
     fn tip_readings(
         &self,
-        img: &GreyImage,
+        img: &GreyView,
         line: &Centreline,
         q: &Configuration,
         view: View,
@@ -218,8 +217,7 @@ impl Pipeline {
             let l = q.length_mm + dl;
             l >= PLAUSIBLE_LENGTH.0 * l0 && l <= PLAUSIBLE_LENGTH.1 * l0
         };
-        let g = self.grey_view(*img);
-        let cands = self.end_along_model(&g, view, q, line.width_px, line.background_grey);
+        let cands = self.end_along_model(img, view, q, line.width_px, line.background_grey);
         // A cap hides the face: which rim is seen follows from the geometry alone.
         let face_seen = self.model.robot().tip_cap_mm.is_none()
             && self.face_rim_gap_px(q, view).is_some_and(|d| d > 1.0);
@@ -261,7 +259,7 @@ impl Pipeline {
     fn take_end(
         &self,
         view: View,
-        img: &GreyImage,
+        img: &GreyView,
         line: &Centreline,
         q: &Configuration,
         readings: &[TipReading],
@@ -311,15 +309,14 @@ impl Pipeline {
     /// edge's.
     fn tip_strength(
         &self,
-        img: &GreyImage,
+        img: &GreyView,
         q: &Configuration,
         view: View,
         px: Vector2<f64>,
         g90: f64,
     ) -> f64 {
-        let g = self.grey_view(*img);
         let dir = self.tip_geometry_in_rig(q, view).map(|t| t.along);
-        match dir.and_then(|d| end_gradient(&g, px, d)) {
+        match dir.and_then(|d| end_gradient(img, px, d)) {
             Some(grad) => edge_sqrt_weight(grad, g90.max(1e-9)),
             None => 1.0,
         }

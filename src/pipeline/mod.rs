@@ -179,10 +179,10 @@ impl Pipeline {
         prior: Option<&Configuration>,
     ) -> Estimate {
         let t0 = Instant::now();
-        let views = [left, right];
         if !self.sizes_match(&left, &right) {
             return Estimate::without_shape(Status::SizeMismatch);
         }
+        let views = [self.grey_view(left), self.grey_view(right)];
         match self.trace_pair(&views) {
             Ok(t) => {
                 let mut e = self.fit_traced(&views, &t.lines, t0, kept, prior);
@@ -214,7 +214,7 @@ impl Pipeline {
     /// The stages after the trace.
     fn fit_traced(
         &self,
-        views: &[GreyImage; 2],
+        views: &[GreyView; 2],
         lines: &[Centreline],
         t0: Instant,
         kept: Option<&mut Vec<ViewMeasure>>,
@@ -296,8 +296,7 @@ impl Pipeline {
         if e.status != Status::Ok {
             return e.with_total(t0.elapsed());
         }
-        let check =
-            self.check_against_images(views.map(|v| self.grey_view(v)), &refinement_q, overruled);
+        let check = self.check_against_images(*views, &refinement_q, overruled);
         let mut e = e.with_timings(&marks, t0.elapsed());
         e.image_check = check;
         if check.is_some_and(|c| !c.consistent()) {
@@ -317,26 +316,26 @@ impl Pipeline {
 
     /// A grey image as the tracer reads it.
     fn grey_view<'a>(&self, img: GreyImage<'a>) -> GreyView<'a> {
-        GreyView {
-            data: img.data,
-            w: img.width,
-            h: img.height,
-            polarity: self.options.polarity,
-            tube_end: match self.model.robot().tip_cap_mm {
+        GreyView::new(
+            img.data,
+            img.width,
+            img.height,
+            self.options.polarity,
+            match self.model.robot().tip_cap_mm {
                 Some(_) => TubeEnd::Cap,
                 None => TubeEnd::Free,
             },
-        }
+        )
     }
 
     /// Traces the centreline in both views from the projected base (or, where the
     /// catheter is not there, from where the search finds it); also the distance of
     /// each view's catheter from the base's projection (px).
-    fn trace_pair(&self, views: &[GreyImage; 2]) -> Result<Traced, TraceFailure> {
+    fn trace_pair(&self, views: &[GreyView; 2]) -> Result<Traced, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
         let mut offsets = [0.0; 2];
         for ((img, start), off) in views.iter().zip(&self.starts).zip(&mut offsets) {
-            let a = self.acquire(&self.grey_view(*img), start)?;
+            let a = self.acquire(img, start)?;
             lines.push(a.line);
             *off = a.offset_px;
         }
@@ -352,7 +351,9 @@ impl Pipeline {
         left: GreyImage,
         right: GreyImage,
     ) -> Option<Vec<ViewMeasure>> {
-        let traced = self.trace_pair(&[left, right]).ok()?;
+        let traced = self
+            .trace_pair(&[self.grey_view(left), self.grey_view(right)])
+            .ok()?;
         Some(measure::measure(&traced.lines))
     }
 

@@ -4,8 +4,10 @@
 
 use super::profile::{parabola_offset, PROFILE_STEP_PX};
 
-/// An edge needs at least this gradient (grey levels per px after smoothing): well
-/// above sensor noise (σ ≈ 2 gives ≈ 0.7 here), well below a real tube edge (≥ 20).
+/// An edge needs at most this gradient (grey levels per px after smoothing) to
+/// count: well above sensor noise (σ ≈ 2 gives ≈ 0.7 here), well below a real tube
+/// edge (≥ 20). An image whose noise is lower lowers it
+/// ([`super::noise::min_edge_gradient`]).
 pub const MIN_EDGE_GRADIENT: f64 = 5.0;
 
 /// The walk from a gradient peak outwards to the outline ([`outermost_of_rise`])
@@ -34,20 +36,23 @@ pub(crate) fn tube_edge(
     predicted: f64,
     reach: f64,
     maximum: bool,
+    min_gradient: f64,
 ) -> Option<(f64, f64)> {
-    let thr = edge_threshold(d, if maximum { 1.0 } else { -1.0 });
-    tube_edge_above(d, predicted, reach, maximum, thr)
+    let thr = edge_threshold(d, if maximum { 1.0 } else { -1.0 }, min_gradient);
+    tube_edge_above(d, predicted, reach, maximum, thr, min_gradient)
 }
 
 /// [`tube_edge`] with the significance threshold `thr` (derivative per sample)
 /// given: where an edge is expected at a known place, any extremum clear of noise
-/// counts, however much stronger the profile's other edge.
+/// counts, however much stronger the profile's other edge. `min_gradient` (grey/px)
+/// is the image's edge threshold, which bounds the walk to the outline.
 pub(crate) fn tube_edge_above(
     d: &[f64],
     predicted: f64,
     reach: f64,
     maximum: bool,
     thr: f64,
+    min_gradient: f64,
 ) -> Option<(f64, f64)> {
     let (i, g) = nearest_extremum(d, predicted, maximum, thr)?;
     let limit = if maximum {
@@ -55,7 +60,7 @@ pub(crate) fn tube_edge_above(
     } else {
         predicted + reach
     };
-    let (pos, g) = outermost_of_rise(d, i, g, maximum, limit, thr);
+    let (pos, g) = outermost_of_rise(d, i, g, maximum, limit, thr, min_gradient);
     let sigma = SHADING_SIGMA_PX / PROFILE_STEP_PX;
     Some((
         shading_corrected(d, pos, g * PROFILE_STEP_PX, maximum, sigma),
@@ -85,11 +90,11 @@ fn nearest_extremum(d: &[f64], predicted: f64, maximum: bool, thr: f64) -> Optio
     best.map(|(i, _, g)| (i, g))
 }
 
-/// Smallest derivative (per sample) that counts as an edge in `d`: at least
-/// [`MIN_EDGE_GRADIENT`] and a quarter of the strongest.
-fn edge_threshold(d: &[f64], sign: f64) -> f64 {
+/// Smallest derivative (per sample) that counts as an edge in `d`: at least the
+/// image's `min_gradient` (grey/px) and a quarter of the strongest.
+fn edge_threshold(d: &[f64], sign: f64, min_gradient: f64) -> f64 {
     let strongest = d.iter().map(|v| sign * v).fold(f64::MIN, f64::max) / PROFILE_STEP_PX;
-    MIN_EDGE_GRADIENT.max(0.25 * strongest) * PROFILE_STEP_PX
+    min_gradient.max(0.25 * strongest) * PROFILE_STEP_PX
 }
 
 /// From the extremum at index `i` (gradient `g` per px) outwards while the gradient
@@ -105,10 +110,11 @@ fn outermost_of_rise(
     maximum: bool,
     limit: f64,
     thr: f64,
+    min_gradient: f64,
 ) -> (f64, f64) {
     let sign = if maximum { 1.0 } else { -1.0 };
     let n = d.len();
-    let keep = (OUTER_WALK_FRACTION * g).max(0.5 * MIN_EDGE_GRADIENT) * PROFILE_STEP_PX;
+    let keep = (OUTER_WALK_FRACTION * g).max(0.5 * min_gradient) * PROFILE_STEP_PX;
     let strong = thr.max(OUTER_MIN_FRACTION * g * PROFILE_STEP_PX);
     let peak_at =
         |k: usize| k as f64 + parabola_offset(sign * d[k - 1], sign * d[k], sign * d[k + 1]);

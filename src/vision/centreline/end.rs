@@ -2,7 +2,7 @@
 //! background (or the strongest falling edge), cut back where something narrower
 //! than the tube continues it.
 
-use super::edge::{shading_corrected, MIN_EDGE_GRADIENT, SHADING_SIGMA_PX};
+use super::edge::{shading_corrected, SHADING_SIGMA_PX};
 use super::profile::{
     derivative, extreme, parabola_offset, smooth, GreyView, TubeEnd, PROFILE_STEP_PX,
 };
@@ -169,7 +169,7 @@ pub fn end_candidates(
         let d = derivative(&smooth(&prof));
         if let Some((i, g)) = extreme(&d, 1, d.len() - 1, false) {
             let t = from + along * (-back + i * PROFILE_STEP_PX);
-            if g >= MIN_EDGE_GRADIENT && out.iter().all(|o| (o - t).norm() > 1.0) {
+            if g >= img.min_edge_gradient && out.iter().all(|o| (o - t).norm() > 1.0) {
                 out.push(t);
             }
         }
@@ -191,27 +191,39 @@ pub fn find_end(
     let n = ((reach + back) / PROFILE_STEP_PX) as usize + 1;
     let across = Vector2::new(-along.y, along.x);
     let mut prof = Vec::with_capacity(n);
-    for k in 0..n {
+    // The line is read up to the image border: a tip close to the border has its end
+    // and the background past it inside the image, though the full reach is not.
+    let mut cut = false;
+    'samples: for k in 0..n {
         let t = -back + k as f64 * PROFILE_STEP_PX;
         let mut acc = 0.0;
         // Close to the axis: the end outline is curved, lines far off it end early.
         for o in [-0.08, 0.0, 0.08] {
             match img.sample(from + along * t + across * (o * width)) {
                 Some(v) => acc += v,
-                None => return EndSearch::OutOfImage,
+                None => {
+                    cut = true;
+                    break 'samples;
+                }
             }
         }
         prof.push(acc / 3.0);
     }
+    if cut && prof.len() * 2 < n {
+        return EndSearch::OutOfImage;
+    }
     let prof = smooth(&prof);
     let d = derivative(&prof);
     // Fallback when the profile never settles to the background (clutter beyond the
-    // tip): the strongest falling edge.
-    let end = end_edge(&prof, back, bg, img.tube_end).or_else(|| {
-        extreme(&d, 1, d.len() - 1, false)
-            .filter(|(_, g)| *g >= MIN_EDGE_GRADIENT)
-            .map(|(i, _)| i)
-    });
+    // tip): the strongest falling edge — not on a line the border cut, where the end
+    // may lie past it.
+    let end = match end_edge(&prof, back, bg, img.tube_end) {
+        Some(i) => Some(i),
+        None if cut => return EndSearch::OutOfImage,
+        None => extreme(&d, 1, d.len() - 1, false)
+            .filter(|(_, g)| *g >= img.min_edge_gradient)
+            .map(|(i, _)| i),
+    };
     let body = prof[..((back / PROFILE_STEP_PX) as usize).min(prof.len() - 1) + 1]
         .iter()
         .cloned()

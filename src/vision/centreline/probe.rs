@@ -6,9 +6,10 @@ use super::edge::tube_edge_above;
 use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
 use nalgebra::Vector2;
 
-/// An edge at a predicted place needs this gradient (grey/px): clear of sensor
-/// noise (σ ≈ 4 gives ≈ 1.4 after the profile's smoothing), below a dim limb's.
-const PROBE_MIN_GRADIENT: f64 = 3.0;
+/// An edge at a predicted place needs this fraction of the image's edge threshold
+/// ([`GreyView::min_edge_gradient`]): that an edge is expected there already counts
+/// for it, and a dim limb's may be weak.
+const PROBE_THRESHOLD_FRACTION: f64 = 0.6;
 /// Each edge's profile reaches this far (px) beyond the tolerance on either side:
 /// the blurred edge's rise and the shading inside it (the edge model reads 2.5 σ in).
 const WINDOW_MARGIN_PX: f64 = 5.0;
@@ -65,7 +66,7 @@ pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) ->
     // edge model's walk to the outline and its look at the shading inside.
     let half = tol_px + WINDOW_MARGIN_PX;
     let reach = tol_px / PROFILE_STEP_PX;
-    let thr = PROBE_MIN_GRADIENT * PROFILE_STEP_PX;
+    let thr = PROBE_THRESHOLD_FRACTION * img.min_edge_gradient * PROFILE_STEP_PX;
     let mut edges = [None; 2];
     for (k, e) in edges.iter_mut().enumerate() {
         let at = section.centre_px + across * t[k];
@@ -78,7 +79,9 @@ pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) ->
         let d = derivative(&samples);
         let rising = t[k] < t[1 - k];
         let predicted = half / PROFILE_STEP_PX;
-        if let Some((pos, g)) = tube_edge_above(&d, predicted, reach, rising, thr) {
+        if let Some((pos, g)) =
+            tube_edge_above(&d, predicted, reach, rising, thr, img.min_edge_gradient)
+        {
             let offset = (pos - predicted) * PROFILE_STEP_PX;
             if offset.abs() <= tol_px {
                 *e = Some(ProbedEdge {
@@ -117,13 +120,7 @@ mod tests {
     #[test]
     fn both_edges_of_a_bar_are_found_where_predicted_and_not_elsewhere() {
         let (data, w, h) = bar();
-        let img = GreyView {
-            data: &data,
-            w,
-            h,
-            polarity: Default::default(),
-            tube_end: Default::default(),
-        };
+        let img = GreyView::new(&data, w, h, Default::default(), Default::default());
         let section = PredictedSection {
             centre_px: Vector2::new(50.0, 20.0),
             along: Vector2::new(0.0, 1.0),

@@ -28,17 +28,35 @@ pub enum TubeEnd {
     Cap,
 }
 
-/// A grey image borrowed as bytes (row-major, `w × h`), and how the tube differs
-/// from its background in it.
+/// A grey image borrowed as bytes (row-major, `w × h`), how the tube differs from
+/// its background in it, and how strong a gradient must be to be an edge in it.
+#[derive(Clone, Copy)]
 pub struct GreyView<'a> {
     pub data: &'a [u8],
     pub w: usize,
     pub h: usize,
     pub polarity: Polarity,
     pub tube_end: TubeEnd,
+    /// The smallest gradient (grey/px) that counts as an edge: from the image's own
+    /// noise ([`super::noise::min_edge_gradient`]).
+    pub min_edge_gradient: f64,
 }
 
-impl GreyView<'_> {
+impl<'a> GreyView<'a> {
+    /// A view of `data` (`w × h`) with its edge threshold measured on it.
+    pub fn new(data: &'a [u8], w: usize, h: usize, polarity: Polarity, tube_end: TubeEnd) -> Self {
+        let mut v = GreyView {
+            data,
+            w,
+            h,
+            polarity,
+            tube_end,
+            min_edge_gradient: super::edge::MIN_EDGE_GRADIENT,
+        };
+        v.min_edge_gradient = super::noise::min_edge_gradient(&v);
+        v
+    }
+
     pub fn sample(&self, p: Vector2<f64>) -> Option<f64> {
         if !(p.x >= 0.0 && p.y >= 0.0 && p.x < (self.w - 1) as f64 && p.y < (self.h - 1) as f64) {
             return None;

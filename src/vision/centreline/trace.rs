@@ -2,7 +2,7 @@
 //! profile across the predicted axis whose two edges (or, where one is lost, one
 //! edge) place the next centre; then the end search past the last station.
 
-use super::edge::{tube_edge, MIN_EDGE_GRADIENT};
+use super::edge::tube_edge;
 use super::end::{find_end, EndSearch, TIP_REACH_WIDTHS};
 use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
 use super::{BeyondStation, Centreline, Edge, TraceFailure};
@@ -135,7 +135,7 @@ pub fn trace(
             samples,
             half,
         };
-        match s.classify(&p) {
+        match s.classify(&p, img.min_edge_gradient) {
             Station::Single { at, gradient, side } => {
                 s.place_single(&p, across, at, gradient, side, step_px)
             }
@@ -167,13 +167,14 @@ impl TraceState {
     /// before the centre, falling after it for a bright tube; each the significant
     /// extremum nearest its place, so that a shading ramp inside a side-lit tube is
     /// not taken for its edge), else one edge where predicted, else nothing.
-    fn classify(&self, p: &Profile) -> Station {
+    /// `min_gradient` (grey/px) is the image's edge threshold.
+    fn classify(&self, p: &Profile, min_gradient: f64) -> Station {
         let d = derivative(&p.samples);
         let (mid, half_w, width) = (p.mid, p.half_w, self.width);
         // How far outside its predicted place an edge may be taken (samples).
         let reach = OUTER_REACH_WIDTHS * width / PROFILE_STEP_PX;
-        let near_a = tube_edge(&d, mid - half_w, reach, true);
-        let near_b = tube_edge(&d, mid + half_w, reach, false);
+        let near_a = tube_edge(&d, mid - half_w, reach, true, min_gradient);
+        let near_b = tube_edge(&d, mid + half_w, reach, false, min_gradient);
         let pair = near_a.zip(near_b).and_then(|((a, ga), (b, gb))| {
             let w = (b - a) * PROFILE_STEP_PX;
             // Once the trace is under way, each edge near where it is predicted: an
@@ -181,8 +182,8 @@ impl TraceState {
             let tol = PAIR_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
             let placed = self.points.len() < 3
                 || ((a - (mid - half_w)).abs() <= tol && (b - (mid + half_w)).abs() <= tol);
-            let good = ga >= MIN_EDGE_GRADIENT
-                && gb >= MIN_EDGE_GRADIENT
+            let good = ga >= min_gradient
+                && gb >= min_gradient
                 && placed
                 && w >= WIDTH_RANGE.0 * width
                 && w <= WIDTH_RANGE.1 * width;
@@ -200,12 +201,16 @@ impl TraceState {
                 ga,
                 gb,
             },
-            None if self.singles_run < MAX_SINGLE_RUN => single(p, width, near_a, near_b, lopsided)
-                .map_or(Station::Miss, |(f, side)| Station::Single {
-                    at: f.0,
-                    gradient: f.1,
-                    side,
-                }),
+            None if self.singles_run < MAX_SINGLE_RUN => {
+                single(p, width, near_a, near_b, lopsided, min_gradient).map_or(
+                    Station::Miss,
+                    |(f, side)| Station::Single {
+                        at: f.0,
+                        gradient: f.1,
+                        side,
+                    },
+                )
+            }
             None => Station::Miss,
         }
     }
@@ -413,11 +418,12 @@ fn single(
     near_a: Option<Found>,
     near_b: Option<Found>,
     lopsided: bool,
+    min_gradient: f64,
 ) -> Option<(Found, f64)> {
     let (mid, half_w) = (p.mid, p.half_w);
     let tol = SINGLE_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
-    let a = near_a.filter(|(a, g)| *g >= MIN_EDGE_GRADIENT && (a - (mid - half_w)).abs() <= tol);
-    let b = near_b.filter(|(b, g)| *g >= MIN_EDGE_GRADIENT && (b - (mid + half_w)).abs() <= tol);
+    let a = near_a.filter(|(a, g)| *g >= min_gradient && (a - (mid - half_w)).abs() <= tol);
+    let b = near_b.filter(|(b, g)| *g >= min_gradient && (b - (mid + half_w)).abs() <= tol);
     match (a, b) {
         (Some(a), Some(b)) => {
             let a_first = if lopsided {
@@ -458,7 +464,7 @@ fn heading(points: &[Vector2<f64>], along: Vector2<f64>) -> Vector2<f64> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::profile::TubeEnd;
+    use super::super::profile::{Polarity, TubeEnd};
     use super::*;
 
     #[test]
@@ -484,13 +490,7 @@ mod tests {
     }
 
     fn trace_down(data: &[u8], tube_end: TubeEnd) -> Centreline {
-        let view = GreyView {
-            data,
-            w: 60,
-            h: 140,
-            polarity: super::super::profile::Polarity::Bright,
-            tube_end,
-        };
+        let view = GreyView::new(data, 60, 140, Polarity::Bright, tube_end);
         trace(
             &view,
             Vector2::new(30.0, 5.0),
@@ -519,6 +519,86 @@ mod tests {
         let free = trace_down(&data, TubeEnd::Free);
         assert!(free.points.iter().all(|p| p.y < 80.0));
         assert!(free.tip.is_none_or(|t| t.y > 85.0), "{:?}", free.tip);
+    }
+
+    /// 60 × `h` px: a vertical tube x 24–35 of `tube` grey down to y 99 on a
+    /// background of 100, with Gaussian noise of σ `noise` (seeded).
+    fn noisy_tube(h: usize, tube: f64, noise: f64, seed: u64) -> Vec<u8> {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let n = Normal::new(0.0, noise.max(1e-9)).unwrap();
+        (0..60 * h)
+            .map(|i| {
+                let v = match (i % 60, i / 60) {
+                    (24..=35, 0..=99) => tube,
+                    _ => 100.0,
+                };
+                (v + n.sample(&mut rng)).round().clamp(0.0, 255.0) as u8
+            })
+            .collect()
+    }
+
+    fn trace_view(view: &GreyView) -> Centreline {
+        trace(
+            view,
+            Vector2::new(30.0, 5.0),
+            Vector2::new(0.0, 1.0),
+            12.0,
+            3.0,
+            100,
+        )
+        .unwrap()
+    }
+
+    /// A tube of 8 grey levels of contrast on a clean sensor (σ 0.5): below the
+    /// fixed edge threshold, well above this image's noise. It is traced to its end
+    /// (y 100: the last row of tube is 99).
+    #[test]
+    fn a_dim_tube_on_a_clean_sensor_is_traced_to_its_end() {
+        let data = noisy_tube(160, 108.0, 0.5, 7);
+        let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free);
+        assert!(view.min_edge_gradient < 3.0, "{}", view.min_edge_gradient);
+        let line = trace_view(&view);
+        let tip = line.tip.expect("tip");
+        assert!((tip.y - 99.5).abs() < 1.0, "tip {tip:?}");
+        // The same image judged by the fixed threshold loses the tube.
+        let fixed = GreyView {
+            min_edge_gradient: crate::vision::centreline::MIN_EDGE_GRADIENT,
+            ..view
+        };
+        let lost = trace(
+            &fixed,
+            Vector2::new(30.0, 5.0),
+            Vector2::new(0.0, 1.0),
+            12.0,
+            3.0,
+            100,
+        );
+        assert!(!lost.is_ok_and(|l| l.tip.is_some()));
+    }
+
+    /// Noise of σ 6 keeps the threshold at its fixed value: no noise is an edge.
+    #[test]
+    fn a_noisy_image_keeps_the_fixed_edge_threshold() {
+        let data = noisy_tube(160, 200.0, 6.0, 8);
+        let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free);
+        assert_eq!(
+            view.min_edge_gradient,
+            crate::vision::centreline::MIN_EDGE_GRADIENT
+        );
+    }
+
+    /// A tip 12 px from the image's bottom row, nearer than the end search's reach:
+    /// the end is found where it is, not given up as out of the image.
+    #[test]
+    fn a_tip_near_the_image_border_is_found() {
+        let data = noisy_tube(112, 200.0, 1.0, 9);
+        let view = GreyView::new(&data, 60, 112, Polarity::Bright, TubeEnd::Free);
+        let line = trace_view(&view);
+        let tip = line.tip.expect("tip");
+        assert!((tip.y - 99.5).abs() < 1.0, "tip {tip:?}");
+        assert!(!line.left_image);
     }
 
     #[test]
