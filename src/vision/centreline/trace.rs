@@ -31,6 +31,10 @@ const OUTER_REACH_WIDTHS: f64 = 0.1;
 /// it below which the tube's end is taken as faded.
 const FADE_REFERENCE_STATIONS: usize = 10;
 const FADE_FRACTION: f64 = 0.2;
+/// A fall of the contrast below this fraction of the median over the paired
+/// stations just before ends the tube ([`dim_run_start`]).
+const DROP_FRACTION: f64 = 0.35;
+const DROP_REFERENCE_STATIONS: usize = 5;
 /// Stations without edges skipped in a row (the mount's face below the base, a
 /// highlight or a crossing clutter edge along the body) before the trace ends.
 const MAX_MISSES: usize = 2;
@@ -88,7 +92,7 @@ struct TraceState {
     left_image: bool,
     misses: usize,
     last_bg: f64,
-    /// Tube minus background grey at every paired station.
+    /// Tube minus background grey at every station (NaN at one-edge stations).
     contrasts: Vec<f64>,
     singles_run: usize,
 }
@@ -228,6 +232,7 @@ impl TraceState {
     ) {
         self.misses = 0;
         self.singles_run += 1;
+        self.contrasts.push(f64::NAN);
         let at = -p.half + t * PROFILE_STEP_PX;
         let centre = self.pos + across * (at - side * self.width / 2.0);
         let found = Edge {
@@ -318,6 +323,28 @@ impl TraceState {
             }
         }
         beyond.reverse();
+        // A sudden fall of the contrast to a fraction of the tube's is not tube but
+        // what ends it: an end face seen from its front, dim, whose outline still
+        // gives a pair of edges. Those stations are kept aside as well: the end is
+        // searched past the bright body and past them, and the views decide.
+        if let Some(j) = dim_run_start(&self.contrasts) {
+            let mut dim = Vec::new();
+            while self.points.len() > j {
+                if let (Some(centre), Some(edges), Some(width_px)) =
+                    (self.points.pop(), self.edges.pop(), self.widths.pop())
+                {
+                    dim.push(BeyondStation {
+                        centre,
+                        edges,
+                        width_px,
+                    });
+                }
+            }
+            self.contrasts.truncate(j);
+            dim.reverse();
+            dim.append(&mut beyond);
+            beyond = dim;
+        }
         if self.points.len() < 3 {
             return Err(TraceFailure::NoCatheter);
         }
@@ -327,7 +354,13 @@ impl TraceState {
         // A tube that fades into its background towards the end (lit from behind, or
         // turning away from the light) has no end we can trust: its outline dissolves
         // before the tube does.
-        if !self.left_image && !faded(&self.contrasts) {
+        let paired: Vec<f64> = self
+            .contrasts
+            .iter()
+            .copied()
+            .filter(|c| !c.is_nan())
+            .collect();
+        if !self.left_image && !faded(&paired) {
             let (width, bg) = (self.width, self.last_bg);
             let back = width * 0.8;
             let reach = width * TIP_REACH_WIDTHS + step_px;
@@ -439,6 +472,33 @@ fn single(
     }
 }
 
+/// Where the trace's last stations begin a sudden fall of the contrast: the first
+/// paired station with less than [`DROP_FRACTION`] of the median of the
+/// [`DROP_REFERENCE_STATIONS`] paired stations before it, after which no paired
+/// station rises above that fraction again. A tube fading slowly (turning from the
+/// light) never falls that far in a few stations: [`faded`] judges it.
+fn dim_run_start(contrasts: &[f64]) -> Option<usize> {
+    let paired: Vec<(usize, f64)> = contrasts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| !c.is_nan())
+        .map(|(k, c)| (k, *c))
+        .collect();
+    for (i, &(k, c)) in paired.iter().enumerate().skip(DROP_REFERENCE_STATIONS) {
+        let mut before: Vec<f64> = paired[i - DROP_REFERENCE_STATIONS..i]
+            .iter()
+            .map(|p| p.1)
+            .collect();
+        before.sort_by(f64::total_cmp);
+        let reference = before[before.len() / 2];
+        let cut = DROP_FRACTION * reference;
+        if reference > 0.0 && c < cut && paired[i..].iter().all(|p| p.1 < cut) {
+            return Some(k);
+        }
+    }
+    None
+}
+
 /// The tube's contrast at its last three paired stations has fallen below
 /// [`FADE_FRACTION`] of its median over the first [`FADE_REFERENCE_STATIONS`].
 fn faded(contrasts: &[f64]) -> bool {
@@ -474,6 +534,21 @@ mod tests {
         let mut fading = steady.clone();
         fading.extend([10.0, 6.0, 5.0, 4.0]);
         assert!(faded(&fading));
+    }
+
+    /// An end face seen from its front: the contrast falls from ≈ 130 to ≈ 10 within
+    /// two stations; the run starts at the first dim station (one-edge stations in
+    /// it included). A tube fading by 10 % a station is no such run.
+    #[test]
+    fn a_sudden_fall_of_the_contrast_starts_a_dim_run_and_a_slow_fade_does_not() {
+        let mut face = vec![130.0, 128.0, 131.0, 129.0, 133.0, 127.0, 130.0, 61.0];
+        face.extend([12.0, f64::NAN, 9.0, 9.0]);
+        assert_eq!(dim_run_start(&face), Some(8));
+        let fade: Vec<f64> = (0..30).map(|k| 130.0 * 0.9f64.powi(k)).collect();
+        assert_eq!(dim_run_start(&fade), None);
+        // A dim stretch the tube comes out of (bright clutter crossed) ends nothing.
+        let crossing = [130.0, 130.0, 130.0, 130.0, 130.0, 20.0, 20.0, 130.0, 130.0];
+        assert_eq!(dim_run_start(&crossing), None);
     }
 
     /// 60 × 140 px: a tube x 26–33 (230) down to y 79, a cap at `cap` grey to y 86,
