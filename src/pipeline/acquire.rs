@@ -3,7 +3,7 @@
 //! distance from the projection to the catheter for the frame's report.
 
 use super::{Pipeline, TraceStart, MAX_STATIONS, STEP_PX};
-use crate::vision::centreline::{trace, Centreline, GreyView, TraceFailure};
+use crate::vision::centreline::{trace, Centreline, GreyView, TraceFailure, MIN_EDGE_GRADIENT};
 use nalgebra::Vector2;
 
 /// How far the search reaches from the projected start: this many expected tube
@@ -39,7 +39,26 @@ impl Pipeline {
                 Ok(Acquired { line, offset_px })
             }
             Err(TraceFailure::BaseNotInView) => Err(TraceFailure::BaseNotInView),
-            Err(TraceFailure::NoCatheter) => self.search(start, &run),
+            Err(TraceFailure::NoCatheter) => {
+                // Away from the base's projection many places are tried: a tube found
+                // there needs edges as strong as the fixed threshold asks, whatever
+                // this image's noise allows where the tube is expected.
+                let strict = GreyView {
+                    min_edge_gradient: g.min_edge_gradient.max(MIN_EDGE_GRADIENT),
+                    ..*g
+                };
+                let run_strict = |at: Vector2<f64>| {
+                    trace(
+                        &strict,
+                        at,
+                        start.along,
+                        start.width_px,
+                        STEP_PX,
+                        MAX_STATIONS,
+                    )
+                };
+                self.search(start, &run_strict)
+            }
         }
     }
 

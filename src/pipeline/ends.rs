@@ -7,7 +7,7 @@ use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
 use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
 use crate::model::{arc_point, Configuration};
-use crate::vision::centreline::{end_candidates, end_gradient, Centreline, GreyView};
+use crate::vision::centreline::{end_bulge_px, end_candidates, end_gradient, Centreline, GreyView};
 use crate::vision::rig::{PoseExt, View};
 use nalgebra::Vector2;
 
@@ -33,6 +33,10 @@ const TIP_VOTE_MM: f64 = 0.4;
 const TIP_VOTE_PER_MM: f64 = 0.2;
 /// Below this support from either view (a full vote is 1) the views disagree.
 const DISAGREE_SUPPORT: f64 = 0.3;
+/// The end's bulge on lines 0.35 widths off the axis (0.7 of the half-width) is
+/// (1 − √(1 − 0.7²)) / 2 ≈ 0.143 of the rims' gap; below this (px) it is not read.
+const SHAPE_BULGE_FRACTION: f64 = 0.143;
+const MIN_BULGE_PX: f64 = 1.0;
 /// A near-rim and a far-rim reading this close (mm) are one face's two rims.
 const BOTH_RIMS_MM: f64 = 1.0;
 
@@ -219,8 +223,11 @@ impl Pipeline {
         };
         let cands = self.end_along_model(img, view, q, line.width_px, line.background_grey);
         // A cap hides the face: which rim is seen follows from the geometry alone.
-        let face_seen = self.model.robot().tip_cap_mm.is_none()
-            && self.face_rim_gap_px(q, view).is_some_and(|d| d > 1.0);
+        let gap_px = self
+            .face_rim_gap_px(q, view)
+            .filter(|_| self.model.robot().tip_cap_mm.is_none());
+        let face_seen = gap_px.is_some_and(|d| d > 1.0);
+        let along = self.tip_geometry_in_rig(q, view).map(|t| t.along);
         let searched = cands.len();
         let w = line.width_px;
         let beyond = line
@@ -229,8 +236,13 @@ impl Pipeline {
         let cands: Vec<Vector2<f64>> = cands.into_iter().chain(beyond).collect();
         let mut out = Vec::new();
         for (rank, c) in cands.iter().enumerate() {
+            let rims = gap_px
+                .zip(along)
+                .filter(|_| face_seen)
+                .and_then(|(g, a)| seen_rims(img, c, a, w, g));
             for near in [false, true] {
-                if near && !face_seen {
+                if (near && !face_seen) || rims.is_some_and(|r| if near { !r.near } else { !r.far })
+                {
                     continue;
                 }
                 if let Some(dl_mm) = self
@@ -375,6 +387,47 @@ impl Pipeline {
         let r1 = self.tip_residual_px(&longer, view, measured, near)?;
         let j = (r1 - r0) / DL;
         (j.abs() > 0.05).then(|| -r0 / j)
+    }
+}
+
+/// Which rims of a face seen from its front an end candidate can be.
+#[derive(Debug, Clone, Copy)]
+struct Rims {
+    near: bool,
+    far: bool,
+}
+
+/// The rims an end at `c` can be, from its shape ([`end_bulge_px`]): where the face's
+/// rims lie `gap_px` apart along the axis, the rim ellipse's vertex leads the lines
+/// 0.35 widths off the axis by [`SHAPE_BULGE_FRACTION`] of the gap —
+/// behind them for a far rim (convex), ahead of them for a near rim (a dim face
+/// cutting into the body: concave). A bulge of at least half that either way
+/// decides; `None` (either rim) when the gap is too short to tell or the shape
+/// cannot be read.
+fn seen_rims(
+    img: &GreyView,
+    c: &Vector2<f64>,
+    along: Vector2<f64>,
+    width_px: f64,
+    gap_px: f64,
+) -> Option<Rims> {
+    let expected = SHAPE_BULGE_FRACTION * gap_px;
+    if expected < MIN_BULGE_PX {
+        return None;
+    }
+    let bulge = end_bulge_px(img, *c, along, width_px, 0.6 * gap_px + 2.0)?;
+    if bulge > 0.5 * expected {
+        Some(Rims {
+            near: true,
+            far: false,
+        })
+    } else if bulge < -0.5 * expected {
+        Some(Rims {
+            near: false,
+            far: true,
+        })
+    } else {
+        None
     }
 }
 

@@ -47,13 +47,7 @@ fn image(limb: impl Fn(f64) -> f64, blur_px: f64) -> Vec<u8> {
 
 /// Median of the left edges' x over the traced stations.
 fn left_edge_x(img: &[u8], width_guess_px: f64) -> f64 {
-    let g = GreyView {
-        data: img,
-        w: W,
-        h: H,
-        polarity: Polarity::Bright,
-        tube_end: Default::default(),
-    };
+    let g = GreyView::new(img, W, H, Polarity::Bright, Default::default());
     let c = trace(
         &g,
         Vector2::new(100.0, 10.0),

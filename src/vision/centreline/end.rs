@@ -264,3 +264,82 @@ pub fn find_end(
         None => EndSearch::NotFound,
     }
 }
+
+/// Lines this far off the axis (fraction of the tube's width) read the end's shape:
+/// inside the silhouette's blur, where the rim ellipse has bent well away from its
+/// vertex.
+const SHAPE_OFFSET_WIDTHS: f64 = 0.35;
+
+/// How the tube's end found at `at` bends, read on the axis and on two lines
+/// [`SHAPE_OFFSET_WIDTHS`] off it, each the strongest falling edge within `reach` px
+/// of `at` along `along`: the mean along-axis offset (px) of the off-axis ends from
+/// the axis end. Negative: a convex end (the far rim of the face, or of a face seen
+/// from behind, ends the outline); positive: a concave one (a dim face seen from its
+/// front cuts into the bright body: its near rim). `None` where a line leaves the
+/// image or holds no edge above the image's threshold.
+pub fn end_bulge_px(
+    img: &GreyView,
+    at: Vector2<f64>,
+    along: Vector2<f64>,
+    width: f64,
+    reach: f64,
+) -> Option<f64> {
+    let across = Vector2::new(-along.y, along.x);
+    let n = (2.0 * reach / PROFILE_STEP_PX) as usize + 1;
+    let end_on = |offset: f64| -> Option<f64> {
+        let prof: Vec<f64> = (0..n)
+            .map(|k| {
+                img.sample(at + across * offset + along * (k as f64 * PROFILE_STEP_PX - reach))
+            })
+            .collect::<Option<_>>()?;
+        let d = derivative(&smooth(&prof));
+        let (i, g) = extreme(&d, 1, d.len() - 1, false)?;
+        (g >= img.min_edge_gradient).then_some(i * PROFILE_STEP_PX - reach)
+    };
+    let o = SHAPE_OFFSET_WIDTHS * width;
+    let (axis, a, b) = (end_on(0.0)?, end_on(-o)?, end_on(o)?);
+    Some(0.5 * (a + b) - axis)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::profile::Polarity;
+    use super::*;
+
+    /// 80 × 120 px: a tube x 28–52 (200 grey) down the image on 80, its end the
+    /// curve `end_y(u)` of u = (x − 40) / 12 (4 × 4 supersampled).
+    fn ended_tube(end_y: impl Fn(f64) -> f64) -> Vec<u8> {
+        let (w, h) = (80usize, 120usize);
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let mut cover = 0.0f64;
+                for sx in 0..4 {
+                    for sy in 0..4 {
+                        let (px, py) = (x - 0.375 + 0.25 * sx as f64, y - 0.375 + 0.25 * sy as f64);
+                        let u = (px - 40.0) / 12.0;
+                        if u.abs() <= 1.0 && py < end_y(u) {
+                            cover += 1.0 / 16.0;
+                        }
+                    }
+                }
+                (80.0 + 120.0 * cover).round() as u8
+            })
+            .collect()
+    }
+
+    /// A rounded (convex) end and one a dim face cuts into (concave), 8 px deep: on
+    /// lines 0.35 widths (8.4 px, u = 0.7) off the axis the end lies 8 (1 − √0.51)
+    /// = 2.29 px before, resp. after, the axis end.
+    #[test]
+    fn the_end_bulge_tells_a_convex_end_from_a_concave_one() {
+        let convex = ended_tube(|u| 72.0 + 8.0 * (1.0 - u * u).sqrt());
+        let concave = ended_tube(|u| 80.0 - 8.0 * (1.0 - u * u).sqrt());
+        let down = Vector2::new(0.0, 1.0);
+        for (data, axis_y, expected) in [(&convex, 80.0, -2.29), (&concave, 72.0, 2.29)] {
+            let img = GreyView::new(data, 80, 120, Polarity::Bright, Default::default());
+            let b = end_bulge_px(&img, Vector2::new(40.0, axis_y), down, 24.0, 8.0).unwrap();
+            assert!((b - expected).abs() < 0.5, "bulge {b}, expected {expected}");
+        }
+    }
+}

@@ -9,8 +9,11 @@ use nalgebra::Vector2;
 
 /// An edge stands this many noise σ above the profile derivative's noise.
 const EDGE_NOISE_SIGMAS: f64 = 4.0;
-/// Never below this (grey/px): quantisation and compression are not Gaussian.
-const MIN_EDGE_GRADIENT_FLOOR: f64 = 2.0;
+/// Never below this (grey/px). Held at the fixed threshold for now: 4 σ with a floor
+/// of 2 grey/px traced dim tubes on clean sensors (eval seed 500: 84 -> 99 % measured)
+/// but also dim clutter and dim end faces, and regressed three suite cases (a 60° bend
+/// behind clutter, a side-lit sweep's θ, one registered look); docs/NOTES.md session 7.
+const MIN_EDGE_GRADIENT_FLOOR: f64 = 5.0;
 /// Profiles on a grid of this many columns and rows, each this long (px) both ways:
 /// the tube covers a small part of them, so the median is the background's noise.
 const GRID: (usize, usize) = (8, 6);
@@ -57,7 +60,12 @@ pub fn gradient_noise(img: &GreyView) -> Option<f64> {
 /// [`EDGE_NOISE_SIGMAS`] × its derivative noise, within
 /// [[`MIN_EDGE_GRADIENT_FLOOR`], [`MIN_EDGE_GRADIENT`]] — never stricter than the
 /// fixed threshold the trace was built with.
+#[allow(clippy::absurd_extreme_comparisons)]
 pub fn min_edge_gradient(img: &GreyView) -> f64 {
+    // While the floor is the fixed threshold, nothing is measured per frame.
+    if MIN_EDGE_GRADIENT_FLOOR >= MIN_EDGE_GRADIENT {
+        return MIN_EDGE_GRADIENT;
+    }
     gradient_noise(img).map_or(MIN_EDGE_GRADIENT, |s| {
         (EDGE_NOISE_SIGMAS * s).clamp(MIN_EDGE_GRADIENT_FLOOR, MIN_EDGE_GRADIENT)
     })
