@@ -3,7 +3,7 @@
 //! distance from the projection to the catheter for the frame's report.
 
 use super::{Pipeline, TraceStart, MAX_STATIONS, STEP_PX};
-use crate::vision::centreline::{trace, Centreline, GreyView, TraceFailure, MIN_EDGE_GRADIENT};
+use crate::vision::centreline::{trace, Centreline, GreyView, TraceFailure};
 use nalgebra::Vector2;
 
 /// How far the search reaches from the projected start: this many expected tube
@@ -17,10 +17,12 @@ const SEARCH_STEP_WIDTHS: f64 = 0.5;
 const MIN_FOUND_STATIONS: usize = 10;
 const MAX_HEADING_DEG: f64 = 35.0;
 
-/// The trace of one view and how far its start lies from the base's projection.
+/// The trace of one view, how far its start lies from the base's projection, and
+/// the edge threshold it was traced with (grey/px).
 pub(super) struct Acquired {
     pub line: Centreline,
     pub offset_px: f64,
+    pub min_edge_gradient: f64,
 }
 
 impl Pipeline {
@@ -36,29 +38,14 @@ impl Pipeline {
         match run(start.at_px) {
             Ok(line) => {
                 let offset_px = offset_from(start, &line);
-                Ok(Acquired { line, offset_px })
+                Ok(Acquired {
+                    line,
+                    offset_px,
+                    min_edge_gradient: g.min_edge_gradient,
+                })
             }
             Err(TraceFailure::BaseNotInView) => Err(TraceFailure::BaseNotInView),
-            Err(TraceFailure::NoCatheter) => {
-                // Away from the base's projection many places are tried: a tube found
-                // there needs edges as strong as the fixed threshold asks, whatever
-                // this image's noise allows where the tube is expected.
-                let strict = GreyView {
-                    min_edge_gradient: g.min_edge_gradient.max(MIN_EDGE_GRADIENT),
-                    ..*g
-                };
-                let run_strict = |at: Vector2<f64>| {
-                    trace(
-                        &strict,
-                        at,
-                        start.along,
-                        start.width_px,
-                        STEP_PX,
-                        MAX_STATIONS,
-                    )
-                };
-                self.search(start, &run_strict)
-            }
+            Err(TraceFailure::NoCatheter) => self.search(start, &run, g.min_edge_gradient),
         }
     }
 
@@ -66,6 +53,7 @@ impl Pipeline {
         &self,
         start: &TraceStart,
         run: &dyn Fn(Vector2<f64>) -> Result<Centreline, TraceFailure>,
+        min_edge_gradient: f64,
     ) -> Result<Acquired, TraceFailure> {
         let across = Vector2::new(-start.along.y, start.along.x);
         let w = start.width_px;
@@ -92,7 +80,11 @@ impl Pipeline {
             }) {
                 continue;
             }
-            best = Some(Acquired { line, offset_px });
+            best = Some(Acquired {
+                line,
+                offset_px,
+                min_edge_gradient,
+            });
         }
         best.ok_or(TraceFailure::NoCatheter)
     }

@@ -73,6 +73,9 @@ struct TraceStart {
 struct Traced {
     lines: Vec<Centreline>,
     base_offset_px: [f64; 2],
+    /// The edge threshold each view was traced with (grey/px): the rest of the frame
+    /// reads that view with it.
+    min_edge_gradient: [f64; 2],
 }
 
 /// The pipeline for one rig and robot; everything per-rig is computed once.
@@ -182,9 +185,12 @@ impl Pipeline {
         if !self.sizes_match(&left, &right) {
             return Estimate::without_shape(Status::SizeMismatch);
         }
-        let views = [self.grey_view(left), self.grey_view(right)];
+        let mut views = [self.grey_view(left), self.grey_view(right)];
         match self.trace_pair(&views) {
             Ok(t) => {
+                for (v, g) in views.iter_mut().zip(t.min_edge_gradient) {
+                    v.min_edge_gradient = g;
+                }
                 let mut e = self.fit_traced(&views, &t.lines, t0, kept, prior);
                 e.base_offset_px = Some(t.base_offset_px);
                 let off = t
@@ -334,14 +340,37 @@ impl Pipeline {
     fn trace_pair(&self, views: &[GreyView; 2]) -> Result<Traced, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
         let mut offsets = [0.0; 2];
-        for ((img, start), off) in views.iter().zip(&self.starts).zip(&mut offsets) {
+        let mut thresholds = [0.0; 2];
+        for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
             let a = self.acquire(img, start)?;
             lines.push(a.line);
-            *off = a.offset_px;
+            offsets[k] = a.offset_px;
+            thresholds[k] = a.min_edge_gradient;
+        }
+        // A view whose trace found no end and did not run off the image may show a
+        // tube dimmer than the fixed threshold allows: it is traced again with the
+        // threshold its own noise allows, and that trace stands if it finds an end.
+        for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
+            let l = &lines[k];
+            if l.tip.is_some() || l.tip_beyond.is_some() || l.left_image {
+                continue;
+            }
+            let sensitive = img.sensitive();
+            if sensitive.min_edge_gradient >= img.min_edge_gradient {
+                continue;
+            }
+            if let Ok(a) = self.acquire(&sensitive, start) {
+                if a.line.tip.is_some() {
+                    lines[k] = a.line;
+                    offsets[k] = a.offset_px;
+                    thresholds[k] = a.min_edge_gradient;
+                }
+            }
         }
         Ok(Traced {
             lines,
             base_offset_px: offsets,
+            min_edge_gradient: thresholds,
         })
     }
 

@@ -1,7 +1,8 @@
 //! How strong a gradient must be to be an edge in this image: a multiple of the
 //! noise of the profiles' own derivative, measured on the image itself, so that a
-//! tube lit to a few grey levels of contrast on a clean sensor is still traced, and
-//! a noisy or textured image does not turn its noise into edges.
+//! tube lit to a few grey levels of contrast on a clean sensor can still be traced,
+//! and a noisy or textured image does not turn its noise into edges. The trace uses
+//! it where the fixed threshold found no end ([`GreyView::sensitive`]).
 
 use super::edge::MIN_EDGE_GRADIENT;
 use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
@@ -9,11 +10,8 @@ use nalgebra::Vector2;
 
 /// An edge stands this many noise σ above the profile derivative's noise.
 const EDGE_NOISE_SIGMAS: f64 = 4.0;
-/// Never below this (grey/px). Held at the fixed threshold for now: 4 σ with a floor
-/// of 2 grey/px traced dim tubes on clean sensors (eval seed 500: 84 -> 99 % measured)
-/// but also dim clutter and dim end faces, and regressed three suite cases (a 60° bend
-/// behind clutter, a side-lit sweep's θ, one registered look); docs/NOTES.md session 7.
-const MIN_EDGE_GRADIENT_FLOOR: f64 = 5.0;
+/// Never below this (grey/px): quantisation and compression are not Gaussian.
+const MIN_EDGE_GRADIENT_FLOOR: f64 = 2.0;
 /// Profiles on a grid of this many columns and rows, each this long (px) both ways:
 /// the tube covers a small part of them, so the median is the background's noise.
 const GRID: (usize, usize) = (8, 6);
@@ -60,12 +58,7 @@ pub fn gradient_noise(img: &GreyView) -> Option<f64> {
 /// [`EDGE_NOISE_SIGMAS`] × its derivative noise, within
 /// [[`MIN_EDGE_GRADIENT_FLOOR`], [`MIN_EDGE_GRADIENT`]] — never stricter than the
 /// fixed threshold the trace was built with.
-#[allow(clippy::absurd_extreme_comparisons)]
 pub fn min_edge_gradient(img: &GreyView) -> f64 {
-    // While the floor is the fixed threshold, nothing is measured per frame.
-    if MIN_EDGE_GRADIENT_FLOOR >= MIN_EDGE_GRADIENT {
-        return MIN_EDGE_GRADIENT;
-    }
     gradient_noise(img).map_or(MIN_EDGE_GRADIENT, |s| {
         (EDGE_NOISE_SIGMAS * s).clamp(MIN_EDGE_GRADIENT_FLOOR, MIN_EDGE_GRADIENT)
     })

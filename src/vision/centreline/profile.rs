@@ -37,24 +37,32 @@ pub struct GreyView<'a> {
     pub h: usize,
     pub polarity: Polarity,
     pub tube_end: TubeEnd,
-    /// The smallest gradient (grey/px) that counts as an edge: from the image's own
-    /// noise ([`super::noise::min_edge_gradient`]).
+    /// The smallest gradient (grey/px) that counts as an edge: the fixed
+    /// [`super::edge::MIN_EDGE_GRADIENT`], or, in a [`Self::sensitive`] view, one
+    /// from the image's own noise.
     pub min_edge_gradient: f64,
 }
 
 impl<'a> GreyView<'a> {
-    /// A view of `data` (`w × h`) with its edge threshold measured on it.
+    /// A view of `data` (`w × h`) with the fixed edge threshold.
     pub fn new(data: &'a [u8], w: usize, h: usize, polarity: Polarity, tube_end: TubeEnd) -> Self {
-        let mut v = GreyView {
+        GreyView {
             data,
             w,
             h,
             polarity,
             tube_end,
             min_edge_gradient: super::edge::MIN_EDGE_GRADIENT,
-        };
-        v.min_edge_gradient = super::noise::min_edge_gradient(&v);
-        v
+        }
+    }
+
+    /// The same image with the edge threshold its own noise allows
+    /// ([`super::noise::min_edge_gradient`]): never stricter than the fixed one.
+    pub fn sensitive(&self) -> Self {
+        GreyView {
+            min_edge_gradient: super::noise::min_edge_gradient(self),
+            ..*self
+        }
     }
 
     pub fn sample(&self, p: Vector2<f64>) -> Option<f64> {

@@ -626,13 +626,36 @@ mod tests {
         .unwrap()
     }
 
+    /// A tube of 8 grey levels of contrast on a clean sensor (σ 0.5): below the
+    /// fixed edge threshold, well above this image's noise. The sensitive view
+    /// traces it to its end (y 99.5: the last row of tube is 99); the fixed
+    /// threshold does not.
+    #[test]
+    fn a_dim_tube_on_a_clean_sensor_is_traced_to_its_end_by_its_noise() {
+        let data = noisy_tube(160, 108.0, 0.5, 7);
+        let fixed = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free);
+        let view = fixed.sensitive();
+        assert!(view.min_edge_gradient < 3.0, "{}", view.min_edge_gradient);
+        let tip = trace_view(&view).tip.expect("tip");
+        assert!((tip.y - 99.5).abs() < 1.0, "tip {tip:?}");
+        let lost = trace(
+            &fixed,
+            Vector2::new(30.0, 5.0),
+            Vector2::new(0.0, 1.0),
+            12.0,
+            3.0,
+            100,
+        );
+        assert!(!lost.is_ok_and(|l| l.tip.is_some()));
+    }
+
     /// Noise of σ 6 keeps the threshold at its fixed value: no noise is an edge.
     #[test]
     fn a_noisy_image_keeps_the_fixed_edge_threshold() {
         let data = noisy_tube(160, 200.0, 6.0, 8);
         let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free);
         assert_eq!(
-            view.min_edge_gradient,
+            view.sensitive().min_edge_gradient,
             crate::vision::centreline::MIN_EDGE_GRADIENT
         );
     }
