@@ -300,48 +300,43 @@ impl TraceState {
         self.pos = centre + self.along * step_px;
     }
 
+    /// Takes the stations from index `from` on out of the trace, in order.
+    fn split_off_stations(&mut self, from: usize) -> Vec<BeyondStation> {
+        let centres = self.points.split_off(from);
+        let edges = self.edges.split_off(from);
+        let widths = self.widths.split_off(from);
+        self.contrasts.truncate(from);
+        centres
+            .into_iter()
+            .zip(edges)
+            .zip(widths)
+            .map(|((centre, edges), width_px)| BeyondStation {
+                centre,
+                edges,
+                width_px,
+            })
+            .collect()
+    }
+
     /// The trace ends on a station with both edges: one-edge stations after the last
     /// of those may follow clutter beyond the tip. They are kept aside: a limb the
     /// light leaves as dark as the background also ends in one-edge stations, and
     /// there they are the tube, with its end beyond them. Then the end face is
     /// searched past the last centre, and past the kept-aside stations.
     fn finish(mut self, img: &GreyView, step_px: f64) -> Result<Centreline, TraceFailure> {
-        let mut beyond = Vec::new();
-        while self
+        let one_edge = |e: &[Edge; 2]| e[0].gradient == 0.0 || e[1].gradient == 0.0;
+        let paired_end = self
             .edges
-            .last()
-            .is_some_and(|e| e[0].gradient == 0.0 || e[1].gradient == 0.0)
-        {
-            if let (Some(centre), Some(edges), Some(width_px)) =
-                (self.points.pop(), self.edges.pop(), self.widths.pop())
-            {
-                beyond.push(BeyondStation {
-                    centre,
-                    edges,
-                    width_px,
-                });
-            }
-        }
-        beyond.reverse();
+            .iter()
+            .rposition(|e| !one_edge(e))
+            .map_or(0, |i| i + 1);
+        let mut beyond = self.split_off_stations(paired_end);
         // A sudden fall of the contrast to a fraction of the tube's is not tube but
         // what ends it: an end face seen from its front, dim, whose outline still
         // gives a pair of edges. Those stations are kept aside as well: the end is
         // searched past the bright body and past them, and the views decide.
         if let Some(j) = dim_run_start(&self.contrasts) {
-            let mut dim = Vec::new();
-            while self.points.len() > j {
-                if let (Some(centre), Some(edges), Some(width_px)) =
-                    (self.points.pop(), self.edges.pop(), self.widths.pop())
-                {
-                    dim.push(BeyondStation {
-                        centre,
-                        edges,
-                        width_px,
-                    });
-                }
-            }
-            self.contrasts.truncate(j);
-            dim.reverse();
+            let mut dim = self.split_off_stations(j);
             dim.append(&mut beyond);
             beyond = dim;
         }
