@@ -17,12 +17,10 @@ const SEARCH_STEP_WIDTHS: f64 = 0.5;
 const MIN_FOUND_STATIONS: usize = 10;
 const MAX_HEADING_DEG: f64 = 35.0;
 
-/// The trace of one view, how far its start lies from the base's projection, and
-/// the edge threshold it was traced with (grey/px).
+/// The trace of one view and how far its start lies from the base's projection.
 pub(super) struct Acquired {
     pub line: Centreline,
     pub offset_px: f64,
-    pub min_edge_gradient: f64,
 }
 
 impl Pipeline {
@@ -38,14 +36,10 @@ impl Pipeline {
         match run(start.at_px) {
             Ok(line) => {
                 let offset_px = offset_from(start, &line);
-                Ok(Acquired {
-                    line,
-                    offset_px,
-                    min_edge_gradient: g.min_edge_gradient,
-                })
+                Ok(Acquired { line, offset_px })
             }
             Err(TraceFailure::BaseNotInView) => Err(TraceFailure::BaseNotInView),
-            Err(TraceFailure::NoCatheter) => self.search(start, &run, g.min_edge_gradient),
+            Err(TraceFailure::NoCatheter) => self.search(start, &run),
         }
     }
 
@@ -53,7 +47,6 @@ impl Pipeline {
         &self,
         start: &TraceStart,
         run: &dyn Fn(Vector2<f64>) -> Result<Centreline, TraceFailure>,
-        min_edge_gradient: f64,
     ) -> Result<Acquired, TraceFailure> {
         let across = Vector2::new(-start.along.y, start.along.x);
         let w = start.width_px;
@@ -80,11 +73,7 @@ impl Pipeline {
             }) {
                 continue;
             }
-            best = Some(Acquired {
-                line,
-                offset_px,
-                min_edge_gradient,
-            });
+            best = Some(Acquired { line, offset_px });
         }
         best.ok_or(TraceFailure::NoCatheter)
     }

@@ -345,7 +345,7 @@ impl Pipeline {
             let a = self.acquire(img, start)?;
             lines.push(a.line);
             offsets[k] = a.offset_px;
-            thresholds[k] = a.min_edge_gradient;
+            thresholds[k] = img.min_edge_gradient;
         }
         // A view whose trace found no end and did not run off the image may show a
         // tube dimmer than the fixed threshold allows: it is traced again with the
@@ -363,7 +363,7 @@ impl Pipeline {
                 if a.line.tip.is_some() {
                     lines[k] = a.line;
                     offsets[k] = a.offset_px;
-                    thresholds[k] = a.min_edge_gradient;
+                    thresholds[k] = sensitive.min_edge_gradient;
                 }
             }
         }

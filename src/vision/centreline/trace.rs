@@ -559,17 +559,22 @@ mod tests {
             .collect()
     }
 
-    fn trace_down(data: &[u8], tube_end: TubeEnd) -> Centreline {
-        let view = GreyView::new(data, 60, 140, Polarity::Bright, tube_end);
+    /// Traces down the test images' vertical tube from (30, 5), expecting it
+    /// `width_px` wide.
+    fn trace_from_top(view: &GreyView, width_px: f64) -> Result<Centreline, TraceFailure> {
         trace(
-            &view,
+            view,
             Vector2::new(30.0, 5.0),
             Vector2::new(0.0, 1.0),
-            8.0,
+            width_px,
             3.0,
             100,
         )
-        .unwrap()
+    }
+
+    fn trace_down(data: &[u8], tube_end: TubeEnd) -> Centreline {
+        let view = GreyView::new(data, 60, 140, Polarity::Bright, tube_end);
+        trace_from_top(&view, 8.0).unwrap()
     }
 
     /// A cap darker than the background: the trace stops at it, and with a declared
@@ -610,15 +615,7 @@ mod tests {
     }
 
     fn trace_view(view: &GreyView) -> Centreline {
-        trace(
-            view,
-            Vector2::new(30.0, 5.0),
-            Vector2::new(0.0, 1.0),
-            12.0,
-            3.0,
-            100,
-        )
-        .unwrap()
+        trace_from_top(view, 12.0).unwrap()
     }
 
     /// A tube of 8 grey levels of contrast on a clean sensor (σ 0.5): below the
@@ -633,14 +630,7 @@ mod tests {
         assert!(view.min_edge_gradient < 3.0, "{}", view.min_edge_gradient);
         let tip = trace_view(&view).tip.expect("tip");
         assert!((tip.y - 99.5).abs() < 1.0, "tip {tip:?}");
-        let lost = trace(
-            &fixed,
-            Vector2::new(30.0, 5.0),
-            Vector2::new(0.0, 1.0),
-            12.0,
-            3.0,
-            100,
-        );
+        let lost = trace_from_top(&fixed, 12.0);
         assert!(!lost.is_ok_and(|l| l.tip.is_some()));
     }
 
