@@ -6,7 +6,7 @@ use super::report::{agreement, Registration};
 use super::{BentFrames, RegisterError, RestLength};
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions};
 use crate::model::{Configuration, LoadModel, Robot};
-use crate::pipeline::{Pipeline, PipelineOptions, Status, ViewMeasure};
+use crate::pipeline::{Pipeline, PipelineOptions, ViewMeasure};
 use crate::vision::image::StereoFrame;
 use crate::vision::rig::{Pose, Rig};
 use nalgebra::DVector;
@@ -26,14 +26,18 @@ pub(super) fn median(mut v: Vec<f64>, default: f64) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(default)
 }
 
-/// One recording's measurements: what each frame's fit used (or, for a frame the
-/// pipeline cannot measure through the guess, its traced edges and ends), and the
-/// pipeline's own shapes of the measured frames.
+/// One recording's measurements: what each `ok` frame's fit used — or, where the
+/// pipeline measured no frame through the guess, every frame's traced edges and
+/// ends — and the pipeline's own shapes of the measured frames.
 struct Measured {
     views: Vec<Vec<ViewMeasure>>,
     shapes: Vec<Configuration>,
 }
 
+/// A recording holds one shape, so a frame the pipeline could not fit adds nothing
+/// its fitted frames lack, and its traced ends may be what failed the fit (a tip
+/// against a bright patch of background read at the patch's far side): it is used
+/// only when no frame was fitted.
 fn measure(
     pipe: &Pipeline,
     robot: &Robot,
@@ -42,20 +46,26 @@ fn measure(
 ) -> Result<Measured, RegisterError> {
     let mut views = Vec::new();
     let mut shapes = Vec::new();
+    let mut unfitted = Vec::new();
     for f in frames {
         let (lv, rv) = (f.left.view(), f.right.view());
-        // An `ok` frame brings the ends its fit chose; another its traced ones.
-        let (e, fitted) = pipe.process_measured(lv, rv);
-        if let Some(m) = fitted.or_else(|| pipe.measure_pair(lv, rv)) {
-            if e.status == Status::Ok {
+        match pipe.process_measured(lv, rv) {
+            (e, Some(m)) => {
                 shapes.push(Configuration::from_degrees(
                     e.theta_deg.unwrap_or(0.0),
                     e.phi_deg.unwrap_or(0.0),
                     e.length_mm.unwrap_or(robot.length_mm),
                 ));
+                views.push(m);
             }
-            views.push(m);
+            (_, None) => unfitted.push(f),
         }
+    }
+    if views.is_empty() {
+        views = unfitted
+            .iter()
+            .filter_map(|f| pipe.measure_pair(f.left.view(), f.right.view()))
+            .collect();
     }
     if views.is_empty() {
         return Err(RegisterError::Input(format!(

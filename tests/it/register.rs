@@ -214,3 +214,107 @@ fn registers_point_and_axis_from_a_rest_recording_alone() {
     let turn = kept.dot(&x(&got)).clamp(-1.0, 1.0).acos().to_degrees();
     assert!(turn < 0.5, "rotation about the axis moved by {turn}°");
 }
+
+/// A cluttered look (drawn by `eval --seed 600`, look 6) whose rest tip lies on a
+/// bright disc in the left view: through a base a fraction of a millimetre off, some
+/// rest frames fail their fit, and their traced ends (the disc's far side) used to
+/// pull the rest residual to 5–25 px and the registration was refused although the
+/// frame found was right. Fitted frames alone now carry a recording.
+#[test]
+fn a_rest_tip_on_a_bright_patch_of_clutter_does_not_refuse_the_registration() {
+    use tendonscope::twin::{Background, RigSpec};
+    let robot = Robot::paper(4);
+    let model = LoadModel::new(robot.clone());
+    let look = Appearance {
+        seed: 10734615299936077112,
+        light_azimuth_deg: 38.56,
+        light_elevation_deg: 16.90,
+        brightness: 1.093,
+        contrast: 0.779,
+        noise_sigma: 2.987,
+        blur_sigma_px: 0.638,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let truth = RigSpec {
+        focal_px: 833.09,
+        baseline_mm: 77.35,
+        distance_mm: 499.06,
+        view_azimuth_deg: 30.83,
+        ..RigSpec::default()
+    }
+    .build();
+    let renderer = StereoRenderer::new(&truth, &robot, &look).unwrap();
+    let scratch = crate::scratch();
+    let record = |name: &str, q: Configuration| {
+        let dir = scratch.path().join(name);
+        let frames: Vec<_> = (0..3).map(|i| (i as f64 / 200.0, Some(q))).collect();
+        write_recording(&dir, &renderer, &robot, &frames, ImageFormat::Png, &|| {}).unwrap();
+        read_pairs(&Recording::open(&dir).unwrap(), usize::MAX)
+    };
+    let bend = |phi: f64| {
+        model
+            .no_slack(
+                40f64.to_radians(),
+                phi,
+                tendonscope::model::SlackRule::WorstCase,
+            )
+            .unwrap()
+            .configuration
+    };
+    let rest = record(
+        "rest",
+        Configuration::from_degrees(0.0, 0.0, robot.length_mm),
+    );
+    let bent1 = record("bent1", bend(0.0));
+    let bent2 = record("bent2", bend(std::f64::consts::FRAC_PI_2));
+    let bent = [
+        BentFrames {
+            frames: &bent1,
+            tendon: 1,
+        },
+        BentFrames {
+            frames: &bent2,
+            tendon: 2,
+        },
+    ];
+    let t = truth.left_from_base.unwrap();
+    // Guesses 2 mm off in four directions, 1.4° tilted, turned ±20° about the axis.
+    let offsets = [
+        Vector3::new(2.0, 0.0, 0.0),
+        Vector3::new(0.0, 0.0, -2.0),
+        Vector3::new(-1.2, 1.2, 1.2),
+        Vector3::new(0.0, -2.0, 0.0),
+    ];
+    for (k, off) in offsets.iter().enumerate() {
+        let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+        let tilt = Rotation3::from_axis_angle(&Vector3::x_axis(), 1.4f64.to_radians());
+        let turn = Rotation3::from_axis_angle(&Vector3::z_axis(), sign * 20f64.to_radians());
+        let mut guess = truth.clone();
+        guess.left_from_base = Some(pose(
+            tilt.matrix() * t.rotation.matrix() * turn.matrix(),
+            t.translation.vector + off,
+        ));
+        let reg = register_base(
+            &guess,
+            &robot,
+            &rest,
+            &bent,
+            RestLength::Known,
+            PipelineOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("guess {k} ({off:?}): {e}"));
+        let dt = (reg.left_from_base.translation.vector - t.translation.vector).norm();
+        eprintln!(
+            "guess {k}: base {dt:.3} mm off, rest RMS {:.2} px",
+            reg.rest_rms_px
+        );
+        // The eval's registered bases lie 0.05–0.3 mm from the renderer's.
+        assert!(dt < 0.5, "guess {k}: base point off by {dt} mm");
+        assert!(
+            reg.rest_rms_px < 2.0,
+            "guess {k}: rest RMS {} px",
+            reg.rest_rms_px
+        );
+    }
+}
