@@ -6,7 +6,9 @@
 
 use super::Pipeline;
 use crate::model::{arc_frame, arc_point, Configuration};
-use crate::vision::centreline::{probe_section, GreyView, PredictedSection};
+use crate::vision::centreline::{
+    probe_section, section_contrast, GreyView, PredictedSection, SectionContrast,
+};
 use crate::vision::rig::{Pose, PoseExt, View};
 use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
@@ -27,11 +29,34 @@ const EDGE_TOL_PX: f64 = 1.5;
 /// is less sharp).
 const EDGE_TOL_WIDTHS: f64 = 0.06;
 /// Past the end, cross-sections are probed from this far beyond the far rim (tube
-/// widths) to this far, at most `BEYOND_STATIONS` of them.
-const BEYOND_FROM_WIDTHS: f64 = 0.5;
-const BEYOND_TO_WIDTHS: f64 = 2.5;
+/// widths) to this far, at most `BEYOND_STATIONS` of them, half a radius apart.
+const PAIRS_BEYOND: BeyondRange = BeyondRange {
+    from_widths: 0.5,
+    to_widths: 2.5,
+    step_radii: 0.5,
+};
 const BEYOND_STATIONS: usize = 5;
+/// The contrast past the end is read from closer (the rim's blur is behind, a tube
+/// going on is not), in smaller steps.
+const CONTRAST_BEYOND: BeyondRange = BeyondRange {
+    from_widths: 0.25,
+    to_widths: 1.0,
+    step_radii: 0.25,
+};
+/// Steps along the continued arc reach this many radii at most.
+const MAX_BEYOND_RADII: f64 = 8.0;
 
+/// The tube goes on past an end where its contrast just past the far rim is more
+/// than this share of the body's: background past a true end reads 0 ± 0.04 on the
+/// twin's looks, a tube whose last 8 mm are shaded dim 0.3, a bright blob of
+/// clutter under a true end up to 0.23 in its dimmest part. Not a contradiction of
+/// its own (the blob), only a judge between the ends' looks.
+const MAX_BEYOND_CONTRAST: f64 = 0.2;
+/// The body's contrast is read this many radii before the end (clear of the end
+/// face) …
+const BODY_CONTRAST_RADII: [f64; 4] = [1.0, 1.7, 2.4, 3.1];
+/// … and must be at least this (grey levels) to compare with.
+const MIN_BODY_CONTRAST: f64 = 2.0;
 /// A view fails the check when more tube than this (in stations with both edges at
 /// their places, past the fitted end) continues the fitted one …
 const MAX_BEYOND_PAIRS: usize = 2;
@@ -97,6 +122,15 @@ impl ImageCheck {
     }
 }
 
+/// Where past the fitted end cross-sections are taken: from and to (tube widths
+/// past the far rim, in the image), in steps along the continued arc (radii).
+#[derive(Debug, Clone, Copy)]
+struct BeyondRange {
+    from_widths: f64,
+    to_widths: f64,
+    step_radii: f64,
+}
+
 /// A view's camera pose (camera from base) and its centre in the base frame,
 /// computed once per frame rather than at every cross-section.
 struct Eye {
@@ -105,6 +139,24 @@ struct Eye {
 }
 
 impl Pipeline {
+    /// Whether either view shows the tube going on past the end of `q`
+    /// ([`MAX_BEYOND_CONTRAST`] of its body's contrast just past the far rim).
+    pub(super) fn tube_beyond_end(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
+        let Some(poses) = self.poses() else {
+            return false;
+        };
+        View::BOTH.into_iter().any(|view| {
+            let k = view.index();
+            let eye = Eye {
+                pose: poses[k],
+                centre_base: poses[k].inverse().translation.vector,
+            };
+            self.beyond_sections(view, &eye, q, CONTRAST_BEYOND)
+                .and_then(|s| self.beyond_contrast(&views[k], view, &eye, q, &s))
+                .is_some_and(|c| c > MAX_BEYOND_CONTRAST)
+        })
+    }
+
     /// Checks `q` against both images (see the module's note).
     pub(super) fn check_against_images(
         &self,
@@ -197,7 +249,10 @@ impl Pipeline {
                 gap = 0.0;
             }
         }
-        let beyond_pairs = self.beyond_pairs(img, view, eye, q).unwrap_or(0);
+        let beyond = self
+            .beyond_sections(view, eye, q, PAIRS_BEYOND)
+            .unwrap_or_default();
+        let beyond_pairs = self.beyond_pairs(img, &beyond);
         Some(ViewCheck {
             support: if stations > 0 {
                 found as f64 / (2 * stations) as f64
@@ -214,16 +269,70 @@ impl Pipeline {
 
     /// Cross-sections of the arc continued past the fitted end (which a longer tube
     /// would fill) where both edges of a tube are found at their places.
-    fn beyond_pairs(
+    fn beyond_pairs(&self, img: &GreyView, sections: &[PredictedSection]) -> usize {
+        let mut pairs = 0;
+        for sec in sections {
+            let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
+            let p = probe_section(img, sec, EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w));
+            if p.outside {
+                break;
+            }
+            pairs += usize::from(p.found() == 2);
+        }
+        pairs
+    }
+
+    /// The tube's contrast past the fitted end over its contrast on the body just
+    /// before it: a region test that needs no edge. A tube that goes on past the
+    /// fitted end, however dim (a shaded stretch, a low-contrast look), keeps a share
+    /// of its contrast there; background beyond a true end has none, whatever its
+    /// level. `None` where the body shows no contrast to compare with.
+    fn beyond_contrast(
         &self,
         img: &GreyView,
         view: View,
         eye: &Eye,
         q: &Configuration,
-    ) -> Option<usize> {
+        sections: &[PredictedSection],
+    ) -> Option<f64> {
+        let r_mm = self.model.robot().outer_radius_mm;
+        let mean = |v: Vec<SectionContrast>| {
+            (!v.is_empty()).then(|| {
+                [0, 1, 2].map(|k| v.iter().map(|c| c.parts[k]).sum::<f64>() / v.len() as f64)
+            })
+        };
+        let body = mean(
+            BODY_CONTRAST_RADII
+                .iter()
+                .filter_map(|k| self.section(view, eye, q, q.length_mm - k * r_mm))
+                .filter_map(|sec| section_contrast(img, &sec))
+                .collect(),
+        )?;
+        let beyond = mean(
+            sections
+                .iter()
+                .filter_map(|sec| section_contrast(img, sec))
+                .collect(),
+        )?;
+        // The part the tube would fill least decides.
+        (0..3)
+            .filter(|k| body[*k] > MIN_BODY_CONTRAST)
+            .map(|k| beyond[k] / body[k])
+            .min_by(f64::total_cmp)
+    }
+
+    /// The predicted cross-sections of the arc continued past the fitted end, in
+    /// `range` past the far rim (past a cap, not past the bending section: the cap is
+    /// a tube too), at most [`BEYOND_STATIONS`].
+    fn beyond_sections(
+        &self,
+        view: View,
+        eye: &Eye,
+        q: &Configuration,
+        range: BeyondRange,
+    ) -> Option<Vec<PredictedSection>> {
         let g = self.tip_geometry(q, view, &eye.pose)?;
         let r_mm = self.model.robot().outer_radius_mm;
-        // Past a cap, not past the bending section: the cap is a tube too.
         let cap_mm = self.model.robot().tip_cap_mm.unwrap_or(0.0);
         let far = if cap_mm > 0.0 {
             self.rig
@@ -233,34 +342,29 @@ impl Pipeline {
         } else {
             g.centre_px + g.along * g.beyond_px
         };
-        let mut pairs = 0;
-        let mut probed = 0;
+        let mut out = Vec::with_capacity(BEYOND_STATIONS);
         // Steps of half a radius along the continued arc, kept where they project
         // between the two distances past the far rim.
-        for j in 1..=16 {
-            if probed == BEYOND_STATIONS {
+        let steps = (MAX_BEYOND_RADII / range.step_radii) as usize;
+        for j in 1..=steps {
+            if out.len() == BEYOND_STATIONS {
                 break;
             }
-            let s = q.length_mm + cap_mm + 0.5 * r_mm * j as f64;
+            let s = q.length_mm + cap_mm + range.step_radii * r_mm * j as f64;
             let Some(sec) = self.section(view, eye, q, s) else {
                 break;
             };
             let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
             let past = (sec.centre_px - far).dot(&g.along);
-            if past < BEYOND_FROM_WIDTHS * w {
+            if past < range.from_widths * w {
                 continue;
             }
-            if past > BEYOND_TO_WIDTHS * w {
+            if past > range.to_widths * w {
                 break;
             }
-            let p = probe_section(img, &sec, EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w));
-            if p.outside {
-                break;
-            }
-            probed += 1;
-            pairs += usize::from(p.found() == 2);
+            out.push(sec);
         }
-        Some(pairs)
+        Some(out)
     }
 
     /// The tube's predicted cross-section at arc length `s_mm` of `q` in `view`:

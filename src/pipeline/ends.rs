@@ -67,6 +67,23 @@ impl TipReading {
     }
 }
 
+/// How a look at the ends ranks: no tube past its end first, then more tips, then
+/// the smaller variance of the length.
+struct LookRank {
+    tube_beyond: bool,
+    tips: usize,
+    length_var: f64,
+}
+
+impl LookRank {
+    fn cmp(&self, other: &LookRank) -> std::cmp::Ordering {
+        self.tube_beyond
+            .cmp(&other.tube_beyond)
+            .then(other.tips.cmp(&self.tips))
+            .then(self.length_var.total_cmp(&other.length_var))
+    }
+}
+
 /// What the looks at the ends settled on.
 pub(super) struct Settled {
     pub refinement: Option<Refinement>,
@@ -109,15 +126,21 @@ impl Pipeline {
         // The looks can alternate between both views' ends and one view's alone (the
         // length then ill-determined along that view's rays): keep a look with both
         // views' ends if there is one (two rays fix the tip; a one-view fit through a
-        // wrong end can still report a small variance), then the best-determined.
+        // wrong end can still report a small variance), then the best-determined —
+        // but first a look whose end the images do not show the tube going on past
+        // (a shaded stretch before the end can read as the end in both views).
         if looks.len() > 1 {
-            let var = |r: &Option<Refinement>| r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]);
-            let tips = |m: &[ViewMeasure]| m.iter().filter(|v| v.tip.is_some()).count();
-            if let Some(best) = looks.into_iter().min_by(|a, b| {
-                tips(&b.1)
-                    .cmp(&tips(&a.1))
-                    .then(var(&a.0).total_cmp(&var(&b.0)))
-            }) {
+            let ranks: Vec<LookRank> = looks
+                .iter()
+                .map(|(r, m, _)| LookRank {
+                    tube_beyond: r
+                        .as_ref()
+                        .is_some_and(|x| self.tube_beyond_end(views, &x.configuration)),
+                    tips: m.iter().filter(|v| v.tip.is_some()).count(),
+                    length_var: r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]),
+                })
+                .collect();
+            if let Some((_, best)) = ranks.iter().zip(looks).min_by(|(a, _), (b, _)| a.cmp(b)) {
                 refined = best.0;
                 measures = best.1;
                 disagreement_mm = best.2;

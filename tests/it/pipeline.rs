@@ -1092,3 +1092,69 @@ fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
     );
     assert_eq!(e.gross_covered, e.gross, "a gross error outside 3 SD");
 }
+
+/// A tip pointing towards the cameras, lit from the side (drawn by `eval --seed
+/// 600`, look 5): its last 8 mm turn away from the light, and where that shaded
+/// stretch begins both views read an end that agrees with the other's (a near rim
+/// in one, a far rim in the other). The fit through those ends used to be taken,
+/// 7.8 mm short with an SD of 0.24 mm; the images show the tube going on past it
+/// (a third of the body's contrast), so the look at the ends that reaches the real
+/// end is kept.
+#[test]
+fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::twin::recording::{write_recording, ImageFormat};
+    use tendonscope::twin::{Appearance, Background, RigSpec, StereoRenderer};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 13580907064162610164,
+        light_azimuth_deg: 90.90247518473372,
+        light_elevation_deg: 29.8845249596188,
+        brightness: 0.9486199038894532,
+        contrast: 0.6152463620826338,
+        noise_sigma: 3.903794116483045,
+        blur_sigma_px: 0.6356385091911954,
+        background: Background::Plain,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 922.7455132374248,
+        baseline_mm: 84.54541577810251,
+        distance_mm: 458.4811588941549,
+        view_azimuth_deg: -27.633170934066946,
+        ..RigSpec::default()
+    }
+    .build();
+    let q = Configuration::from_degrees(67.706931, 198.842864, 153.498931);
+    let renderer = StereoRenderer::new(&rig, &robot, &look).unwrap();
+    let scratch = crate::scratch();
+    let frames: Vec<_> = (0..21).map(|i| (i as f64 / 200.0, Some(q))).collect();
+    write_recording(
+        scratch.path(),
+        &renderer,
+        &robot,
+        &frames,
+        ImageFormat::Png,
+        &|| {},
+    )
+    .unwrap();
+    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    for (k, f) in pairs.iter().enumerate().skip(17) {
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "frame {k}");
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        eprintln!(
+            "frame {k}: Lc {dl:+.2} mm (SD {:.2}), θ {dth:+.2}°",
+            e.length_sd_mm.unwrap()
+        );
+        // Gross is 1 mm or 1°; the look measures 0.2 mm and 0.15° on average.
+        assert!(
+            dl.abs() < 1.0 && dth.abs() < 1.0,
+            "frame {k}: Lc {dl:+.2} mm, θ {dth:+.2}°"
+        );
+    }
+}

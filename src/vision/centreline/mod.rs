@@ -15,7 +15,9 @@ mod trace;
 pub use edge::MIN_EDGE_GRADIENT;
 pub use end::{end_bulge_px, end_candidates, end_gradient, find_end, EndSearch};
 pub use noise::{gradient_noise, min_edge_gradient};
-pub use probe::{probe_section, PredictedSection, ProbedEdge, ProbedSection};
+pub use probe::{
+    probe_section, section_contrast, PredictedSection, ProbedEdge, ProbedSection, SectionContrast,
+};
 pub use profile::{GreyView, Polarity, TubeEnd};
 pub use trace::trace;
 

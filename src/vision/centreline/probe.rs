@@ -14,6 +14,13 @@ const PROBE_THRESHOLD_FRACTION: f64 = 0.6;
 /// the blurred edge's rise and the shading inside it (the edge model reads 2.5 σ in).
 const WINDOW_MARGIN_PX: f64 = 5.0;
 
+/// A cross-section's parts, in half-widths from the axis: its middle reaches this
+/// far, its shoulders lie between these two (clear of the middle and of the edges'
+/// blur), and its outside between these two (past the blur on the other side).
+const MIDDLE_HALF_WIDTHS: f64 = 0.25;
+const SHOULDER_HALF_WIDTHS: (f64, f64) = (0.4, 0.8);
+const OUTSIDE_HALF_WIDTHS: (f64, f64) = (1.5, 2.2);
+
 /// A cross-section of the tube as a shape predicts it in one image: the projected
 /// axis point, the axis direction there, and both silhouette points (the first on
 /// the side where `along × (edge − centre)` is negative).
@@ -98,6 +105,49 @@ pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) ->
     }
 }
 
+/// A cross-section's contrast in three parts: its middle and both shoulders, each
+/// the mean grey there minus the mean just outside both edges (the polarity's way
+/// round). A tube fills all three, even shaded (the light dims them, it does not
+/// empty one); a bar of clutter narrower than the tube fills the middle alone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SectionContrast {
+    /// Grey levels: first shoulder (towards `edges_px[0]`'s side of `across`), middle,
+    /// second shoulder.
+    pub parts: [f64; 3],
+}
+
+/// [`SectionContrast`] of `sec` in `img`; `None` where the profile leaves the image.
+pub fn section_contrast(img: &GreyView, sec: &PredictedSection) -> Option<SectionContrast> {
+    let across = Vector2::new(-sec.along.y, sec.along.x);
+    let hw = 0.5 * (sec.edges_px[0] - sec.edges_px[1]).norm();
+    let half = OUTSIDE_HALF_WIDTHS.1 * hw;
+    let samples = img.profile(sec.centre_px, sec.along, across, half)?;
+    let mut sums = [(0.0, 0usize); 4];
+    for (i, v) in samples.iter().enumerate() {
+        let t = (-half + i as f64 * PROFILE_STEP_PX) / hw;
+        let part = if t.abs() >= OUTSIDE_HALF_WIDTHS.0 {
+            Some(3)
+        } else if t.abs() <= MIDDLE_HALF_WIDTHS {
+            Some(1)
+        } else if (SHOULDER_HALF_WIDTHS.0..=SHOULDER_HALF_WIDTHS.1).contains(&t.abs()) {
+            Some(if t < 0.0 { 0 } else { 2 })
+        } else {
+            None
+        };
+        if let Some(k) = part {
+            sums[k] = (sums[k].0 + v, sums[k].1 + 1);
+        }
+    }
+    if sums.iter().any(|s| s.1 == 0) {
+        return None;
+    }
+    let mean = |k: usize| sums[k].0 / sums[k].1 as f64;
+    let outside = mean(3);
+    Some(SectionContrast {
+        parts: [0, 1, 2].map(|k| mean(k) - outside),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,5 +194,43 @@ mod tests {
             ..section
         };
         assert_eq!(probe_section(&img, &off, 2.0).found(), 0);
+    }
+
+    /// A bright vertical bar from `x0` to `x1` (px) on a dark ground of 40.
+    fn bar_from(x0: f64, x1: f64) -> Vec<u8> {
+        let (w, h) = (100, 40);
+        let mut data = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let xf = x as f64;
+                let cover = ((xf + 0.5 - x0).clamp(0.0, 1.0)) * ((x1 - xf + 0.5).clamp(0.0, 1.0));
+                data[y * w + x] = (40.0 + 160.0 * cover) as u8;
+            }
+        }
+        data
+    }
+
+    #[test]
+    fn a_tube_fills_its_sections_three_parts_and_a_thin_bar_only_the_middle() {
+        let section = PredictedSection {
+            centre_px: Vector2::new(50.0, 20.0),
+            along: Vector2::new(0.0, 1.0),
+            edges_px: [Vector2::new(60.0, 20.0), Vector2::new(40.0, 20.0)],
+        };
+        let tube = bar_from(40.0, 60.0);
+        let img = GreyView::new(&tube, 100, 40, Default::default(), Default::default());
+        let c = section_contrast(&img, &section).unwrap();
+        // The bar is 160 above the ground everywhere inside it.
+        for part in c.parts {
+            assert!((part - 160.0).abs() < 1.0, "{c:?}");
+        }
+        // A bar a quarter of the width, on the axis: the middle (±2.5 px, its last
+        // samples on the bar's blurred edges) mostly full, the shoulders (0.4–0.8
+        // half-widths, 4–8 px off the axis) empty.
+        let thin = bar_from(47.5, 52.5);
+        let img = GreyView::new(&thin, 100, 40, Default::default(), Default::default());
+        let c = section_contrast(&img, &section).unwrap();
+        assert!(c.parts[1] > 120.0, "{c:?}");
+        assert!(c.parts[0].abs() < 1.0 && c.parts[2].abs() < 1.0, "{c:?}");
     }
 }
