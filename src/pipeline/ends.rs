@@ -90,6 +90,8 @@ pub(super) struct Settled {
     pub measures: Vec<ViewMeasure>,
     /// Where the views' own ends disagreed and one stood alone: by how much (mm).
     pub end_disagreement_mm: Option<f64>,
+    /// Where both views' ends agreed: the best-supported other length.
+    pub end_alternative: Option<EndAlternative>,
 }
 
 impl Pipeline {
@@ -104,21 +106,21 @@ impl Pipeline {
         mut refined: Option<Refinement>,
         mut measures: Vec<ViewMeasure>,
     ) -> Settled {
-        let mut looks: Vec<(Option<Refinement>, Vec<ViewMeasure>, Option<f64>)> = Vec::new();
-        let mut disagreement_mm = None;
+        let mut looks: Vec<(Option<Refinement>, Vec<ViewMeasure>, Option<EndChoice>)> = Vec::new();
+        let mut choice = None;
         for _ in 0..END_LOOKS {
             let Some(fit) = &refined else { break };
             let q = fit.configuration;
-            let Some(d) = self.choose_ends(views, lines, &q, &mut measures) else {
+            let Some(c) = self.choose_ends(views, lines, &q, &mut measures) else {
                 break;
             };
-            disagreement_mm = d;
+            choice = Some(c);
             let next = self.refine(q, &measures).or(refined);
             let moved = next.as_ref().is_some_and(|n| {
                 (n.configuration.length_mm - q.length_mm).abs() > END_LOOK_AGAIN_MM
             });
             refined = next;
-            looks.push((refined, measures.clone(), disagreement_mm));
+            looks.push((refined, measures.clone(), choice));
             if !moved {
                 break;
             }
@@ -143,14 +145,15 @@ impl Pipeline {
             if let Some((_, best)) = ranks.iter().zip(looks).min_by(|(a, _), (b, _)| a.cmp(b)) {
                 refined = best.0;
                 measures = best.1;
-                disagreement_mm = best.2;
+                choice = best.2;
             }
         }
         let refinement = self.drop_outlier_tip(refined, &mut measures);
         Settled {
             refinement,
             measures,
-            end_disagreement_mm: disagreement_mm,
+            end_disagreement_mm: choice.and_then(|c| c.disagreement_mm),
+            end_alternative: choice.and_then(|c| c.alternative),
         }
     }
 
@@ -193,7 +196,7 @@ impl Pipeline {
         lines: &[Centreline],
         q: &Configuration,
         measures: &mut [ViewMeasure],
-    ) -> Option<Option<f64>> {
+    ) -> Option<EndChoice> {
         let readings: [Vec<TipReading>; 2] = View::BOTH.map(|view| {
             let k = view.index();
             let mut h = self.tip_readings(&views[k], &lines[k], q, view);
@@ -223,7 +226,7 @@ impl Pipeline {
             .iter()
             .zip(&before)
             .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1);
-        changed.then_some(choice.disagreement_mm)
+        changed.then_some(choice)
     }
 
     /// Every reading of every end candidate in one view: the candidates along the
@@ -506,13 +509,25 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
         }
     }
     let mut best = (f64::MIN, 0.0);
-    for l in trials {
+    for &l in &trials {
         let sc = support(&readings[0], l) + support(&readings[1], l);
         if sc > best.0 + 1e-9 {
             best = (sc, l);
         }
     }
     let target = best.1;
+    let mut alternative: Option<EndAlternative> = None;
+    for &l in trials.iter().filter(|l| (*l - target).abs() > TIP_AGREE_MM) {
+        let (a, b) = (support(&readings[0], l), support(&readings[1], l));
+        let share = (a + b) / best.0;
+        if alternative.is_none_or(|x| share > x.support_share) {
+            alternative = Some(EndAlternative {
+                gap_mm: (l - target).abs(),
+                support_share: share,
+                both_views: a.min(b) >= DISAGREE_SUPPORT,
+            });
+        }
+    }
     if !readings[0].is_empty()
         && !readings[1].is_empty()
         && support(&readings[0], target).min(support(&readings[1], target)) < DISAGREE_SUPPORT
@@ -527,12 +542,24 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
         return EndChoice {
             dl_mm: a.max(b),
             disagreement_mm: (a > f64::MIN && b > f64::MIN).then(|| (a - b).abs()),
+            alternative: None,
         };
     }
     EndChoice {
         dl_mm: target,
         disagreement_mm: None,
+        alternative,
     }
+}
+
+/// The best-supported length change other than the chosen one (farther than
+/// [`TIP_AGREE_MM`] from it): how far, its support as a share of the chosen one's,
+/// and whether both views support it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct EndAlternative {
+    pub gap_mm: f64,
+    pub support_share: f64,
+    pub both_views: bool,
 }
 
 /// The length change the ends settle on, and, where the two views' own ends
@@ -541,6 +568,7 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
 struct EndChoice {
     dl_mm: f64,
     disagreement_mm: Option<f64>,
+    alternative: Option<EndAlternative>,
 }
 
 #[cfg(test)]
@@ -567,6 +595,34 @@ mod tests {
         let l = chosen_length_change(&r);
         assert!((l.dl_mm - 0.35).abs() < 1e-12, "{l:?}");
         assert_eq!(l.disagreement_mm, None);
+    }
+
+    #[test]
+    fn a_second_length_both_views_support_is_reported_with_its_share() {
+        // The clutter blob of the test above, one view's: a weak alternative, 5.7 mm
+        // off, with that view's vote alone (≈ 1 of the chosen length's ≈ 2).
+        let r = [
+            vec![reading(0.3, false, 0), reading(6.0, false, 1)],
+            vec![reading(0.4, false, 0)],
+        ];
+        let a = chosen_length_change(&r).alternative.unwrap();
+        assert!((a.gap_mm - 5.65).abs() < 1e-9, "{a:?}");
+        assert!(!a.both_views && a.support_share < 0.55, "{a:?}");
+        // Both views see a second end 5 mm on (the far rim of one, a near rim in the
+        // other): nearly as much support, from both.
+        let r = [
+            vec![reading(0.0, false, 0), reading(5.0, false, 1)],
+            vec![reading(0.1, false, 0), reading(5.1, true, 0)],
+        ];
+        let c = chosen_length_change(&r);
+        assert!((c.dl_mm - 0.05).abs() < 1e-9, "{c:?}");
+        let a = c.alternative.unwrap();
+        assert!((a.gap_mm - 5.0).abs() < 1e-9, "{a:?}");
+        // Votes 0.95 and 0.9 against 1 and 1 (each a little less off their centres).
+        assert!(
+            a.both_views && (0.85..1.0).contains(&a.support_share),
+            "{a:?}"
+        );
     }
 
     #[test]

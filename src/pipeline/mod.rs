@@ -52,6 +52,10 @@ const PLAUSIBLE_LENGTH: (f64, f64) = (0.8, 1.03);
 /// cannot be fitted from that base: the frame is `base_off`. A registered base
 /// puts it within ≈ 0.02 widths.
 const BASE_OFF_WIDTHS: f64 = 0.5;
+/// Another length whose ends' support is at least this share of the chosen one's
+/// widens the length's uncertainty (on the tuning seeds 500 and 600 it covered two
+/// of the six gross errors outside 3 SD, widening 44 of 795 frames).
+const ALTERNATIVE_END_SHARE: f64 = 0.5;
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
 
@@ -261,6 +265,15 @@ impl Pipeline {
             tips,
         ) {
             r.systematic[(2, 2)] += 0.25 * d * d;
+        }
+        // Both views' ends agree on the length, but another length has much of that
+        // support too: the length is as certain as the choice between the two, a
+        // two-point mixture weighted by their supports.
+        if let (Some(a), Some(r)) = (settled.end_alternative, checked.refinement.as_mut()) {
+            if a.support_share >= ALTERNATIVE_END_SHARE {
+                let p = a.support_share / (1.0 + a.support_share);
+                r.systematic[(2, 2)] += p * (1.0 - p) * a.gap_mm * a.gap_mm;
+            }
         }
         let fit = t0.elapsed();
         let marks = StageMarks {
