@@ -56,6 +56,8 @@ const BASE_OFF_WIDTHS: f64 = 0.5;
 /// widens the length's uncertainty (on the tuning seeds 500 and 600 it covered two
 /// of the six gross errors outside 3 SD, widening 44 of 795 frames).
 const ALTERNATIVE_END_SHARE: f64 = 0.5;
+/// A tube found only at the noise's threshold is this many widths long at least.
+const FOUND_BY_NOISE_MIN_WIDTHS: f64 = 6.0;
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
 
@@ -355,10 +357,35 @@ impl Pipeline {
         let mut offsets = [0.0; 2];
         let mut thresholds = [0.0; 2];
         for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
-            let a = self.acquire(img, start)?;
+            // A tube too dim for the fixed threshold is not found at all: look again
+            // at the threshold the image's noise allows. That trace stands only if it
+            // finds an end (as below), where the base puts the tube, and runs long
+            // enough to be one: at that threshold, in an empty scene, the search finds
+            // clutter farther off and a few widths of shading below the mount.
+            let (a, used) = match self.acquire(img, start) {
+                Ok(a) => (a, *img),
+                Err(TraceFailure::NoCatheter) => {
+                    let sensitive = img.sensitive();
+                    if sensitive.min_edge_gradient >= img.min_edge_gradient {
+                        return Err(TraceFailure::NoCatheter);
+                    }
+                    match self.acquire(&sensitive, start) {
+                        Ok(a)
+                            if a.line.tip.is_some()
+                                && a.offset_px <= BASE_OFF_WIDTHS * start.width_px
+                                && a.line.points.len() as f64 * STEP_PX
+                                    >= FOUND_BY_NOISE_MIN_WIDTHS * start.width_px =>
+                        {
+                            (a, sensitive)
+                        }
+                        _ => return Err(TraceFailure::NoCatheter),
+                    }
+                }
+                Err(e) => return Err(e),
+            };
             lines.push(a.line);
             offsets[k] = a.offset_px;
-            thresholds[k] = img.min_edge_gradient;
+            thresholds[k] = used.min_edge_gradient;
         }
         // A view whose trace found no end and did not run off the image may show a
         // tube dimmer than the fixed threshold allows: it is traced again with the

@@ -1158,3 +1158,72 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
         );
     }
 }
+
+/// A dim, soft tube on a plain ground (drawn by `eval --seed 700`, look 13: contrast
+/// 0.50, blur 1.08 px, noise 2.3): its edges stay under the fixed threshold, so the
+/// search near the base found nothing and every frame was `no_catheter`, its rest
+/// and bent recordings too (no registration). Looked for again at the threshold the
+/// image's noise allows, it is found and measured.
+#[test]
+fn a_tube_too_dim_for_the_fixed_threshold_is_found_at_its_noise_threshold() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::twin::recording::{write_recording, ImageFormat};
+    use tendonscope::twin::{Appearance, Background, RigSpec, StereoRenderer};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 16994752350570135845,
+        light_azimuth_deg: 82.2278506836918,
+        light_elevation_deg: 30.936844636383544,
+        brightness: 1.060203268868326,
+        contrast: 0.5005870905786847,
+        noise_sigma: 2.3352905727176188,
+        blur_sigma_px: 1.0849928292076836,
+        background: Background::Plain,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 945.1898893097032,
+        baseline_mm: 54.36074036521937,
+        distance_mm: 362.0102424827475,
+        view_azimuth_deg: -20.894073382948157,
+        ..RigSpec::default()
+    }
+    .build();
+    let shapes = [
+        Configuration::from_degrees(0.0, 0.0, robot.length_mm),
+        Configuration::from_degrees(35.0, 120.0, 155.0),
+        Configuration::from_degrees(60.0, 250.0, 150.0),
+    ];
+    let renderer = StereoRenderer::new(&rig, &robot, &look).unwrap();
+    let scratch = crate::scratch();
+    let frames: Vec<_> = shapes
+        .iter()
+        .enumerate()
+        .map(|(i, q)| (i as f64 / 200.0, Some(*q)))
+        .collect();
+    write_recording(
+        scratch.path(),
+        &renderer,
+        &robot,
+        &frames,
+        ImageFormat::Png,
+        &|| {},
+    )
+    .unwrap();
+    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    for (f, q) in pairs.iter().zip(&shapes) {
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "{q:?}");
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        eprintln!("θ {:.0}°: Lc {dl:+.2} mm, θ {dth:+.2}°", q.theta_deg());
+        // Gross is 1 mm or 1°.
+        assert!(
+            dl.abs() < 1.0 && dth.abs() < 1.0,
+            "{q:?}: Lc {dl:+.2} mm, θ {dth:+.2}°"
+        );
+    }
+}
