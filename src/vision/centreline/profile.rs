@@ -65,11 +65,16 @@ impl<'a> GreyView<'a> {
         }
     }
 
-    pub fn sample(&self, p: Vector2<f64>) -> Option<f64> {
-        if !(p.x >= 0.0 && p.y >= 0.0 && p.x < (self.w - 1) as f64 && p.y < (self.h - 1) as f64) {
-            return None;
-        }
-        let (x, y) = (p.x as usize, p.y as usize);
+    /// Inside the area where a bilinear sample has all four neighbours.
+    fn inside(&self, p: Vector2<f64>) -> bool {
+        p.x >= 0.0 && p.y >= 0.0 && p.x < (self.w - 1) as f64 && p.y < (self.h - 1) as f64
+    }
+
+    /// The bilinear sample at `p`, which must be [`Self::inside`], in the
+    /// polarity's sense (a dark tube reads bright).
+    fn sample_inside(&self, p: Vector2<f64>) -> f64 {
+        // Clamped: a sample between two inside corners can round a hair outside.
+        let (x, y) = ((p.x as usize).min(self.w - 2), (p.y as usize).min(self.h - 2));
         let (a, b) = (p.x - x as f64, p.y - y as f64);
         let i = y * self.w + x;
         let g = |k: usize| self.data[k] as f64;
@@ -77,11 +82,15 @@ impl<'a> GreyView<'a> {
             + g(i + 1) * a * (1.0 - b)
             + g(i + self.w) * (1.0 - a) * b
             + g(i + self.w + 1) * a * b;
-        Some(if self.polarity == Polarity::Dark {
+        if self.polarity == Polarity::Dark {
             255.0 - v
         } else {
             v
-        })
+        }
+    }
+
+    pub fn sample(&self, p: Vector2<f64>) -> Option<f64> {
+        self.inside(p).then(|| self.sample_inside(p))
     }
 
     /// Averaged, smoothed profile across `dir_across` at `centre`, from −half to +half.
@@ -93,15 +102,26 @@ impl<'a> GreyView<'a> {
         half: f64,
     ) -> Option<Vec<f64>> {
         let n = (2.0 * half / PROFILE_STEP_PX).round() as usize + 1;
-        let mut out = Vec::with_capacity(n);
-        for k in 0..n {
-            let t = -half + k as f64 * PROFILE_STEP_PX;
-            let mut acc = 0.0;
-            for o in PROFILE_LINES {
-                acc += self.sample(centre + across * t + along * o)?;
-            }
-            out.push(acc / PROFILE_LINES.len() as f64);
+        let at =
+            |k: usize, o: f64| centre + across * (-half + k as f64 * PROFILE_STEP_PX) + along * o;
+        // The samples fill a parallelogram: with its four corners inside the image,
+        // every sample is (the hot loop of the trace then checks nothing).
+        let (first, last) = (PROFILE_LINES[0], PROFILE_LINES[PROFILE_LINES.len() - 1]);
+        if ![at(0, first), at(0, last), at(n - 1, first), at(n - 1, last)]
+            .into_iter()
+            .all(|p| self.inside(p))
+        {
+            return None;
         }
+        let out: Vec<f64> = (0..n)
+            .map(|k| {
+                let acc: f64 = PROFILE_LINES
+                    .iter()
+                    .map(|o| self.sample_inside(at(k, *o)))
+                    .sum();
+                acc / PROFILE_LINES.len() as f64
+            })
+            .collect();
         Some(smooth(&out))
     }
 }
