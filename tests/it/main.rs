@@ -28,6 +28,28 @@ pub fn scratch() -> tempfile::TempDir {
         .unwrap()
 }
 
+/// Renders `shapes` (one frame every 5 ms, PNG) into `dir` with the renderer's
+/// noise of those frame numbers, and reads them back: a look `tendonscope eval` drew
+/// is rebuilt from the appearance and rig it printed.
+pub fn render_frames(
+    dir: &std::path::Path,
+    rig: &tendonscope::vision::Rig,
+    robot: &tendonscope::model::Robot,
+    look: &tendonscope::twin::Appearance,
+    shapes: &[tendonscope::model::Configuration],
+) -> Vec<tendonscope::vision::StereoFrame> {
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::twin::recording::{write_recording, ImageFormat};
+    let renderer = tendonscope::twin::StereoRenderer::new(rig, robot, look).unwrap();
+    let frames: Vec<_> = shapes
+        .iter()
+        .enumerate()
+        .map(|(i, q)| (i as f64 / 200.0, Some(*q)))
+        .collect();
+    write_recording(dir, &renderer, robot, &frames, ImageFormat::Png, &|| {}).unwrap();
+    read_pairs(&Recording::open(dir).unwrap(), usize::MAX)
+}
+
 /// A fixture recording replayed (looping) with the default robot by a service on an
 /// ephemeral loopback port.
 pub async fn replay_service(

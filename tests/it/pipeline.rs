@@ -1093,20 +1093,47 @@ fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
     assert_eq!(e.gross_covered, e.gross, "a gross error outside 3 SD");
 }
 
+/// Each of `frames` measured `ok` through `rig`, within 1 mm and 1° (gross) of its
+/// shape.
+fn assert_measured_within_gross(
+    rig: tendonscope::vision::Rig,
+    robot: tendonscope::model::Robot,
+    frames: &[(
+        &tendonscope::vision::StereoFrame,
+        tendonscope::model::Configuration,
+    )],
+) {
+    use tendonscope::model::LoadModel;
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    for (f, q) in frames {
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "{q:?}");
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        eprintln!(
+            "θ {:.1}°: Lc {dl:+.2} mm (SD {:.2}), θ {dth:+.2}°",
+            q.theta_deg(),
+            e.length_sd_mm.unwrap()
+        );
+        assert!(
+            dl.abs() < 1.0 && dth.abs() < 1.0,
+            "{q:?}: Lc {dl:+.2} mm, θ {dth:+.2}°"
+        );
+    }
+}
+
 /// A tip pointing towards the cameras, lit from the side (drawn by `eval --seed
 /// 600`, look 5): its last 8 mm turn away from the light, and where that shaded
 /// stretch begins both views read an end that agrees with the other's (a near rim
 /// in one, a far rim in the other). The fit through those ends used to be taken,
 /// 7.8 mm short with an SD of 0.24 mm; the images show the tube going on past it
 /// (a third of the body's contrast), so the look at the ends that reaches the real
-/// end is kept.
+/// end is kept. The failure needs frame 20's noise: 21 frames are rendered.
 #[test]
 fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
-    use tendonscope::source::recording::{read_pairs, Recording};
-    use tendonscope::twin::recording::{write_recording, ImageFormat};
-    use tendonscope::twin::{Appearance, Background, RigSpec, StereoRenderer};
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
         seed: 13580907064162610164,
@@ -1128,35 +1155,10 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
     }
     .build();
     let q = Configuration::from_degrees(67.706931, 198.842864, 153.498931);
-    let renderer = StereoRenderer::new(&rig, &robot, &look).unwrap();
     let scratch = crate::scratch();
-    let frames: Vec<_> = (0..21).map(|i| (i as f64 / 200.0, Some(q))).collect();
-    write_recording(
-        scratch.path(),
-        &renderer,
-        &robot,
-        &frames,
-        ImageFormat::Png,
-        &|| {},
-    )
-    .unwrap();
-    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
-    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    for (k, f) in pairs.iter().enumerate().skip(17) {
-        let e = pipe.process(f.left.view(), f.right.view());
-        assert_eq!(e.status, Status::Ok, "frame {k}");
-        let dl = e.length_mm.unwrap() - q.length_mm;
-        let dth = e.theta_deg.unwrap() - q.theta_deg();
-        eprintln!(
-            "frame {k}: Lc {dl:+.2} mm (SD {:.2}), θ {dth:+.2}°",
-            e.length_sd_mm.unwrap()
-        );
-        // Gross is 1 mm or 1°; the look measures 0.2 mm and 0.15° on average.
-        assert!(
-            dl.abs() < 1.0 && dth.abs() < 1.0,
-            "frame {k}: Lc {dl:+.2} mm, θ {dth:+.2}°"
-        );
-    }
+    let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &[q; 21]);
+    let last: Vec<_> = pairs.iter().skip(17).map(|f| (f, q)).collect();
+    assert_measured_within_gross(rig, robot, &last);
 }
 
 /// A dim, soft tube on a plain ground (drawn by `eval --seed 700`, look 13: contrast
@@ -1166,11 +1168,8 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
 /// image's noise allows, it is found and measured.
 #[test]
 fn a_tube_too_dim_for_the_fixed_threshold_is_found_at_its_noise_threshold() {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
-    use tendonscope::source::recording::{read_pairs, Recording};
-    use tendonscope::twin::recording::{write_recording, ImageFormat};
-    use tendonscope::twin::{Appearance, Background, RigSpec, StereoRenderer};
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
         seed: 16994752350570135845,
@@ -1196,34 +1195,8 @@ fn a_tube_too_dim_for_the_fixed_threshold_is_found_at_its_noise_threshold() {
         Configuration::from_degrees(35.0, 120.0, 155.0),
         Configuration::from_degrees(60.0, 250.0, 150.0),
     ];
-    let renderer = StereoRenderer::new(&rig, &robot, &look).unwrap();
     let scratch = crate::scratch();
-    let frames: Vec<_> = shapes
-        .iter()
-        .enumerate()
-        .map(|(i, q)| (i as f64 / 200.0, Some(*q)))
-        .collect();
-    write_recording(
-        scratch.path(),
-        &renderer,
-        &robot,
-        &frames,
-        ImageFormat::Png,
-        &|| {},
-    )
-    .unwrap();
-    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
-    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    for (f, q) in pairs.iter().zip(&shapes) {
-        let e = pipe.process(f.left.view(), f.right.view());
-        assert_eq!(e.status, Status::Ok, "{q:?}");
-        let dl = e.length_mm.unwrap() - q.length_mm;
-        let dth = e.theta_deg.unwrap() - q.theta_deg();
-        eprintln!("θ {:.0}°: Lc {dl:+.2} mm, θ {dth:+.2}°", q.theta_deg());
-        // Gross is 1 mm or 1°.
-        assert!(
-            dl.abs() < 1.0 && dth.abs() < 1.0,
-            "{q:?}: Lc {dl:+.2} mm, θ {dth:+.2}°"
-        );
-    }
+    let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &shapes);
+    let frames: Vec<_> = pairs.iter().zip(shapes).collect();
+    assert_measured_within_gross(rig, robot, &frames);
 }

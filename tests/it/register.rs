@@ -244,13 +244,11 @@ fn a_rest_tip_on_a_bright_patch_of_clutter_does_not_refuse_the_registration() {
         ..RigSpec::default()
     }
     .build();
-    let renderer = StereoRenderer::new(&truth, &robot, &look).unwrap();
     let scratch = crate::scratch();
     let record = |name: &str, q: Configuration| {
         let dir = scratch.path().join(name);
-        let frames: Vec<_> = (0..3).map(|i| (i as f64 / 200.0, Some(q))).collect();
-        write_recording(&dir, &renderer, &robot, &frames, ImageFormat::Png, &|| {}).unwrap();
-        read_pairs(&Recording::open(&dir).unwrap(), usize::MAX)
+        std::fs::create_dir(&dir).unwrap();
+        crate::render_frames(&dir, &truth, &robot, &look, &[q; 3])
     };
     let bend = |phi: f64| {
         model
