@@ -74,7 +74,10 @@ impl<'a> GreyView<'a> {
     /// polarity's sense (a dark tube reads bright).
     fn sample_inside(&self, p: Vector2<f64>) -> f64 {
         // Clamped: a sample between two inside corners can round a hair outside.
-        let (x, y) = ((p.x as usize).min(self.w - 2), (p.y as usize).min(self.h - 2));
+        let (x, y) = (
+            (p.x as usize).min(self.w - 2),
+            (p.y as usize).min(self.h - 2),
+        );
         let (a, b) = (p.x - x as f64, p.y - y as f64);
         let i = y * self.w + x;
         let g = |k: usize| self.data[k] as f64;
