@@ -518,13 +518,11 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
     let target = best.1;
     let mut alternative: Option<EndAlternative> = None;
     for &l in trials.iter().filter(|l| (*l - target).abs() > TIP_AGREE_MM) {
-        let (a, b) = (support(&readings[0], l), support(&readings[1], l));
-        let share = (a + b) / best.0;
+        let share = (support(&readings[0], l) + support(&readings[1], l)) / best.0;
         if alternative.is_none_or(|x| share > x.support_share) {
             alternative = Some(EndAlternative {
                 gap_mm: (l - target).abs(),
                 support_share: share,
-                both_views: a.min(b) >= DISAGREE_SUPPORT,
             });
         }
     }
@@ -553,13 +551,12 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
 }
 
 /// The best-supported length change other than the chosen one (farther than
-/// [`TIP_AGREE_MM`] from it): how far, its support as a share of the chosen one's,
-/// and whether both views support it.
+/// [`TIP_AGREE_MM`] from it): how far, and its support as a share of the chosen
+/// one's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct EndAlternative {
     pub gap_mm: f64,
     pub support_share: f64,
-    pub both_views: bool,
 }
 
 /// The length change the ends settle on, and, where the two views' own ends
@@ -598,7 +595,7 @@ mod tests {
     }
 
     #[test]
-    fn a_second_length_both_views_support_is_reported_with_its_share() {
+    fn a_second_supported_length_is_reported_with_its_share() {
         // The clutter blob of the test above, one view's: a weak alternative, 5.7 mm
         // off, with that view's vote alone (≈ 1 of the chosen length's ≈ 2).
         let r = [
@@ -607,7 +604,7 @@ mod tests {
         ];
         let a = chosen_length_change(&r).alternative.unwrap();
         assert!((a.gap_mm - 5.65).abs() < 1e-9, "{a:?}");
-        assert!(!a.both_views && a.support_share < 0.55, "{a:?}");
+        assert!(a.support_share < 0.55, "{a:?}");
         // Both views see a second end 5 mm on (the far rim of one, a near rim in the
         // other): nearly as much support, from both.
         let r = [
@@ -619,10 +616,7 @@ mod tests {
         let a = c.alternative.unwrap();
         assert!((a.gap_mm - 5.0).abs() < 1e-9, "{a:?}");
         // Votes 0.95 and 0.9 against 1 and 1 (each a little less off their centres).
-        assert!(
-            a.both_views && (0.85..1.0).contains(&a.support_share),
-            "{a:?}"
-        );
+        assert!((0.85..1.0).contains(&a.support_share), "{a:?}");
     }
 
     #[test]

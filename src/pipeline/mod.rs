@@ -357,30 +357,9 @@ impl Pipeline {
         let mut offsets = [0.0; 2];
         let mut thresholds = [0.0; 2];
         for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
-            // A tube too dim for the fixed threshold is not found at all: look again
-            // at the threshold the image's noise allows. That trace stands only if it
-            // finds an end (as below), where the base puts the tube, and runs long
-            // enough to be one: at that threshold, in an empty scene, the search finds
-            // clutter farther off and a few widths of shading below the mount.
             let (a, used) = match self.acquire(img, start) {
                 Ok(a) => (a, *img),
-                Err(TraceFailure::NoCatheter) => {
-                    let sensitive = img.sensitive();
-                    if sensitive.min_edge_gradient >= img.min_edge_gradient {
-                        return Err(TraceFailure::NoCatheter);
-                    }
-                    match self.acquire(&sensitive, start) {
-                        Ok(a)
-                            if a.line.tip.is_some()
-                                && a.offset_px <= BASE_OFF_WIDTHS * start.width_px
-                                && a.line.points.len() as f64 * STEP_PX
-                                    >= FOUND_BY_NOISE_MIN_WIDTHS * start.width_px =>
-                        {
-                            (a, sensitive)
-                        }
-                        _ => return Err(TraceFailure::NoCatheter),
-                    }
-                }
+                Err(TraceFailure::NoCatheter) => self.acquire_dim(img, start)?,
                 Err(e) => return Err(e),
             };
             lines.push(a.line);
@@ -395,10 +374,9 @@ impl Pipeline {
             if l.tip.is_some() || l.tip_beyond.is_some() || l.left_image {
                 continue;
             }
-            let sensitive = img.sensitive();
-            if sensitive.min_edge_gradient >= img.min_edge_gradient {
+            let Some(sensitive) = more_sensitive(img) else {
                 continue;
-            }
+            };
             if let Ok(a) = self.acquire(&sensitive, start) {
                 if a.line.tip.is_some() {
                     lines[k] = a.line;
@@ -412,6 +390,31 @@ impl Pipeline {
             base_offset_px: offsets,
             min_edge_gradient: thresholds,
         })
+    }
+
+    /// A tube too dim for the fixed threshold is not found at all: it is looked for
+    /// again at the threshold the image's noise allows. That trace stands only if it
+    /// finds an end (as in [`Self::trace_pair`]'s second pass), where the base puts
+    /// the tube, and runs long enough to be one: at that threshold, in an empty
+    /// scene, the search finds clutter farther off and a few widths of shading below
+    /// the mount.
+    fn acquire_dim<'a>(
+        &self,
+        img: &GreyView<'a>,
+        start: &TraceStart,
+    ) -> Result<(acquire::Acquired, GreyView<'a>), TraceFailure> {
+        let sensitive = more_sensitive(img).ok_or(TraceFailure::NoCatheter)?;
+        match self.acquire(&sensitive, start) {
+            Ok(a)
+                if a.line.tip.is_some()
+                    && a.offset_px <= BASE_OFF_WIDTHS * start.width_px
+                    && a.line.points.len() as f64 * STEP_PX
+                        >= FOUND_BY_NOISE_MIN_WIDTHS * start.width_px =>
+            {
+                Ok((a, sensitive))
+            }
+            _ => Err(TraceFailure::NoCatheter),
+        }
     }
 
     /// Traces both views (from the rig's base frame) and returns what the fit uses.
@@ -481,4 +484,10 @@ pub struct ViewDiagnosis {
     pub tip_residual_px: Option<f64>,
     /// Edge residuals counted.
     pub edges: usize,
+}
+
+/// The view at the threshold its noise allows, where that is lower than its own.
+fn more_sensitive<'a>(img: &GreyView<'a>) -> Option<GreyView<'a>> {
+    let sensitive = img.sensitive();
+    (sensitive.min_edge_gradient < img.min_edge_gradient).then_some(sensitive)
 }
