@@ -164,11 +164,11 @@ impl Pipeline {
             let along = poly[k + 1] - poly[k - 1];
             let s0 = along.x * (sil[0][k].y - poly[k].y) - along.y * (sil[0][k].x - poly[k].x);
             let (neg, pos) = if s0 < 0.0 { (0, 1) } else { (1, 0) };
+            let lines = [Polyline::new(&sil[neg]), Polyline::new(&sil[pos])];
             let mut hints = [0usize; 2];
             for e in &m.edges {
                 let which = if e.side < 0.0 { 0 } else { 1 };
-                let line = &sil[if which == 0 { neg } else { pos }];
-                out.push(signed_distance_hint(line, &e.px, &mut hints[which]) * e.sqrt_weight);
+                out.push(lines[which].signed_distance(&e.px, &mut hints[which]) * e.sqrt_weight);
             }
             if let Some(t) = m.tip {
                 // Along the axis only: across it the edges already constrain the arc, and
@@ -254,68 +254,104 @@ impl Pipeline {
     }
 }
 
-/// Signed distance from `p` to a polyline (positive on its left), searching near
-/// `hint` (the segment of the previous, neighbouring point) and updating it; points
-/// come ordered along the curve, so the search stays local — and widens while the
-/// nearest segment is at its edge (after a gap in the points, a fixed window would
-/// measure them against a segment behind them).
-pub fn signed_distance_hint(poly: &[Vector2<f64>], p: &Vector2<f64>, hint: &mut usize) -> f64 {
-    const BACK: usize = 1;
-    const AHEAD: usize = 3;
-    let n = poly.len().saturating_sub(1);
-    let seg = |j: usize| -> Option<(f64, f64)> {
-        let (a, b) = (poly[j], poly[j + 1]);
-        let d = b - a;
-        let l2 = d.norm_squared();
-        if l2 < 1e-18 {
-            return None;
+/// A polyline with its segments' directions and squared lengths computed once:
+/// every edge of a view is measured against the same two silhouettes.
+pub struct Polyline {
+    segments: Vec<Segment>,
+}
+
+/// One segment: its start, its direction (end − start) and that direction's
+/// squared length (0 for a degenerate segment, which is skipped).
+#[derive(Clone, Copy)]
+struct Segment {
+    a: Vector2<f64>,
+    d: Vector2<f64>,
+    l2: f64,
+}
+
+impl Polyline {
+    pub fn new(points: &[Vector2<f64>]) -> Self {
+        Polyline {
+            segments: points
+                .windows(2)
+                .map(|w| {
+                    let d = w[1] - w[0];
+                    let l2 = d.norm_squared();
+                    Segment {
+                        a: w[0],
+                        d,
+                        l2: if l2 < 1e-18 { 0.0 } else { l2 },
+                    }
+                })
+                .collect(),
         }
-        let t = ((p - a).dot(&d) / l2).clamp(0.0, 1.0);
-        let v = p - (a + d * t);
-        let dist = v.norm();
-        let sign = if d.x * v.y - d.y * v.x >= 0.0 {
-            1.0
-        } else {
-            -1.0
+    }
+
+    /// Signed distance from `p` to the polyline (positive on its left), searching
+    /// near `hint` (the segment of the previous, neighbouring point) and updating
+    /// it; points come ordered along the curve, so the search stays local — and
+    /// widens while the nearest segment is at its edge (after a gap in the points,
+    /// a fixed window would measure them against a segment behind them).
+    pub fn signed_distance(&self, p: &Vector2<f64>, hint: &mut usize) -> f64 {
+        const BACK: usize = 1;
+        const AHEAD: usize = 3;
+        let n = self.segments.len();
+        // Squared distance to segment `j` and the offset from its nearest point.
+        let seg = |j: usize| -> Option<(f64, Vector2<f64>)> {
+            let s = &self.segments[j];
+            if s.l2 == 0.0 {
+                return None;
+            }
+            let t = ((p - s.a).dot(&s.d) / s.l2).clamp(0.0, 1.0);
+            let v = p - (s.a + s.d * t);
+            Some((v.norm_squared(), v))
         };
-        Some((dist, sign * dist))
-    };
-    let (mut lo, mut hi) = if *hint == 0 {
-        (0, n)
-    } else {
-        (hint.saturating_sub(BACK), (*hint + AHEAD).min(n))
-    };
-    let mut best = (f64::MAX, 0.0, *hint);
-    let consider = |j: usize, best: &mut (f64, f64, usize)| {
-        if let Some((dist, signed)) = seg(j) {
-            if dist < best.0 {
-                *best = (dist, signed, j);
+        let (mut lo, mut hi) = if *hint == 0 {
+            (0, n)
+        } else {
+            (hint.saturating_sub(BACK), (*hint + AHEAD).min(n))
+        };
+        let mut best = (f64::MAX, Vector2::zeros(), *hint);
+        let consider = |j: usize, best: &mut (f64, Vector2<f64>, usize)| {
+            if let Some((d2, v)) = seg(j) {
+                if d2 < best.0 {
+                    *best = (d2, v, j);
+                }
+            }
+        };
+        for j in lo..hi {
+            consider(j, &mut best);
+        }
+        // The nearest segment at the window's edge: the point may lie beyond it
+        // (after a gap in the edges); widen the window that way while it gets nearer.
+        while best.2 + 1 == hi && hi < n {
+            let before = best.0;
+            consider(hi, &mut best);
+            hi += 1;
+            if best.0 >= before {
+                break;
             }
         }
-    };
-    for j in lo..hi {
-        consider(j, &mut best);
-    }
-    // The nearest segment at the window's edge: the point may lie beyond it (after
-    // a gap in the edges); widen the window that way while it gets nearer.
-    while best.2 + 1 == hi && hi < n {
-        let before = best.0;
-        consider(hi, &mut best);
-        hi += 1;
-        if best.0 >= before {
-            break;
+        while best.2 == lo && lo > 0 {
+            let before = best.0;
+            lo -= 1;
+            consider(lo, &mut best);
+            if best.0 >= before {
+                break;
+            }
+        }
+        *hint = best.2.max(1);
+        let Some(s) = self.segments.get(best.2).filter(|_| best.0 < f64::MAX) else {
+            return 0.0;
+        };
+        let v = best.1;
+        let dist = best.0.sqrt();
+        if s.d.x * v.y - s.d.y * v.x >= 0.0 {
+            dist
+        } else {
+            -dist
         }
     }
-    while best.2 == lo && lo > 0 {
-        let before = best.0;
-        lo -= 1;
-        consider(lo, &mut best);
-        if best.0 >= before {
-            break;
-        }
-    }
-    *hint = best.2.max(1);
-    best.1
 }
 
 #[cfg(test)]
@@ -340,12 +376,13 @@ mod tests {
                 Vector2::new(100.0 * a.cos(), 100.0 * a.sin())
             })
             .collect();
+        let poly = Polyline::new(&poly);
         let mut hint = 0;
         for d in [5.5f64, 6.5, 40.5, 80.5] {
             // The jump from 6.5° to 40.5° is a gap the search must widen across.
             let a = d.to_radians();
             let inside = Vector2::new(98.0 * a.cos(), 98.0 * a.sin());
-            let got = signed_distance_hint(&poly, &inside, &mut hint);
+            let got = poly.signed_distance(&inside, &mut hint);
             // Chord sagitta at 1° spacing: 100 (1 − cos 0.5°) ≈ 0.0038 px.
             assert!((got.abs() - 2.0).abs() < 0.005, "at {d}°: {got}");
             // The polyline runs counter-clockwise: inside lies on its left.

@@ -116,18 +116,53 @@ impl<'a> GreyView<'a> {
         {
             return None;
         }
-        let out: Vec<f64> = (0..n)
-            .map(|k| {
-                let acc: f64 = PROFILE_LINES
-                    .iter()
-                    .map(|o| self.sample_inside(at(k, *o)))
-                    .sum();
-                acc / PROFILE_LINES.len() as f64
-            })
-            .collect();
+        let mut out = vec![0.0; n];
+        for o in PROFILE_LINES {
+            self.add_line(&mut out, at(0, o), across * PROFILE_STEP_PX);
+        }
+        let lines = PROFILE_LINES.len() as f64;
+        for v in out.iter_mut() {
+            *v = match self.polarity {
+                Polarity::Bright => *v / lines,
+                Polarity::Dark => 255.0 - *v / lines,
+            };
+        }
         Some(smooth(&out))
     }
 }
+
+impl GreyView<'_> {
+    /// Adds to `out[k]` the bilinear sample (as the image has it) at `first + k ·
+    /// step`, every point of which must be [`Self::inside`]. The points step in
+    /// fixed point (2⁻²⁴ px, far below any edge's precision), so that the loop
+    /// the trace spends most of its time in converts no float to an index.
+    fn add_line(&self, out: &mut [f64], first: Vector2<f64>, step: Vector2<f64>) {
+        const ONE: i64 = 1 << FRACTION_BITS;
+        let fixed = |v: f64| (v * ONE as f64).round() as i64;
+        let (mut x, mut y) = (fixed(first.x), fixed(first.y));
+        let (dx, dy) = (fixed(step.x), fixed(step.y));
+        let (max_x, max_y) = (self.w as i64 - 2, self.h as i64 - 2);
+        let scale = 1.0 / (ONE * ONE) as f64;
+        for acc in out.iter_mut() {
+            // Clamped: a point between two inside corners can round a hair outside.
+            let (xi, yi) = (
+                (x >> FRACTION_BITS).clamp(0, max_x),
+                (y >> FRACTION_BITS).clamp(0, max_y),
+            );
+            let (a, b) = (x - (xi << FRACTION_BITS), y - (yi << FRACTION_BITS));
+            let i = yi as usize * self.w + xi as usize;
+            let g = |k: usize| self.data.get(k).map_or(0, |v| *v as i64);
+            let upper = g(i) * (ONE - a) + g(i + 1) * a;
+            let lower = g(i + self.w) * (ONE - a) + g(i + self.w + 1) * a;
+            *acc += (upper * (ONE - b) + lower * b) as f64 * scale;
+            x += dx;
+            y += dy;
+        }
+    }
+}
+
+/// Fractional bits of [`GreyView::add_line`]'s fixed-point positions.
+const FRACTION_BITS: u32 = 24;
 
 /// [1 4 6 4 1]/16 binomial smoothing (σ ≈ 1 sample = 0.5 px).
 pub(crate) fn smooth(v: &[f64]) -> Vec<f64> {
@@ -183,4 +218,50 @@ pub(crate) fn derivative(p: &[f64]) -> Vec<f64> {
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn a_fixed_point_profile_matches_bilinear_samples_in_floating_point() {
+        let (w, h) = (97, 61);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let data: Vec<u8> = (0..w * h).map(|_| rng.gen::<u8>()).collect();
+        for polarity in [Polarity::Bright, Polarity::Dark] {
+            let img = GreyView::new(&data, w, h, polarity, TubeEnd::Free);
+            for _ in 0..50 {
+                let centre = Vector2::new(rng.gen_range(25.0..70.0), rng.gen_range(20.0..40.0));
+                let a = rng.gen_range(0.0..std::f64::consts::TAU);
+                let along = Vector2::new(a.cos(), a.sin());
+                let across = Vector2::new(-along.y, along.x);
+                let half = rng.gen_range(3.0..15.0);
+                let got = img.profile(centre, along, across, half).unwrap();
+                // The same profile from floating-point samples, averaged and smoothed.
+                let n = (2.0 * half / PROFILE_STEP_PX).round() as usize + 1;
+                let raw: Vec<f64> = (0..n)
+                    .map(|k| {
+                        PROFILE_LINES
+                            .iter()
+                            .map(|o| {
+                                let p = centre
+                                    + across * (-half + k as f64 * PROFILE_STEP_PX)
+                                    + along * *o;
+                                img.sample(p).unwrap()
+                            })
+                            .sum::<f64>()
+                            / PROFILE_LINES.len() as f64
+                    })
+                    .collect();
+                let want = smooth(&raw);
+                // Rounding the start and the step to 2⁻²⁴ px moves the last of 61 samples by
+                // under 31 · 2⁻²⁴ px: 5e-4 grey where the grey changes by 255 per px.
+                for (g, e) in got.iter().zip(&want) {
+                    assert!((g - e).abs() < 1e-3, "{g} vs {e}");
+                }
+            }
+        }
+    }
 }
