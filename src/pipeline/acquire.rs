@@ -2,7 +2,7 @@
 //! millimetres, a new rig): a search for the tube near the projected start, and the
 //! distance from the projection to the catheter for the frame's report.
 
-use super::{Pipeline, TraceStart, MAX_STATIONS, STEP_PX};
+use super::{Pipeline, TraceStart, MAX_STATIONS};
 use crate::vision::centreline::{trace, Centreline, GreyView, TraceFailure};
 use nalgebra::Vector2;
 
@@ -25,14 +25,16 @@ pub(super) struct Acquired {
 
 impl Pipeline {
     /// Traces one view from the base's projection, or, where no tube starts there,
-    /// from the nearest place within the search reach where one does.
+    /// from the nearest place within the search reach where one does; stations
+    /// `step_px` apart.
     pub(super) fn acquire(
         &self,
         g: &GreyView,
         start: &TraceStart,
+        step_px: f64,
     ) -> Result<Acquired, TraceFailure> {
         let run =
-            |at: Vector2<f64>| trace(g, at, start.along, start.width_px, STEP_PX, MAX_STATIONS);
+            |at: Vector2<f64>| trace(g, at, start.along, start.width_px, step_px, MAX_STATIONS);
         match run(start.at_px) {
             Ok(line) => {
                 let offset_px = offset_from(start, &line);

@@ -43,6 +43,11 @@ const START_BELOW_BASE_DIAMETERS: f64 = 1.0;
 const START_BELOW_BASE_LENGTH: f64 = 0.05;
 /// Station spacing along the tube (px).
 const STEP_PX: f64 = 3.0;
+/// … and when tracking, starting from the previous frame's shape: half the
+/// stations and edges, for a third less time per pair (on the six light sweeps of #7
+/// the mean θ errors moved by −0.09…+0.02°, and 38 frames were over 1° or 1 mm
+/// off against the full search's 57; see docs/NOTES.md).
+const TRACKED_STEP_PX: f64 = 6.0;
 const MAX_STATIONS: usize = 400;
 /// Fitted lengths outside this fraction of L0 are not taken: compressing the paper's
 /// catheter by 20 % takes ~130 N of total tendon pull, stretching it is impossible
@@ -192,7 +197,12 @@ impl Pipeline {
             return Estimate::without_shape(Status::SizeMismatch);
         }
         let mut views = [self.grey_view(left), self.grey_view(right)];
-        match self.trace_pair(&views) {
+        let step_px = if prior.is_some() {
+            TRACKED_STEP_PX
+        } else {
+            STEP_PX
+        };
+        match self.trace_pair(&views, step_px) {
             Ok(t) => {
                 for (v, g) in views.iter_mut().zip(t.min_edge_gradient) {
                     v.min_edge_gradient = g;
@@ -352,14 +362,15 @@ impl Pipeline {
     /// Traces the centreline in both views from the projected base (or, where the
     /// catheter is not there, from where the search finds it); also the distance of
     /// each view's catheter from the base's projection (px).
-    fn trace_pair(&self, views: &[GreyView; 2]) -> Result<Traced, TraceFailure> {
+    /// `step_px` apart are the stations.
+    fn trace_pair(&self, views: &[GreyView; 2], step_px: f64) -> Result<Traced, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
         let mut offsets = [0.0; 2];
         let mut thresholds = [0.0; 2];
         for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
-            let (a, used) = match self.acquire(img, start) {
+            let (a, used) = match self.acquire(img, start, step_px) {
                 Ok(a) => (a, *img),
-                Err(TraceFailure::NoCatheter) => self.acquire_dim(img, start)?,
+                Err(TraceFailure::NoCatheter) => self.acquire_dim(img, start, step_px)?,
                 Err(e) => return Err(e),
             };
             lines.push(a.line);
@@ -377,7 +388,7 @@ impl Pipeline {
             let Some(sensitive) = more_sensitive(img) else {
                 continue;
             };
-            if let Ok(a) = self.acquire(&sensitive, start) {
+            if let Ok(a) = self.acquire(&sensitive, start, step_px) {
                 if a.line.tip.is_some() {
                     lines[k] = a.line;
                     offsets[k] = a.offset_px;
@@ -402,13 +413,14 @@ impl Pipeline {
         &self,
         img: &GreyView<'a>,
         start: &TraceStart,
+        step_px: f64,
     ) -> Result<(acquire::Acquired, GreyView<'a>), TraceFailure> {
         let sensitive = more_sensitive(img).ok_or(TraceFailure::NoCatheter)?;
-        match self.acquire(&sensitive, start) {
+        match self.acquire(&sensitive, start, step_px) {
             Ok(a)
                 if a.line.tip.is_some()
                     && a.offset_px <= BASE_OFF_WIDTHS * start.width_px
-                    && a.line.points.len() as f64 * STEP_PX
+                    && a.line.points.len() as f64 * step_px
                         >= FOUND_BY_NOISE_MIN_WIDTHS * start.width_px =>
             {
                 Ok((a, sensitive))
@@ -424,7 +436,7 @@ impl Pipeline {
         right: GreyImage,
     ) -> Option<Vec<ViewMeasure>> {
         let traced = self
-            .trace_pair(&[self.grey_view(left), self.grey_view(right)])
+            .trace_pair(&[self.grey_view(left), self.grey_view(right)], STEP_PX)
             .ok()?;
         Some(measure::measure(&traced.lines))
     }

@@ -1200,3 +1200,71 @@ fn a_tube_too_dim_for_the_fixed_threshold_is_found_at_its_noise_threshold() {
     let frames: Vec<_> = pairs.iter().zip(shapes).collect();
     assert_measured_within_gross(rig, robot, &frames);
 }
+
+/// Tracking the sweep (each frame from the previous one's shape, half the stations)
+/// measures it as the full search does: every frame, no error over 1° or 1 mm, and
+/// means within 0.03° and 0.03 mm of the full search's (on the six light sweeps of
+/// #7 the means moved by −0.09…+0.02°).
+#[test]
+fn tracking_the_sweep_measures_it_as_well_as_the_full_search() {
+    use tendonscope::model::{LoadModel, Robot};
+    use tendonscope::pipeline::{MotionLimits, Pipeline, PipelineOptions, Status, Tracker};
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::vision::rig::Rig;
+    let dir = crate::crate_path("fixtures/sweep");
+    let rec = Recording::open(&dir).unwrap();
+    let truth = rec.truth.clone().unwrap();
+    let pipe = Pipeline::new(
+        Rig::load(dir.join("rig.yaml")).unwrap(),
+        LoadModel::new(Robot::from_file(dir.join("robot.yaml")).unwrap()),
+        PipelineOptions::default(),
+    )
+    .unwrap();
+    let frames = read_pairs(&rec, usize::MAX);
+    // (mean |Δθ|, max |Δθ|, mean |ΔLc|, max |ΔLc|, mean edges used) over ok frames.
+    let measure = |tracking: bool| {
+        let mut tracker = Tracker::new(&pipe, Some(MotionLimits::default()), tracking);
+        let mut e = [0.0f64; 5];
+        for (k, f) in frames.iter().enumerate() {
+            let est = tracker.process(rec.frames[k].time_s, f.left.view(), f.right.view());
+            assert_eq!(est.status, Status::Ok, "frame {k}, tracking {tracking}");
+            let t = truth[k].unwrap();
+            let dth = (est.theta_deg.unwrap() - t.theta_deg()).abs();
+            let dl = (est.length_mm.unwrap() - t.length_mm).abs();
+            e = [
+                e[0] + dth,
+                e[1].max(dth),
+                e[2] + dl,
+                e[3].max(dl),
+                e[4] + est.points_used as f64,
+            ];
+        }
+        let n = frames.len() as f64;
+        [e[0] / n, e[1], e[2] / n, e[3], e[4] / n]
+    };
+    let full = measure(false);
+    let tracked = measure(true);
+    eprintln!("full {full:.3?}, tracked {tracked:.3?}");
+    assert!(
+        tracked[4] < 0.6 * full[4],
+        "tracking used {} edges, the full search {}",
+        tracked[4],
+        full[4]
+    );
+    assert!(
+        tracked[1] < 1.0 && tracked[3] < 1.0,
+        "tracked max errors {tracked:?}"
+    );
+    assert!(
+        tracked[0] <= full[0] + 0.03,
+        "θ mean {} vs {}",
+        tracked[0],
+        full[0]
+    );
+    assert!(
+        tracked[2] <= full[2] + 0.03,
+        "Lc mean {} vs {}",
+        tracked[2],
+        full[2]
+    );
+}
