@@ -18,30 +18,28 @@ pub struct ArcFit {
     pub points: usize,
 }
 
-/// Distance from `p` to the arc `q`, searched over `samples` points and refined.
-pub fn distance_to_arc(q: &Configuration, p: &Vector3<f64>, samples: usize) -> f64 {
-    let mut best = (f64::MAX, 0.0);
-    for i in 0..=samples {
-        let s = q.length_mm * i as f64 / samples as f64;
-        let d = (arc_point(q, s) - p).norm();
-        if d < best.0 {
-            best = (d, s);
-        }
+/// Distance from `p` to the arc `q`, in closed form: the arc is part of a circle
+/// in the bending plane, so the nearest point of the circle lies towards `p`'s
+/// projection onto that plane from the circle's centre, and where that point is
+/// not on the arc, one of its ends is nearest.
+pub fn distance_to_arc(q: &Configuration, p: &Vector3<f64>) -> f64 {
+    let (sp, cp) = q.phi_rad.sin_cos();
+    // In the bending plane: ρ along the bend, z along the base axis; w across.
+    let (rho, w, z) = (p.x * cp + p.y * sp, -p.x * sp + p.y * cp, p.z);
+    let l = q.length_mm;
+    let tip = || (arc_point(q, l) - p).norm();
+    if q.theta_rad < 1e-9 {
+        let t = z.clamp(0.0, l);
+        return rho.hypot(w).hypot(z - t);
     }
-    // Golden-section refinement around the best sample.
-    let h = q.length_mm / samples as f64;
-    let (mut a, mut b) = ((best.1 - h).max(0.0), (best.1 + h).min(q.length_mm));
-    // 20 golden-section steps shrink the bracket by 0.618^20 ≈ 7e-5 (µm at this scale).
-    for _ in 0..20 {
-        let m1 = a + (b - a) * 0.382;
-        let m2 = a + (b - a) * 0.618;
-        if (arc_point(q, m1) - p).norm() < (arc_point(q, m2) - p).norm() {
-            b = m2;
-        } else {
-            a = m1;
-        }
+    let r = l / q.theta_rad;
+    // The angle at the centre (r, 0) from the base towards `p`.
+    let angle = z.atan2(r - rho);
+    if (0.0..=q.theta_rad).contains(&angle) {
+        ((r - rho).hypot(z) - r).hypot(w)
+    } else {
+        p.norm().min(tip())
     }
-    (arc_point(q, (a + b) / 2.0) - p).norm().min(best.0)
 }
 
 /// Fits θ, ϕ, Lc to points ordered from base to tip. `tip` (if known) sets the length;
@@ -98,11 +96,43 @@ pub fn fit_arc(points: &[Vector3<f64>], tip: Option<&Vector3<f64>>) -> Option<Ar
     };
     let ss: f64 = points
         .iter()
-        .map(|p| distance_to_arc(&q, p, 24).powi(2))
+        .map(|p| distance_to_arc(&q, p).powi(2))
         .sum();
     Some(ArcFit {
         configuration: q,
         rms_mm: (ss / points.len() as f64).sqrt(),
         points: points.len(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn the_closed_form_distance_to_an_arc_matches_a_dense_search() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        for _ in 0..300 {
+            let q = Configuration::from_degrees(
+                if rng.gen_bool(0.1) { 0.0 } else { rng.gen_range(0.0..180.0) },
+                rng.gen_range(0.0..360.0),
+                rng.gen_range(20.0..200.0),
+            );
+            let p = Vector3::new(
+                rng.gen_range(-150.0..150.0),
+                rng.gen_range(-150.0..150.0),
+                rng.gen_range(-50.0..200.0),
+            );
+            // Every 1/20000 of the length: the nearest sample is within 0.005 mm of
+            // the nearest point, and so its distance (first order in the step only
+            // at an end, second order inside).
+            let n = 20_000;
+            let dense = (0..=n)
+                .map(|i| (arc_point(&q, q.length_mm * i as f64 / n as f64) - p).norm())
+                .fold(f64::MAX, f64::min);
+            let got = distance_to_arc(&q, &p);
+            assert!(got <= dense + 1e-9 && dense - got < 0.01, "{q:?} {p:?}: {got} vs {dense}");
+        }
+    }
 }
