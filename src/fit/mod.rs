@@ -94,10 +94,7 @@ pub fn fit_arc(points: &[Vector3<f64>], tip: Option<&Vector3<f64>>) -> Option<Ar
         phi_rad: phi.rem_euclid(std::f64::consts::TAU),
         length_mm: length,
     };
-    let ss: f64 = points
-        .iter()
-        .map(|p| distance_to_arc(&q, p).powi(2))
-        .sum();
+    let ss: f64 = points.iter().map(|p| distance_to_arc(&q, p).powi(2)).sum();
     Some(ArcFit {
         configuration: q,
         rms_mm: (ss / points.len() as f64).sqrt(),
@@ -115,7 +112,11 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
         for _ in 0..300 {
             let q = Configuration::from_degrees(
-                if rng.gen_bool(0.1) { 0.0 } else { rng.gen_range(0.0..180.0) },
+                if rng.gen_bool(0.1) {
+                    0.0
+                } else {
+                    rng.gen_range(0.0..180.0)
+                },
                 rng.gen_range(0.0..360.0),
                 rng.gen_range(20.0..200.0),
             );
@@ -132,7 +133,10 @@ mod tests {
                 .map(|i| (arc_point(&q, q.length_mm * i as f64 / n as f64) - p).norm())
                 .fold(f64::MAX, f64::min);
             let got = distance_to_arc(&q, &p);
-            assert!(got <= dense + 1e-9 && dense - got < 0.01, "{q:?} {p:?}: {got} vs {dense}");
+            assert!(
+                got <= dense + 1e-9 && dense - got < 0.01,
+                "{q:?} {p:?}: {got} vs {dense}"
+            );
         }
     }
 }

@@ -47,6 +47,35 @@ pub fn arc_point(q: &Configuration, s_mm: f64) -> Vector3<f64> {
     Vector3::new(radial * cp, radial * sp, axial)
 }
 
+/// Point and moving frame at `samples + 1` arc lengths evenly spaced from the base
+/// to the tip: [`arc_frame`] at each, the bending plane's direction computed once
+/// and each angle's sine and cosine once (the image model's every evaluation).
+pub fn arc_frames(q: &Configuration, samples: usize) -> Vec<ArcFrame> {
+    let (sp, cp) = q.phi_rad.sin_cos();
+    let d = Vector3::new(cp, sp, 0.0);
+    let z = Vector3::z();
+    (0..=samples)
+        .map(|i| {
+            let s_mm = q.length_mm * i as f64 / samples as f64;
+            let a = q.theta_rad * s_mm / q.length_mm;
+            let (sa, ca) = a.sin_cos();
+            // As sinc and versinc, from the sine and cosine at hand.
+            let (sinc_a, versinc_a) = if a.abs() < SERIES_BELOW {
+                (sinc(a), versinc(a))
+            } else {
+                (sa / a, (1.0 - ca) / a)
+            };
+            let radial = s_mm * versinc_a;
+            ArcFrame {
+                point_mm: Vector3::new(radial * cp, radial * sp, s_mm * sinc_a),
+                tangent: d * sa + z * ca,
+                normal: d * ca - z * sa,
+                binormal: Vector3::new(-sp, cp, 0.0),
+            }
+        })
+        .collect()
+}
+
 /// Point and moving frame at arc length `s_mm`.
 pub fn arc_frame(q: &Configuration, s_mm: f64) -> ArcFrame {
     let (sp, cp) = q.phi_rad.sin_cos();
@@ -72,5 +101,35 @@ impl ArcFrame {
     /// Rotation whose columns are (normal, binormal, tangent): cross-section axes.
     pub fn rotation(&self) -> Matrix3<f64> {
         Matrix3::from_columns(&[self.normal, self.binormal, self.tangent])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn evenly_spaced_frames_equal_the_frame_at_each_length() {
+        for (theta, phi, length) in [
+            (0.0, 0.0, 160.0),
+            (1e-5, 40.0, 150.0),
+            (37.0, 250.0, 151.0),
+            (179.0, 90.0, 20.0),
+        ] {
+            let q = Configuration::from_degrees(theta, phi, length);
+            let frames = arc_frames(&q, 40);
+            assert_eq!(frames.len(), 41);
+            for (i, f) in frames.iter().enumerate() {
+                let want = arc_frame(&q, q.length_mm * i as f64 / 40.0);
+                for (a, b) in [
+                    (f.point_mm, want.point_mm),
+                    (f.tangent, want.tangent),
+                    (f.normal, want.normal),
+                    (f.binormal, want.binormal),
+                ] {
+                    assert!((a - b).norm() < 1e-12, "{q:?} sample {i}: {a:?} vs {b:?}");
+                }
+            }
+        }
     }
 }

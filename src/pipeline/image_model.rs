@@ -3,7 +3,7 @@
 
 use super::measure::ViewMeasure;
 use super::Pipeline;
-use crate::model::{arc_frame, arc_point, Configuration};
+use crate::model::{arc_frame, arc_frames, arc_point, Configuration};
 use crate::vision::rig::{Pose, PoseExt, View};
 use nalgebra::{Vector2, Vector3};
 
@@ -123,26 +123,29 @@ impl Pipeline {
         if !(q.length_mm > 1.0) {
             return false;
         }
-        let frames: Vec<_> = (0..=MODEL_SAMPLES)
-            .map(|i| arc_frame(&q, q.length_mm * i as f64 / MODEL_SAMPLES as f64))
-            .collect();
+        let frames = arc_frames(&q, MODEL_SAMPLES);
         let r_mm = self.model.robot().outer_radius_mm;
         for (view, m) in View::BOTH.into_iter().zip(measures) {
             let pose = poses[view.index()];
             let cam = self.rig.camera(view);
             let centre_base = pose.inverse().translation.vector;
-            let mut poly = Vec::with_capacity(frames.len());
+            // The axis is projected only around the middle sample, where it tells
+            // which silhouette lies on which side of it.
+            let k = frames.len() / 2;
+            let mut mid = [Vector2::zeros(); 3];
             // Silhouette lines: axis ± r across the viewing ray, projected.
             let mut sil: [Vec<Vector2<f64>>; 2] = [
                 Vec::with_capacity(frames.len()),
                 Vec::with_capacity(frames.len()),
             ];
-            for f in &frames {
+            for (i, f) in frames.iter().enumerate() {
                 let p = &f.point_mm;
-                let Some(px) = cam.project(&pose.apply(p)) else {
-                    return false;
-                };
-                poly.push(px);
+                if i + 1 >= k && i <= k + 1 {
+                    let Some(px) = cam.project(&pose.apply(p)) else {
+                        return false;
+                    };
+                    mid[i + 1 - k] = px;
+                }
                 let t = f.tangent;
                 let u = t.cross(&(p - centre_base));
                 let un = u.norm();
@@ -160,9 +163,8 @@ impl Pipeline {
                 sil[1].push(eb);
             }
             // Which projected silhouette lies on which side of the projected axis.
-            let k = poly.len() / 2;
-            let along = poly[k + 1] - poly[k - 1];
-            let s0 = along.x * (sil[0][k].y - poly[k].y) - along.y * (sil[0][k].x - poly[k].x);
+            let along = mid[2] - mid[0];
+            let s0 = along.x * (sil[0][k].y - mid[1].y) - along.y * (sil[0][k].x - mid[1].x);
             let (neg, pos) = if s0 < 0.0 { (0, 1) } else { (1, 0) };
             let lines = [Polyline::new(&sil[neg]), Polyline::new(&sil[pos])];
             let mut hints = [0usize; 2];
