@@ -43,6 +43,15 @@ const CONTRAST_BEYOND: BeyondRange = BeyondRange {
     to_widths: 1.0,
     step_radii: 0.25,
 };
+/// The limbs past the end are probed every this many px, up to this many tube
+/// widths past the far rim.
+const LIMB_STEP_PX: f64 = 2.0;
+const LIMB_REACH_WIDTHS: f64 = 3.0;
+/// The tube goes on past an end when both views' limbs run on this far past its
+/// far rim (tube widths): past a true end they stop within 0.1 widths (the face's
+/// outline stays within the edge tolerance of the limbs for a little way); past a
+/// shaded stretch read as the end, they ran on 0.2–1.9 widths on the eval's looks.
+const LIMBS_RUN_ON_WIDTHS: f64 = 0.15;
 /// Steps along the continued arc reach this many radii at most.
 const MAX_BEYOND_RADII: f64 = 8.0;
 
@@ -83,6 +92,11 @@ pub struct ViewCheck {
     pub end_gap_px: f64,
     /// Stations past the fitted end where the tube's two edges continue.
     pub beyond_pairs: usize,
+    /// How far past the fitted far rim (tube widths at the end, along the axis) the
+    /// silhouette's limbs run on, at least one of the two at its predicted place: a
+    /// tube going on past a shaded stretch taken for its end keeps a limb even where
+    /// its middle is dim.
+    pub limbs_past_end_widths: f64,
     /// Body stations inside the image.
     pub stations: usize,
     /// This view traced an end of its own that the fit overruled (the other view's
@@ -114,11 +128,16 @@ pub struct ImageCheck {
 
 impl ImageCheck {
     pub fn consistent(&self) -> bool {
-        !self
+        let limbs_run_on = self
             .views
             .iter()
-            .zip(&self.width_px)
-            .any(|(v, w)| v.contradicts(*w))
+            .all(|v| v.stations > 0 && v.limbs_past_end_widths > LIMBS_RUN_ON_WIDTHS);
+        !limbs_run_on
+            && !self
+                .views
+                .iter()
+                .zip(&self.width_px)
+                .any(|(v, w)| v.contradicts(*w))
     }
 }
 
@@ -170,6 +189,7 @@ impl Pipeline {
             longest_gap_px: 0.0,
             end_gap_px: 0.0,
             beyond_pairs: 0,
+            limbs_past_end_widths: 0.0,
             stations: 0,
             own_end_overruled: false,
         }; 2];
@@ -253,6 +273,7 @@ impl Pipeline {
             .beyond_sections(view, eye, q, PAIRS_BEYOND)
             .unwrap_or_default();
         let beyond_pairs = self.beyond_pairs(img, &beyond);
+        let limbs_past_end_widths = self.limbs_past_end(img, view, eye, q).unwrap_or(0.0);
         Some(ViewCheck {
             support: if stations > 0 {
                 found as f64 / (2 * stations) as f64
@@ -262,9 +283,78 @@ impl Pipeline {
             longest_gap_px: longest,
             end_gap_px: gap,
             beyond_pairs,
+            limbs_past_end_widths,
             stations,
             own_end_overruled: false,
         })
+    }
+
+    /// Whether both views show the limbs running on past the end of `q`
+    /// ([`LIMBS_RUN_ON_WIDTHS`]): more tube there, whatever its middle shows.
+    pub(super) fn limbs_run_on(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
+        let Some(poses) = self.poses() else {
+            return false;
+        };
+        View::BOTH.into_iter().all(|view| {
+            let k = view.index();
+            let eye = Eye {
+                pose: poses[k],
+                centre_base: poses[k].inverse().translation.vector,
+            };
+            self.limbs_past_end(&views[k], view, &eye, q)
+                .is_some_and(|w| w > LIMBS_RUN_ON_WIDTHS)
+        })
+    }
+
+    /// How far past the fitted far rim (tube widths, along the axis) the arc
+    /// continued past the end has a limb at its predicted place, station after
+    /// station ≈ 2 px apart (one station without either limb allowed in the run).
+    fn limbs_past_end(
+        &self,
+        img: &GreyView,
+        view: View,
+        eye: &Eye,
+        q: &Configuration,
+    ) -> Option<f64> {
+        let g = self.tip_geometry(q, view, &eye.pose)?;
+        let r_mm = self.model.robot().outer_radius_mm;
+        let far = g.centre_px + g.along * g.beyond_px;
+        let here = self.section(view, eye, q, q.length_mm)?;
+        let ahead = self.section(view, eye, q, q.length_mm + r_mm)?;
+        let px_per_mm = (ahead.centre_px - here.centre_px).norm() / r_mm;
+        let w = (here.edges_px[0] - here.edges_px[1]).norm();
+        if px_per_mm < 0.2 || w < 2.0 {
+            return None;
+        }
+        let step_mm = LIMB_STEP_PX / px_per_mm;
+        let reach_px = LIMB_REACH_WIDTHS * w;
+        let (mut last, mut misses) = (f64::NEG_INFINITY, 0);
+        // The continued arc may curl back: its stations are counted, not only its reach.
+        let max_steps = 2 * (reach_px / LIMB_STEP_PX) as usize + 4;
+        for j in 0..max_steps {
+            let s = q.length_mm + step_mm * j as f64;
+            let Some(sec) = self.section(view, eye, q, s) else {
+                break;
+            };
+            let past = (sec.centre_px - far).dot(&g.along);
+            if past > reach_px {
+                break;
+            }
+            let p = probe_section(img, &sec, EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w));
+            if p.outside {
+                break;
+            }
+            if p.found() > 0 {
+                last = past;
+                misses = 0;
+            } else {
+                misses += 1;
+                if misses > 1 {
+                    break;
+                }
+            }
+        }
+        last.is_finite().then_some(last / w)
     }
 
     /// Cross-sections of the arc continued past the fitted end (which a longer tube

@@ -7,7 +7,9 @@ use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
 use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
 use crate::model::{arc_point, Configuration};
-use crate::vision::centreline::{end_bulge_px, end_candidates, end_gradient, Centreline, GreyView};
+use crate::vision::centreline::{
+    end_bulge_px, end_candidates, end_gradient, face_levels, Centreline, GreyView,
+};
 use crate::vision::rig::{PoseExt, View};
 use nalgebra::Vector2;
 
@@ -37,6 +39,11 @@ const DISAGREE_SUPPORT: f64 = 0.3;
 /// (1 − √(1 − 0.7²)) / 2 ≈ 0.143 of the rims' gap; below this (px) it is not read.
 const SHAPE_BULGE_FRACTION: f64 = 0.143;
 const MIN_BULGE_PX: f64 = 1.0;
+/// A face too short for its shape to tell its rims shows itself by its level: this
+/// much (grey levels) and this share of the body's contrast off the background past
+/// it (the blur of a 1.2 px σ step leaks 2 % of its contrast 2.5 px out).
+const FACE_MIN_GREY: f64 = 4.0;
+const FACE_MIN_SHARE: f64 = 0.06;
 /// A near-rim and a far-rim reading this close (mm) are one face's two rims.
 const BOTH_RIMS_MM: f64 = 1.0;
 
@@ -135,9 +142,10 @@ impl Pipeline {
             let ranks: Vec<LookRank> = looks
                 .iter()
                 .map(|(r, m, _)| LookRank {
-                    tube_beyond: r
-                        .as_ref()
-                        .is_some_and(|x| self.tube_beyond_end(views, &x.configuration)),
+                    tube_beyond: r.as_ref().is_some_and(|x| {
+                        self.tube_beyond_end(views, &x.configuration)
+                            || self.limbs_run_on(views, &x.configuration)
+                    }),
                     tips: m.iter().filter(|v| v.tip.is_some()).count(),
                     length_var: r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]),
                 })
@@ -203,6 +211,7 @@ impl Pipeline {
             keep_one_face_reading(&mut h);
             h
         });
+        let readings = self.without_ends_limbs_run_past(views, q, readings);
         if readings[0].is_empty() && readings[1].is_empty() {
             return None;
         }
@@ -227,6 +236,34 @@ impl Pipeline {
             .zip(&before)
             .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1);
         changed.then_some(choice)
+    }
+
+    /// The readings without those that both views' limbs run on past (a shaded
+    /// stretch or a dim middle read as the end: the silhouette goes on), unless that
+    /// leaves none.
+    fn without_ends_limbs_run_past(
+        &self,
+        views: &[GreyView; 2],
+        q: &Configuration,
+        readings: [Vec<TipReading>; 2],
+    ) -> [Vec<TipReading>; 2] {
+        let run_past = |dl: f64| {
+            let at = Configuration {
+                length_mm: q.length_mm + dl,
+                ..*q
+            };
+            self.limbs_run_on(views, &at)
+        };
+        let kept = readings.clone().map(|h| {
+            h.into_iter()
+                .filter(|r| !run_past(r.dl_mm))
+                .collect::<Vec<_>>()
+        });
+        if kept.iter().all(|h| h.is_empty()) {
+            readings
+        } else {
+            kept
+        }
     }
 
     /// Every reading of every end candidate in one view: the candidates along the
@@ -439,7 +476,10 @@ fn seen_rims(
 ) -> Option<Rims> {
     let expected = SHAPE_BULGE_FRACTION * gap_px;
     if expected < MIN_BULGE_PX {
-        return None;
+        return face_seen_past(img, c, along, width_px, gap_px).then_some(Rims {
+            near: true,
+            far: false,
+        });
     }
     let bulge = end_bulge_px(img, *c, along, width_px, 0.6 * gap_px + 2.0)?;
     if bulge > 0.5 * expected {
@@ -455,6 +495,23 @@ fn seen_rims(
     } else {
         None
     }
+}
+
+/// Too short a face for its shape to tell ([`seen_rims`]): the candidate at `c` is
+/// the face's near rim when the region between it and where the far rim would be
+/// differs from the background past that rim (a face of its own level), by
+/// [`FACE_MIN_GREY`] and [`FACE_MIN_SHARE`] of the body's contrast. Past a far rim
+/// the background begins at the candidate: both regions read the same.
+fn face_seen_past(
+    img: &GreyView,
+    c: &Vector2<f64>,
+    along: Vector2<f64>,
+    width_px: f64,
+    gap_px: f64,
+) -> bool {
+    face_levels(img, *c, along, width_px, gap_px).is_some_and(|l| {
+        (l.face - l.beyond).abs() > FACE_MIN_GREY.max(FACE_MIN_SHARE * (l.body - l.beyond).abs())
+    })
 }
 
 /// A view that shows both rims of a face seen from the front: a candidate whose

@@ -1268,3 +1268,96 @@ fn tracking_the_sweep_measures_it_as_well_as_the_full_search() {
         full[2]
     );
 }
+
+/// A dim tube lit from low down (drawn by `eval --seed 601`, look 15: light 18°
+/// above the horizon, contrast 0.58): its middle fades 9–25 mm before the end while
+/// one limb stays bright to it. Both views read an end where the middle fades, the
+/// two agree, and the fit through them was taken, 9–25 mm short with an SD of
+/// 0.2–0.3 mm. The silhouette's limbs run on past those ends in both views, so
+/// they are not ends: each shape is measured to within 1° and 1 mm or flagged
+/// (frame 96 is measured: 0.02° and 0.17 mm off; 69 and 71 are `inconsistent`).
+#[test]
+fn ends_that_the_limbs_run_on_past_are_not_taken() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::twin::recording::{write_recording, ImageFormat};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 12300655744480933823,
+        light_azimuth_deg: 191.45790456464223,
+        light_elevation_deg: 17.70769144326952,
+        brightness: 0.7199421542383289,
+        contrast: 0.5754873799769685,
+        noise_sigma: 2.227249387953097,
+        blur_sigma_px: 0.5908410444854113,
+        background: Background::Gradient,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 734.9042380309152,
+        baseline_mm: 74.04419519126915,
+        distance_mm: 403.1453423114225,
+        view_azimuth_deg: 39.45599075575535,
+        dist_left: [-0.21, 0.12, 0.0006, -0.0004, -0.03],
+        dist_right: [-0.19, 0.1, -0.0005, 0.0003, -0.02],
+        ..RigSpec::default()
+    }
+    .build();
+    // The eval's frames 69, 71 and 96 (each frame's noise follows its index).
+    let shapes = [
+        (
+            69,
+            Configuration::from_degrees(38.412238, 17.189738, 156.347743),
+        ),
+        (
+            71,
+            Configuration::from_degrees(39.584381, 327.475499, 156.823334),
+        ),
+        (
+            96,
+            Configuration::from_degrees(37.481561, 30.574410, 156.724214),
+        ),
+    ];
+    let scratch = crate::scratch();
+    let renderer = tendonscope::twin::StereoRenderer::new(&rig, &robot, &look).unwrap();
+    let frames: Vec<_> = (0..97)
+        .map(|i| {
+            let q = shapes.iter().find(|(k, _)| *k == i).map(|(_, q)| *q);
+            (i as f64 / 200.0, q)
+        })
+        .collect();
+    write_recording(
+        scratch.path(),
+        &renderer,
+        &robot,
+        &frames,
+        ImageFormat::Png,
+        &|| {},
+    )
+    .unwrap();
+    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
+    use tendonscope::model::LoadModel;
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    let mut measured = 0;
+    for (i, q) in shapes {
+        let f = &pairs[i];
+        let e = pipe.process(f.left.view(), f.right.view());
+        eprintln!(
+            "{q:?}: {:?} θ {:?} Lc {:?}",
+            e.status, e.theta_deg, e.length_mm
+        );
+        if e.status != Status::Ok {
+            continue;
+        }
+        measured += 1;
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        assert!(
+            dl.abs() < 1.0 && dth.abs() < 1.0,
+            "{q:?}: Lc {dl:+.2} mm, θ {dth:+.2}°"
+        );
+    }
+    assert!(measured >= 1, "{measured} of 3 measured");
+}

@@ -301,6 +301,63 @@ pub fn end_bulge_px(
     Some(0.5 * (a + b) - axis)
 }
 
+/// Along-axis offsets (px past an end candidate) of the regions [`face_levels`]
+/// reads: the face from clear of the candidate's blur to short of the far rim, the
+/// background past the far rim, the body before the candidate.
+const FACE_CLEAR_PX: f64 = 2.5;
+const FACE_SHORT_OF_RIM_PX: f64 = 1.0;
+const BEYOND_RIM_PX: (f64, f64) = (2.5, 5.0);
+const BODY_BEFORE_PX: (f64, f64) = (-4.0, -2.5);
+/// The regions span this fraction of the tube's width across the axis.
+const FACE_HALF_SPAN_WIDTHS: f64 = 0.3;
+
+/// Mean grey levels around an end candidate that may be the near rim of a face seen
+/// from its front, the far rim lying `gap_px` past it along `along`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaceLevels {
+    pub body: f64,
+    /// Between the candidate and where the far rim would be.
+    pub face: f64,
+    /// Past where the far rim would be.
+    pub beyond: f64,
+}
+
+/// [`FaceLevels`] of a candidate at `at`; `None` where the face region is too short
+/// to read clear of the blur or a region leaves the image.
+pub fn face_levels(
+    img: &GreyView,
+    at: Vector2<f64>,
+    along: Vector2<f64>,
+    width: f64,
+    gap_px: f64,
+) -> Option<FaceLevels> {
+    let face_to = gap_px - FACE_SHORT_OF_RIM_PX;
+    if face_to < FACE_CLEAR_PX {
+        return None;
+    }
+    let across = Vector2::new(-along.y, along.x);
+    let half = FACE_HALF_SPAN_WIDTHS * width;
+    let mean = |from: f64, to: f64| -> Option<f64> {
+        let (mut sum, mut n) = (0.0, 0usize);
+        let mut t = from;
+        while t <= to + 1e-9 {
+            let mut u = -half;
+            while u <= half + 1e-9 {
+                sum += img.sample(at + along * t + across * u)?;
+                n += 1;
+                u += 1.0;
+            }
+            t += PROFILE_STEP_PX;
+        }
+        (n > 0).then(|| sum / n as f64)
+    };
+    Some(FaceLevels {
+        body: mean(BODY_BEFORE_PX.0, BODY_BEFORE_PX.1)?,
+        face: mean(FACE_CLEAR_PX, face_to)?,
+        beyond: mean(gap_px + BEYOND_RIM_PX.0, gap_px + BEYOND_RIM_PX.1)?,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::profile::Polarity;
@@ -326,6 +383,42 @@ mod tests {
                 (80.0 + 120.0 * cover).round() as u8
             })
             .collect()
+    }
+
+    /// A tube (200 grey on 80) ending at y = 72, then a face of its own level 4 px
+    /// deep (a dim face seen from its front: 110 grey) or none: the face region reads
+    /// the face's level or the background's, the region past the far rim the
+    /// background's, the body the tube's.
+    #[test]
+    fn face_levels_read_a_dim_face_past_its_near_rim() {
+        let (w, h) = (80usize, 120usize);
+        let image = |face: u8| -> Vec<u8> {
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    match (x, y) {
+                        (28..=51, 0..=71) => 200,
+                        (28..=51, 72..=75) => face,
+                        _ => 80,
+                    }
+                })
+                .collect()
+        };
+        let down = Vector2::new(0.0, 1.0);
+        for (face, expected) in [(110u8, 110.0), (80, 80.0)] {
+            let data = image(face);
+            let img = GreyView::new(&data, w, h, Polarity::Bright, Default::default());
+            let l = face_levels(&img, Vector2::new(40.0, 71.5), down, 24.0, 4.5).unwrap();
+            assert!((l.body - 200.0).abs() < 1e-9, "{l:?}");
+            assert!((l.face - expected).abs() < 1e-9, "{l:?}");
+            assert!((l.beyond - 80.0).abs() < 1e-9, "{l:?}");
+        }
+        let data = image(110);
+        let img = GreyView::new(&data, w, h, Polarity::Bright, Default::default());
+        assert_eq!(
+            face_levels(&img, Vector2::new(40.0, 71.5), down, 24.0, 3.0),
+            None
+        );
     }
 
     /// A rounded (convex) end and one a dim face cuts into (concave), 8 px deep: on

@@ -13,7 +13,9 @@ mod profile;
 mod trace;
 
 pub use edge::MIN_EDGE_GRADIENT;
-pub use end::{end_bulge_px, end_candidates, end_gradient, find_end, EndSearch};
+pub use end::{
+    end_bulge_px, end_candidates, end_gradient, face_levels, find_end, EndSearch, FaceLevels,
+};
 pub use noise::{gradient_noise, min_edge_gradient};
 pub use probe::{
     probe_section, section_contrast, PredictedSection, ProbedEdge, ProbedSection, SectionContrast,
