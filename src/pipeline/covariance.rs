@@ -13,10 +13,15 @@ use nalgebra::{Matrix3, Vector3};
 /// At 0.1 px, 2-SD intervals hold 90–100 % of the θ and Lc errors on all six
 /// rendered recordings (without it: 15–63 %).
 pub const EDGE_BIAS_PX: f64 = 0.1;
+/// Tip bias allowed for (px): a traced end's residual at the true shape has a 68th
+/// percentile of 0.10 px on the default look (fixtures/sweep) but 0.21 px over eval
+/// seed 601's twenty random looks and 0.27 px on the sweep lit from 128°/42°.
+pub const TIP_BIAS_PX: f64 = 0.2;
 
 /// Covariance of the parameters (kx, ky, Lc) that a bias of [`EDGE_BIAS_PX`] common
-/// to one view's edges (inwards, or to one side) or to its tip would cause: each
-/// pattern Δr moves the solution by (JᵀWJ)⁻¹ JᵀW Δr, and their spreads add.
+/// to one view's edges (inwards, or to one side) or of [`TIP_BIAS_PX`] to its tip
+/// would cause: each pattern Δr moves the solution by (JᵀWJ)⁻¹ JᵀW Δr, and their
+/// spreads add.
 /// `inverse_normal` is (JᵀWJ)⁻¹; `jacobian` and `weights` are per residual, in the
 /// order the image model writes them (each view's edges, then its tip).
 pub fn systematic(
@@ -40,7 +45,7 @@ pub fn systematic(
         // (in px, 1/tip_sw times an edge's), though it counts for less.
         let tip = m.tip.map(|_| {
             at += 1;
-            jacobian[at - 1] * (weights[at - 1] * TIP_WEIGHT.sqrt() * EDGE_BIAS_PX)
+            jacobian[at - 1] * (weights[at - 1] * TIP_WEIGHT.sqrt() * TIP_BIAS_PX)
         });
         for g in [Some(inwards), Some(sideways), tip].into_iter().flatten() {
             let dx = inverse_normal * g;
