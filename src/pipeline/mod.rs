@@ -369,6 +369,12 @@ impl Pipeline {
         let mut thresholds = [0.0; 2];
         for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
             let (a, used) = match self.acquire(img, start, step_px) {
+                // Found only by the search, off the base: a tube at the base too dim
+                // on one limb for the fixed threshold, found at its noise's, is the
+                // catheter rather than what the search reached.
+                Ok(a) if a.offset_px > BASE_OFF_WIDTHS * start.width_px => {
+                    self.acquire_dim(img, start, step_px).unwrap_or((a, *img))
+                }
                 Ok(a) => (a, *img),
                 Err(TraceFailure::NoCatheter) => self.acquire_dim(img, start, step_px)?,
                 Err(e) => return Err(e),

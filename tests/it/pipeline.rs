@@ -1361,3 +1361,81 @@ fn ends_that_the_limbs_run_on_past_are_not_taken() {
     }
     assert!(measured >= 1, "{measured} of 3 measured");
 }
+
+/// A tube whose far limb is as dim as its background at the mount (drawn by `eval
+/// --seed 601`, look 5: light from behind at 171°/46°, contrast 0.56, clutter): at
+/// the fixed threshold no pair of edges starts at the base in the left view, and the
+/// search near it reached a blob of clutter 103 px away; 28 of the look's 100 frames
+/// were `fit_failed`. At the threshold the image's noise allows the tube is traced
+/// from the base, and frames 10 and 11 are measured to within 1° and 1 mm.
+#[test]
+fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::twin::recording::{write_recording, ImageFormat};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 3920373452031421759,
+        light_azimuth_deg: 170.58781605063976,
+        light_elevation_deg: 46.093376756918495,
+        brightness: 0.8644753800001436,
+        contrast: 0.5574949001984142,
+        noise_sigma: 2.3778170134706267,
+        blur_sigma_px: 1.1554285216832394,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 741.7180987003937,
+        baseline_mm: 76.0846432670669,
+        distance_mm: 428.9304482435833,
+        view_azimuth_deg: -19.605676971530404,
+        dist_left: [-0.21, 0.12, 0.0006, -0.0004, -0.03],
+        dist_right: [-0.19, 0.1, -0.0005, 0.0003, -0.02],
+        ..RigSpec::default()
+    }
+    .build();
+    // The eval's frames 10 and 11 (each frame's noise follows its index).
+    let shapes = [
+        (
+            10,
+            Configuration::from_degrees(26.962561, 61.137859, 158.055160),
+        ),
+        (
+            11,
+            Configuration::from_degrees(10.245007, 326.437615, 158.586997),
+        ),
+    ];
+    let scratch = crate::scratch();
+    let renderer = tendonscope::twin::StereoRenderer::new(&rig, &robot, &look).unwrap();
+    let frames: Vec<_> = (0..12)
+        .map(|i| {
+            let q = shapes.iter().find(|(k, _)| *k == i).map(|(_, q)| *q);
+            (i as f64 / 200.0, q)
+        })
+        .collect();
+    write_recording(
+        scratch.path(),
+        &renderer,
+        &robot,
+        &frames,
+        ImageFormat::Png,
+        &|| {},
+    )
+    .unwrap();
+    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    for (i, q) in shapes {
+        let f = &pairs[i];
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "frame {i}: {q:?}");
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        assert!(
+            dl.abs() < 1.0 && dth.abs() < 1.0,
+            "frame {i}: Lc {dl:+.2} mm, θ {dth:+.2}°"
+        );
+    }
+}
