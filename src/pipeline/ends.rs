@@ -44,6 +44,10 @@ const MIN_BULGE_PX: f64 = 1.0;
 /// it (the blur of a 1.2 px σ step leaks 2 % of its contrast 2.5 px out).
 const FACE_MIN_GREY: f64 = 4.0;
 const FACE_MIN_SHARE: f64 = 0.06;
+/// Another length counts as an alternative to the chosen one from this far (mm):
+/// a face seen from its front too shallow for its rims to be told apart (below
+/// 3.5 px) has its near rim's readings vote for a length as far off as it is deep.
+const ALTERNATIVE_FROM_MM: f64 = 0.5;
 /// A near-rim and a far-rim reading this close (mm) are one face's two rims.
 const BOTH_RIMS_MM: f64 = 1.0;
 
@@ -574,7 +578,10 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
     }
     let target = best.1;
     let mut alternative: Option<EndAlternative> = None;
-    for &l in trials.iter().filter(|l| (*l - target).abs() > TIP_AGREE_MM) {
+    for &l in trials
+        .iter()
+        .filter(|l| (*l - target).abs() > ALTERNATIVE_FROM_MM)
+    {
         let share = (support(&readings[0], l) + support(&readings[1], l)) / best.0;
         if alternative.is_none_or(|x| share > x.support_share) {
             alternative = Some(EndAlternative {
@@ -608,7 +615,7 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
 }
 
 /// The best-supported length change other than the chosen one (farther than
-/// [`TIP_AGREE_MM`] from it): how far, and its support as a share of the chosen
+/// [`ALTERNATIVE_FROM_MM`] from it): how far, and its support as a share of the chosen
 /// one's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct EndAlternative {
