@@ -157,6 +157,15 @@ struct Eye {
     centre_base: Vector3<f64>,
 }
 
+impl Eye {
+    fn new(pose: Pose) -> Self {
+        Eye {
+            pose,
+            centre_base: pose.inverse().translation.vector,
+        }
+    }
+}
+
 impl Pipeline {
     /// Whether either view shows the tube going on past the end of `q`
     /// ([`MAX_BEYOND_CONTRAST`] of its body's contrast just past the far rim).
@@ -166,10 +175,7 @@ impl Pipeline {
         };
         View::BOTH.into_iter().any(|view| {
             let k = view.index();
-            let eye = Eye {
-                pose: poses[k],
-                centre_base: poses[k].inverse().translation.vector,
-            };
+            let eye = Eye::new(poses[k]);
             self.beyond_sections(view, &eye, q, CONTRAST_BEYOND)
                 .and_then(|s| self.beyond_contrast(&views[k], view, &eye, q, &s))
                 .is_some_and(|c| c > MAX_BEYOND_CONTRAST)
@@ -197,10 +203,7 @@ impl Pipeline {
         for view in View::BOTH {
             let k = view.index();
             widths[k] = self.starts[k].width_px;
-            let eye = Eye {
-                pose: poses[k],
-                centre_base: poses[k].inverse().translation.vector,
-            };
+            let eye = Eye::new(poses[k]);
             out[k] = ViewCheck {
                 own_end_overruled: overruled[k],
                 ..self.check_view(&views[k], view, &eye, q)?
@@ -297,10 +300,7 @@ impl Pipeline {
         };
         View::BOTH.into_iter().all(|view| {
             let k = view.index();
-            let eye = Eye {
-                pose: poses[k],
-                centre_base: poses[k].inverse().translation.vector,
-            };
+            let eye = Eye::new(poses[k]);
             self.limbs_past_end(&views[k], view, &eye, q)
                 .is_some_and(|w| w > LIMBS_RUN_ON_WIDTHS)
         })

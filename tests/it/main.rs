@@ -50,6 +50,30 @@ pub fn render_frames(
     read_pairs(&Recording::open(dir).unwrap(), usize::MAX)
 }
 
+/// Renders `shapes` at their frame indices (each frame's noise follows its index:
+/// an eval's frame is drawn again as it was) into `dir`, no catheter in the frames
+/// between, and reads the pairs back, indexed by frame.
+pub fn render_at_frames(
+    dir: &std::path::Path,
+    rig: &tendonscope::vision::Rig,
+    robot: &tendonscope::model::Robot,
+    look: &tendonscope::twin::Appearance,
+    shapes: &[(usize, tendonscope::model::Configuration)],
+) -> Vec<tendonscope::vision::StereoFrame> {
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::twin::recording::{write_recording, ImageFormat};
+    let renderer = tendonscope::twin::StereoRenderer::new(rig, robot, look).unwrap();
+    let last = shapes.iter().map(|(i, _)| *i).max().unwrap_or(0);
+    let frames: Vec<_> = (0..=last)
+        .map(|i| {
+            let q = shapes.iter().find(|(k, _)| *k == i).map(|(_, q)| *q);
+            (i as f64 / 200.0, q)
+        })
+        .collect();
+    write_recording(dir, &renderer, robot, &frames, ImageFormat::Png, &|| {}).unwrap();
+    read_pairs(&Recording::open(dir).unwrap(), usize::MAX)
+}
+
 /// A fixture recording replayed (looping) with the default robot by a service on an
 /// ephemeral loopback port.
 pub async fn replay_service(

@@ -1279,8 +1279,6 @@ fn tracking_the_sweep_measures_it_as_well_as_the_full_search() {
 #[test]
 fn ends_that_the_limbs_run_on_past_are_not_taken() {
     use tendonscope::model::{Configuration, Robot};
-    use tendonscope::source::recording::{read_pairs, Recording};
-    use tendonscope::twin::recording::{write_recording, ImageFormat};
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1320,23 +1318,7 @@ fn ends_that_the_limbs_run_on_past_are_not_taken() {
         ),
     ];
     let scratch = crate::scratch();
-    let renderer = tendonscope::twin::StereoRenderer::new(&rig, &robot, &look).unwrap();
-    let frames: Vec<_> = (0..97)
-        .map(|i| {
-            let q = shapes.iter().find(|(k, _)| *k == i).map(|(_, q)| *q);
-            (i as f64 / 200.0, q)
-        })
-        .collect();
-    write_recording(
-        scratch.path(),
-        &renderer,
-        &robot,
-        &frames,
-        ImageFormat::Png,
-        &|| {},
-    )
-    .unwrap();
-    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
     use tendonscope::model::LoadModel;
     use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
     let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
@@ -1372,8 +1354,6 @@ fn ends_that_the_limbs_run_on_past_are_not_taken() {
 fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
     use tendonscope::model::{Configuration, LoadModel, Robot};
     use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
-    use tendonscope::source::recording::{read_pairs, Recording};
-    use tendonscope::twin::recording::{write_recording, ImageFormat};
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1409,23 +1389,7 @@ fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
         ),
     ];
     let scratch = crate::scratch();
-    let renderer = tendonscope::twin::StereoRenderer::new(&rig, &robot, &look).unwrap();
-    let frames: Vec<_> = (0..12)
-        .map(|i| {
-            let q = shapes.iter().find(|(k, _)| *k == i).map(|(_, q)| *q);
-            (i as f64 / 200.0, q)
-        })
-        .collect();
-    write_recording(
-        scratch.path(),
-        &renderer,
-        &robot,
-        &frames,
-        ImageFormat::Png,
-        &|| {},
-    )
-    .unwrap();
-    let pairs = read_pairs(&Recording::open(scratch.path()).unwrap(), usize::MAX);
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
     let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
     for (i, q) in shapes {
         let f = &pairs[i];
