@@ -167,17 +167,21 @@ impl Eye {
 }
 
 impl Pipeline {
+    /// Both views' eyes, in view order; `None` without a base frame.
+    fn eyes(&self) -> Option<[Eye; 2]> {
+        self.poses().map(|p| p.map(Eye::new))
+    }
+
     /// Whether either view shows the tube going on past the end of `q`
     /// ([`MAX_BEYOND_CONTRAST`] of its body's contrast just past the far rim).
     pub(super) fn tube_beyond_end(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
-        let Some(poses) = self.poses() else {
+        let Some(eyes) = self.eyes() else {
             return false;
         };
         View::BOTH.into_iter().any(|view| {
-            let k = view.index();
-            let eye = Eye::new(poses[k]);
-            self.beyond_sections(view, &eye, q, CONTRAST_BEYOND)
-                .and_then(|s| self.beyond_contrast(&views[k], view, &eye, q, &s))
+            let (k, eye) = (view.index(), &eyes[view.index()]);
+            self.beyond_sections(view, eye, q, CONTRAST_BEYOND)
+                .and_then(|s| self.beyond_contrast(&views[k], view, eye, q, &s))
                 .is_some_and(|c| c > MAX_BEYOND_CONTRAST)
         })
     }
@@ -189,7 +193,7 @@ impl Pipeline {
         q: &Configuration,
         overruled: [bool; 2],
     ) -> Option<ImageCheck> {
-        let poses = self.poses()?;
+        let eyes = self.eyes()?;
         let mut out = [ViewCheck {
             support: 0.0,
             longest_gap_px: 0.0,
@@ -203,10 +207,9 @@ impl Pipeline {
         for view in View::BOTH {
             let k = view.index();
             widths[k] = self.starts[k].width_px;
-            let eye = Eye::new(poses[k]);
             out[k] = ViewCheck {
                 own_end_overruled: overruled[k],
-                ..self.check_view(&views[k], view, &eye, q)?
+                ..self.check_view(&views[k], view, &eyes[k], q)?
             };
         }
         Some(ImageCheck {
@@ -295,13 +298,12 @@ impl Pipeline {
     /// Whether both views show the limbs running on past the end of `q`
     /// ([`LIMBS_RUN_ON_WIDTHS`]): more tube there, whatever its middle shows.
     pub(super) fn limbs_run_on(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
-        let Some(poses) = self.poses() else {
+        let Some(eyes) = self.eyes() else {
             return false;
         };
         View::BOTH.into_iter().all(|view| {
             let k = view.index();
-            let eye = Eye::new(poses[k]);
-            self.limbs_past_end(&views[k], view, &eye, q)
+            self.limbs_past_end(&views[k], view, &eyes[k], q)
                 .is_some_and(|w| w > LIMBS_RUN_ON_WIDTHS)
         })
     }
