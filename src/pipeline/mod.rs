@@ -276,7 +276,7 @@ impl Pipeline {
             checked.refinement.as_mut(),
             tips,
         ) {
-            r.systematic[(2, 2)] += 0.25 * d * d;
+            r.widen_along_the_arc(0.25 * d * d);
         }
         // Both views' ends agree on the length, but another length has much of that
         // support too: the length is as certain as the choice between the two, a
@@ -284,7 +284,7 @@ impl Pipeline {
         if let (Some(a), Some(r)) = (settled.end_alternative, checked.refinement.as_mut()) {
             if a.support_share >= ALTERNATIVE_END_SHARE {
                 let p = a.support_share / (1.0 + a.support_share);
-                r.systematic[(2, 2)] += p * (1.0 - p) * a.gap_mm * a.gap_mm;
+                r.widen_along_the_arc(p * (1.0 - p) * a.gap_mm * a.gap_mm);
             }
         }
         let fit = t0.elapsed();

@@ -7,7 +7,7 @@ use super::measure::ViewMeasure;
 use super::Pipeline;
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, Termination};
 use crate::model::Configuration;
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Vector3};
 
 const GN_ITERATIONS: usize = 12;
 /// Gauss–Newton steps with a freshly computed Jacobian before it is held (fresh
@@ -57,6 +57,16 @@ impl Refinement {
     pub fn covariance(&self) -> Matrix3<f64> {
         self.scatter + self.systematic
     }
+
+    /// Allows for an end that may lie `variance_mm2` (mm², as a variance) elsewhere
+    /// along the tube. The edges hold the fitted circle and the end slides along it:
+    /// Lc changes by ΔL and θ with it by κ ΔL (κ = θ / Lc), so the widening is along
+    /// (κ, 0, 1) — with Lc alone, a 7 mm slide at θ 82° kept a 0.2° θ SD.
+    pub fn widen_along_the_arc(&mut self, variance_mm2: f64) {
+        let q = &self.configuration;
+        let u = Vector3::new(q.theta_rad / q.length_mm.max(1e-9), 0.0, 1.0);
+        self.systematic += u * u.transpose() * variance_mm2;
+    }
 }
 
 impl Pipeline {
@@ -91,5 +101,44 @@ impl Pipeline {
             residuals: n,
             systematic: t * sys * t.transpose(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::arc_point;
+
+    #[test]
+    fn an_end_widened_along_the_arc_keeps_the_fitted_circle() {
+        // The widening's direction, stepped along, must leave the tube where the
+        // edges put it: every point of the old arc is still on the new one.
+        let q = Configuration::from_degrees(82.0, 40.0, 152.0);
+        let mut r = Refinement {
+            configuration: q,
+            rms_px: 0.1,
+            scatter: Matrix3::zeros(),
+            residuals: 100,
+            systematic: Matrix3::zeros(),
+        };
+        let dl_mm = 3.0;
+        r.widen_along_the_arc(dl_mm * dl_mm);
+        let c = r.covariance();
+        // Rank one: its column for Lc, scaled to a 3 mm step, is the slide.
+        let step = c.column(2) / dl_mm;
+        assert!((step[2] - dl_mm).abs() < 1e-12, "{step}");
+        assert!(step[1].abs() < 1e-12);
+        let moved = Configuration {
+            theta_rad: q.theta_rad + step[0],
+            phi_rad: q.phi_rad + step[1],
+            length_mm: q.length_mm + step[2],
+        };
+        for s in [10.0, 80.0, 152.0] {
+            let miss = (arc_point(&moved, s) - arc_point(&q, s)).norm();
+            assert!(miss < 1e-9, "s {s}: {miss} mm");
+        }
+        // And the end is the slide's length further along.
+        let end = (arc_point(&moved, moved.length_mm) - arc_point(&q, q.length_mm)).norm();
+        assert!((end - dl_mm).abs() < 0.01, "{end}");
     }
 }
