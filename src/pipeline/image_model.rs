@@ -70,6 +70,17 @@ impl TipGeometry {
             self.centre_px + self.along * self.beyond_px
         }
     }
+
+    /// How far (px) the outline's end lies from the face's centre: the depth of the
+    /// face as seen, 0 side-on, the tube's radius end-on.
+    pub fn face_depth_px(&self, near: bool, capped: bool) -> f64 {
+        let near = if capped { self.towards_camera } else { near };
+        if near {
+            self.before_px
+        } else {
+            self.beyond_px
+        }
+    }
 }
 
 impl Pipeline {

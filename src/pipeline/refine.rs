@@ -7,6 +7,7 @@ use super::measure::ViewMeasure;
 use super::Pipeline;
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, Termination};
 use crate::model::Configuration;
+use crate::vision::rig::View;
 use nalgebra::{Matrix3, Vector3};
 
 const GN_ITERATIONS: usize = 12;
@@ -90,9 +91,15 @@ impl Pipeline {
         if report.jacobian.len() != n {
             return None;
         }
-        let sys = systematic(&inv, &report.jacobian, &report.weights, measures);
         let x = report.x;
         let q = from_params(&x);
+        let capped = self.model.robot().tip_cap_mm.is_some();
+        let faces = View::BOTH.map(|v| {
+            let near = measures.get(v.index()).is_some_and(|m| m.tip_near);
+            self.tip_geometry_in_rig(&q, v)
+                .map_or(0.0, |g| g.face_depth_px(near, capped))
+        });
+        let sys = systematic(&inv, &report.jacobian, &report.weights, measures, &faces);
         let t = polar_jacobian(&x, &q);
         Some(Refinement {
             configuration: q,
