@@ -13,8 +13,10 @@ pub const MODEL_SAMPLES: usize = 40;
 /// is the only measurement of length along the axis. A dimmer end counts for less,
 /// (its gradient / the edges')², see [`ViewMeasure`]'s `tip_sw`.
 pub const TIP_WEIGHT: f64 = 8.0;
-/// Rim points sampled to find the end of the tube's outline (15°: < 0.01 r error).
-const RIM_SAMPLES: usize = 24;
+/// Rim points sampled to find the end of the tube's outline: the reach along the
+/// axis is a smooth periodic function of the angle round the rim, whose harmonics
+/// fall off as (r / depth)ᵏ; 8 samples give its first three exactly.
+const RIM_SAMPLES: usize = 8;
 
 /// The fit's parameters (θ cos ϕ, θ sin ϕ, Lc): the curvature vector form, smooth
 /// at straight.
@@ -224,16 +226,23 @@ impl Pipeline {
         )))?;
         let dir = (tip_px - before).try_normalize(1e-12)?;
         let r_mm = self.model.robot().outer_radius_mm;
-        let (mut beyond, mut before) = (0.0f64, 0.0f64);
-        for k in 0..RIM_SAMPLES {
+        let mut reach = [0.0; RIM_SAMPLES];
+        let mut all_projected = true;
+        for (k, d) in reach.iter_mut().enumerate() {
             let a = k as f64 / RIM_SAMPLES as f64 * std::f64::consts::TAU;
             let rim = tipf.point_mm + (tipf.normal * a.cos() + tipf.binormal * a.sin()) * r_mm;
-            if let Some(px) = cam.project(&pose.apply(&rim)) {
-                let d = (px - tip_px).dot(&dir);
-                beyond = beyond.max(d);
-                before = before.max(-d);
+            match cam.project(&pose.apply(&rim)) {
+                Some(px) => *d = (px - tip_px).dot(&dir),
+                None => all_projected = false,
             }
         }
+        let (beyond, before) = if all_projected {
+            rim_extremes(&reach)
+        } else {
+            let max = reach.iter().fold(0.0f64, |m, d| m.max(*d));
+            let min = reach.iter().fold(0.0f64, |m, d| m.min(*d));
+            (max, -min)
+        };
         Some(TipGeometry {
             centre_px: tip_px,
             along: dir,
@@ -265,6 +274,64 @@ impl Pipeline {
         let predicted = g.outline_end(near, self.model.robot().tip_cap_mm.is_some());
         Some((measured - predicted).dot(&g.along))
     }
+}
+
+/// The largest and (negated) smallest value of the periodic function sampled at
+/// `reach` (evenly round the circle): of its trigonometric interpolant, by Newton's
+/// method from the first harmonic's peak and trough, never below the samples'.
+fn rim_extremes(reach: &[f64; RIM_SAMPLES]) -> (f64, f64) {
+    const HARMONICS: usize = RIM_SAMPLES / 2;
+    let step = std::f64::consts::TAU / RIM_SAMPLES as f64;
+    let (mut c, mut s) = ([0.0; HARMONICS + 1], [0.0; HARMONICS + 1]);
+    for (k, d) in reach.iter().enumerate() {
+        for h in 0..=HARMONICS {
+            let (sn, cs) = (h as f64 * k as f64 * step).sin_cos();
+            c[h] += d * cs;
+            s[h] += d * sn;
+        }
+    }
+    let n = RIM_SAMPLES as f64;
+    for h in 0..=HARMONICS {
+        // The mean and the alternating (Nyquist) term count once, the others twice.
+        let w = if h == 0 || h == HARMONICS {
+            1.0 / n
+        } else {
+            2.0 / n
+        };
+        c[h] *= w;
+        s[h] *= w;
+    }
+    let value = |a: f64| -> [f64; 3] {
+        let mut v = [c[0], 0.0, 0.0];
+        for h in 1..=HARMONICS {
+            let hf = h as f64;
+            let (sn, cs) = (hf * a).sin_cos();
+            v[0] += c[h] * cs + s[h] * sn;
+            v[1] += hf * (s[h] * cs - c[h] * sn);
+            v[2] -= hf * hf * (c[h] * cs + s[h] * sn);
+        }
+        v
+    };
+    let peak = s[1].atan2(c[1]);
+    let extreme = |start: f64, sign: f64| {
+        let mut a = start;
+        for _ in 0..4 {
+            let [_, d1, d2] = value(a);
+            // Stop where the function is not curved the extreme's way.
+            if !(sign * d2 < 0.0) {
+                break;
+            }
+            a -= d1 / d2;
+        }
+        sign * value(a)[0]
+    };
+    let sampled_max = reach.iter().fold(f64::MIN, |m, d| m.max(*d));
+    let sampled_min = reach.iter().fold(f64::MAX, |m, d| m.min(*d));
+    let max = extreme(peak, 1.0).max(sampled_max).max(0.0);
+    let min = (-extreme(peak + std::f64::consts::PI, -1.0))
+        .min(sampled_min)
+        .min(0.0);
+    (max, -min)
 }
 
 /// A polyline with its segments' directions and squared lengths computed once:
@@ -370,6 +437,28 @@ impl Polyline {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_rim_extremes_from_eight_samples_match_a_dense_search() {
+        // A face seen 12 px deep, its nearer half larger (a second harmonic of
+        // perspective's size, r / depth ≈ 2 %) and a little third harmonic.
+        let f = |a: f64| {
+            12.0 * (a - 0.3).cos() + 0.25 * (2.0 * a + 1.0).cos() + 0.01 * (3.0 * a).sin() + 0.05
+        };
+        let samples: [f64; RIM_SAMPLES] =
+            std::array::from_fn(|k| f(k as f64 / RIM_SAMPLES as f64 * std::f64::consts::TAU));
+        let (beyond, before) = rim_extremes(&samples);
+        let dense: Vec<f64> = (0..36_000)
+            .map(|k| f(k as f64 * 1e-2_f64.to_radians()))
+            .collect();
+        let max = dense.iter().cloned().fold(f64::MIN, f64::max);
+        let min = dense.iter().cloned().fold(f64::MAX, f64::min);
+        assert!((beyond - max).abs() < 1e-3, "{beyond} vs {max}");
+        assert!((before + min).abs() < 1e-3, "{before} vs {}", -min);
+        // Side-on, the face has no depth: nothing beyond the sampled values.
+        let (b, f) = rim_extremes(&[0.0; RIM_SAMPLES]);
+        assert_eq!((b, f), (0.0, 0.0));
+    }
 
     #[test]
     fn params_round_trip_and_straight_has_phi_zero() {
