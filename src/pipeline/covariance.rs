@@ -13,10 +13,12 @@ use nalgebra::{Matrix3, Vector3};
 /// At 0.1 px, 2-SD intervals hold 90–100 % of the θ and Lc errors on all six
 /// rendered recordings (without it: 15–63 %).
 pub const EDGE_BIAS_PX: f64 = 0.1;
-/// Tip bias allowed for (px): a traced end's residual at the true shape has a 68th
-/// percentile of 0.10 px on the default look (fixtures/sweep) but 0.21 px over eval
-/// seed 601's twenty random looks and 0.27 px on the sweep lit from 128°/42°.
-pub const TIP_BIAS_PX: f64 = 0.2;
+/// Tip bias allowed for (px), beyond the end's noise ([`tip_noise`]): a traced end's
+/// residual at the true shape has a 68th percentile of 0.10 px on the default look
+/// (fixtures/sweep) and 0.2 px side-on over eval seed 601's twenty random looks,
+/// their noise included; with the noise counted on its own, 0.12 px keeps the 2-SD
+/// coverage of tuning seeds 601 and 602 where 0.2 px alone had it.
+pub const TIP_BIAS_PX: f64 = 0.12;
 /// Share of the end face's seen depth (the rim's reach past the face's centre) that
 /// adds to the tip's bias: the outline ends at the rim, and the face's shading and
 /// the blur leave its reading a few percent of that depth off. On seed 601 the 68th
@@ -67,6 +69,34 @@ pub fn systematic(
         }
     }
     sys
+}
+
+/// What the scatter covariance s² (JᵀWJ)⁻¹ leaves out of an end's noise (in the
+/// fit's parameters). It takes every weighted residual's variance to be the edges'
+/// s², but an end is one reading, as noisy as one edge reading of its gradient,
+/// that the fit weighs as [`TIP_WEIGHT`] of them: its weighted residual varies
+/// [`TIP_WEIGHT`] times as much. Where the edges scatter (a dim tube, noise, blur)
+/// the length is then as uncertain as its one reading, not eight.
+/// `s2` is the edges' scatter variance; the rest as for [`systematic`].
+pub fn tip_noise(
+    inverse_normal: &Matrix3<f64>,
+    jacobian: &[Vector3<f64>],
+    weights: &[f64],
+    measures: &[ViewMeasure],
+    s2: f64,
+) -> Matrix3<f64> {
+    let mut extra = Matrix3::zeros();
+    let mut at = 0;
+    for m in measures {
+        at += m.edges.len();
+        if m.tip.is_some() {
+            if let (Some(j), Some(w)) = (jacobian.get(at), weights.get(at)) {
+                extra += j * j.transpose() * (w * (TIP_WEIGHT - 1.0) * s2);
+            }
+            at += 1;
+        }
+    }
+    inverse_normal * extra * inverse_normal
 }
 
 /// The Jacobian of (θ, ϕ, Lc) with respect to (kx, ky, Lc) = (θ cos ϕ, θ sin ϕ, Lc):
@@ -198,8 +228,8 @@ mod tests {
     #[test]
     fn a_deep_end_face_widens_the_tip_bias_in_quadrature() {
         // One view, a tip residual alone moving parameter 2 one-for-one: its SD term
-        // is the tip bias, 0.2 px side-on and √(0.2² + (0.025 · 12)²) = 0.36 px when
-        // the face is seen 12 px deep.
+        // is the tip bias, 0.12 px side-on and √(0.12² + (0.025 · 12)²) = 0.323 px
+        // when the face is seen 12 px deep.
         use super::super::measure::ViewMeasure;
         use nalgebra::Vector2;
         let m = ViewMeasure {
@@ -211,12 +241,35 @@ mod tests {
         };
         let jac = vec![Vector3::new(0.0, 0.0, 1.0 / TIP_WEIGHT.sqrt())];
         let inv = Matrix3::identity();
-        for (face, want) in [(0.0, 0.2), (12.0, 0.360_555)] {
+        for (face, want) in [(0.0, 0.12), (12.0, 0.323_110)] {
             let sys = systematic(&inv, &jac, &[1.0], std::slice::from_ref(&m), &[face, 0.0]);
             assert!(
                 (sys[(2, 2)].sqrt() - want).abs() < 1e-5,
                 "face {face}: {sys}"
             );
         }
+    }
+
+    #[test]
+    fn an_end_counts_as_noisy_as_one_edge_reading() {
+        // A tip alone moving parameter 2 one-for-one, weighted as TIP_WEIGHT edges:
+        // the scatter covariance gives it s² / TIP_WEIGHT; with its noise added, its
+        // variance is one edge reading's, s².
+        use super::super::measure::ViewMeasure;
+        use nalgebra::Vector2;
+        let m = ViewMeasure {
+            edges: Vec::new(),
+            tip: Some(Vector2::zeros()),
+            tip_near: false,
+            tip_sw: 1.0,
+            g90: 1.0,
+        };
+        let jac = vec![Vector3::new(0.0, 0.0, TIP_WEIGHT.sqrt())];
+        let normal = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, TIP_WEIGHT));
+        let inv = normal.try_inverse().unwrap();
+        let s2 = 0.09;
+        let total =
+            inv[(2, 2)] * s2 + tip_noise(&inv, &jac, &[1.0], std::slice::from_ref(&m), s2)[(2, 2)];
+        assert!((total - s2).abs() < 1e-12, "{total}");
     }
 }

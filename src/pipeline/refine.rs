@@ -1,7 +1,7 @@
 //! Refinement of (θ cos ϕ, θ sin ϕ, Lc) against both images with the shared robust
 //! solver, and the covariance of the result.
 
-use super::covariance::{polar_jacobian, systematic};
+use super::covariance::{polar_jacobian, systematic, tip_noise};
 use super::image_model::{from_params, to_params};
 use super::measure::ViewMeasure;
 use super::Pipeline;
@@ -87,10 +87,10 @@ impl Pipeline {
             .last_step_rms
             .min((s2 * (n as f64 - 3.0).max(1.0) / n as f64).sqrt());
         let inv = report.normal.try_inverse()?;
-        let cov_x = inv * s2;
-        if report.jacobian.len() != n {
+        if report.jacobian.len() != n || report.weights.len() != n {
             return None;
         }
+        let cov_x = inv * s2 + tip_noise(&inv, &report.jacobian, &report.weights, measures, s2);
         let x = report.x;
         let q = from_params(&x);
         let capped = self.model.robot().tip_cap_mm.is_some();
