@@ -14,9 +14,9 @@ const GN_ITERATIONS: usize = 12;
 /// Gauss–Newton steps with a freshly computed Jacobian before it is held (fresh
 /// again every third).
 const FRESH_JACOBIAN_STEPS: usize = 2;
-/// Steps below these (rad of curvature vector, mm) end the iterations: 0.0006° and
-/// 0.1 µm, far below what the images resolve.
-const STOP: [f64; 3] = [1e-5, 1e-5, 1e-4];
+/// Steps below these (rad of curvature vector, mm) end the iterations: 0.006° and
+/// 1 µm, twenty times below the smallest SDs the images give (0.1°, 0.02 mm).
+const STOP: [f64; 3] = [1e-4, 1e-4, 1e-3];
 /// Forward-difference steps (rad, rad, mm).
 const STEPS: [f64; 3] = [1e-6, 1e-6, 1e-4];
 /// Fewer residuals than this leave the three parameters undetermined.
