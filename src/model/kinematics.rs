@@ -54,11 +54,17 @@ pub fn arc_frames(q: &Configuration, samples: usize) -> Vec<ArcFrame> {
     let (sp, cp) = q.phi_rad.sin_cos();
     let d = Vector3::new(cp, sp, 0.0);
     let z = Vector3::z();
+    // Each sample's angle is the last one's plus a fixed step: its sine and cosine by
+    // angle addition (40 steps leave an error of ~1e-14).
+    let (s_step, c_step) = (q.theta_rad / samples.max(1) as f64).sin_cos();
+    let (mut sa, mut ca) = (0.0f64, 1.0f64);
     (0..=samples)
         .map(|i| {
             let s_mm = q.length_mm * i as f64 / samples as f64;
             let a = q.theta_rad * s_mm / q.length_mm;
-            let (sa, ca) = a.sin_cos();
+            if i > 0 {
+                (sa, ca) = (sa * c_step + ca * s_step, ca * c_step - sa * s_step);
+            }
             // As sinc and versinc, from the sine and cosine at hand.
             let (sinc_a, versinc_a) = if a.abs() < SERIES_BELOW {
                 (sinc(a), versinc(a))

@@ -282,10 +282,12 @@ impl Pipeline {
 fn rim_extremes(reach: &[f64; RIM_SAMPLES]) -> (f64, f64) {
     const HARMONICS: usize = RIM_SAMPLES / 2;
     let step = std::f64::consts::TAU / RIM_SAMPLES as f64;
+    // The samples' angles' sines and cosines, from which every harmonic's are.
+    let unit: [(f64, f64); RIM_SAMPLES] = std::array::from_fn(|k| (k as f64 * step).sin_cos());
     let (mut c, mut s) = ([0.0; HARMONICS + 1], [0.0; HARMONICS + 1]);
     for (k, d) in reach.iter().enumerate() {
         for h in 0..=HARMONICS {
-            let (sn, cs) = (h as f64 * k as f64 * step).sin_cos();
+            let (sn, cs) = unit[(h * k) % RIM_SAMPLES];
             c[h] += d * cs;
             s[h] += d * sn;
         }
@@ -301,11 +303,15 @@ fn rim_extremes(reach: &[f64; RIM_SAMPLES]) -> (f64, f64) {
         c[h] *= w;
         s[h] *= w;
     }
+    // The value and its first two derivatives at `a`; cos ha and sin ha by the
+    // angle-addition recurrence from cos a and sin a.
     let value = |a: f64| -> [f64; 3] {
+        let (s1, c1) = a.sin_cos();
+        let (mut sn, mut cs) = (0.0, 1.0);
         let mut v = [c[0], 0.0, 0.0];
         for h in 1..=HARMONICS {
+            (sn, cs) = (sn * c1 + cs * s1, cs * c1 - sn * s1);
             let hf = h as f64;
-            let (sn, cs) = (hf * a).sin_cos();
             v[0] += c[h] * cs + s[h] * sn;
             v[1] += hf * (s[h] * cs - c[h] * sn);
             v[2] -= hf * hf * (c[h] * cs + s[h] * sn);
