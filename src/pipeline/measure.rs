@@ -81,12 +81,13 @@ pub fn measure(lines: &[Centreline]) -> Vec<ViewMeasure> {
                 .flat_map(|e| [e[0].gradient, e[1].gradient])
                 .filter(|g| *g > 0.0)
                 .collect();
-            g.sort_by(f64::total_cmp);
-            let g90 = g
-                .get((g.len() as f64 * 0.9) as usize)
-                .copied()
-                .unwrap_or(1.0)
-                .max(1e-9);
+            let k90 = (g.len() as f64 * 0.9) as usize;
+            let g90 = if k90 < g.len() {
+                *g.select_nth_unstable_by(k90, f64::total_cmp).1
+            } else {
+                1.0
+            }
+            .max(1e-9);
             ViewMeasure {
                 edges: view_edges(c, g90, c.tip, false),
                 tip: c.tip,
@@ -170,8 +171,8 @@ fn odd_width_stations(widths: &[f64]) -> Vec<bool> {
             window.extend_from_slice(
                 &widths[i.saturating_sub(ODD_WIDTH_WINDOW)..(i + ODD_WIDTH_WINDOW + 1).min(n)],
             );
-            window.sort_by(f64::total_cmp);
-            let med = window[window.len() / 2];
+            let mid = window.len() / 2;
+            let med = *window.select_nth_unstable_by(mid, f64::total_cmp).1;
             (widths[i] - med).abs() > ODD_WIDTH_PX.max(ODD_WIDTH_FRACTION * med)
         })
         .collect()

@@ -484,8 +484,8 @@ fn dim_run_start(contrasts: &[f64]) -> Option<usize> {
             .iter()
             .map(|p| p.1)
             .collect();
-        before.sort_by(f64::total_cmp);
-        let reference = before[before.len() / 2];
+        let mid = before.len() / 2;
+        let reference = *before.select_nth_unstable_by(mid, f64::total_cmp).1;
         let cut = DROP_FRACTION * reference;
         if reference > 0.0 && c < cut && paired[i..].iter().all(|p| p.1 < cut) {
             return Some(k);
@@ -499,8 +499,12 @@ fn dim_run_start(contrasts: &[f64]) -> Option<usize> {
 fn faded(contrasts: &[f64]) -> bool {
     let k = contrasts.len();
     let mut first: Vec<f64> = contrasts[..k.min(FADE_REFERENCE_STATIONS)].to_vec();
-    first.sort_by(f64::total_cmp);
-    let reference = first.get(first.len() / 2).copied().unwrap_or(0.0);
+    let mid = first.len() / 2;
+    let reference = if first.is_empty() {
+        0.0
+    } else {
+        *first.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
     let end = contrasts[k.saturating_sub(3)..].iter().sum::<f64>() / k.min(3).max(1) as f64;
     reference > 0.0 && end < FADE_FRACTION * reference
 }
