@@ -101,7 +101,10 @@ fn print(r: &EvalReport) {
             g.distance_mm,
             g.view_azimuth_deg,
             l.registered_base_offset_mm
-                .map(|d| format!("; registered base {d:.2} mm from the renderer's"))
+                .zip(l.registered_base_sd_mm)
+                .map(|(d, sd)| format!(
+                    "; registered base {d:.2} mm from the renderer's (SD {sd:.2} mm)"
+                ))
                 .unwrap_or_default()
         );
         match (&l.registered, &l.registration_error) {

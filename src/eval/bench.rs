@@ -77,6 +77,8 @@ pub struct LookResult {
     pub registration_error: Option<String>,
     /// Distance of the registered base point from the renderer's (mm).
     pub registered_base_offset_mm: Option<f64>,
+    /// The registration's own 1σ of the base point (mm), to hold the offset against.
+    pub registered_base_sd_mm: Option<f64>,
     #[serde(skip)]
     pub truth: Vec<Option<Configuration>>,
 }
@@ -251,7 +253,7 @@ fn run_look(
             tendon: second,
         },
     ];
-    let (registered, registration_error, offset) = match register_base(
+    let (registered, registration_error, offset, sd) = match register_base(
         &guess,
         robot,
         &rest,
@@ -269,9 +271,10 @@ fn run_look(
                 Some(measure(&r, robot, &frames, &shapes, &in_view)?),
                 None,
                 offset,
+                Some(reg.base_point_sd_mm),
             )
         }
-        Err(e) => (None, Some(e.to_string()), None),
+        Err(e) => (None, Some(e.to_string()), None, None),
     };
     Ok(LookResult {
         index,
@@ -281,6 +284,7 @@ fn run_look(
         registered,
         registration_error,
         registered_base_offset_mm: offset,
+        registered_base_sd_mm: sd,
         truth: shapes.iter().map(|q| Some(*q)).collect(),
     })
 }

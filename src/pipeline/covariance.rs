@@ -49,26 +49,62 @@ pub fn systematic(
     let mut sys = Matrix3::zeros();
     let mut at = 0;
     for (m, face) in measures.iter().zip(face_depth_px) {
-        let (mut inwards, mut sideways) = (Vector3::zeros(), Vector3::zeros());
-        for (k, e) in m.edges.iter().enumerate() {
-            let i = at + k;
-            let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
-            inwards += jacobian[i] * (weights[i] * towards_axis * e.sqrt_weight * EDGE_BIAS_PX);
-            sideways += jacobian[i] * (weights[i] * e.sqrt_weight * EDGE_BIAS_PX);
-        }
-        at += m.edges.len();
-        // A shading bias moves an end by b σ²/a: the dimmer the end, the further
-        // (in px, 1/tip_sw times an edge's), though it counts for less.
-        let tip = m.tip.map(|_| {
-            at += 1;
-            jacobian[at - 1] * (weights[at - 1] * TIP_WEIGHT.sqrt() * tip_bias_px(*face))
-        });
-        for g in [Some(inwards), Some(sideways), tip].into_iter().flatten() {
+        let (patterns, next) = bias_patterns(m, *face, at);
+        at = next;
+        for p in patterns.all() {
+            let g: Vector3<f64> = p
+                .iter()
+                .map(|(i, c)| jacobian[*i] * (weights[*i] * c))
+                .sum();
             let dx = inverse_normal * g;
             sys += dx * dx.transpose();
         }
     }
     sys
+}
+
+/// How a bias common to one view's edges (inwards, or to one side) or to its end
+/// moves each residual it touches: (residual index, weighted residual change) — the
+/// change before the fit's robust weights.
+pub(crate) struct BiasPatterns {
+    pub inwards: Vec<(usize, f64)>,
+    pub sideways: Vec<(usize, f64)>,
+    pub tip: Vec<(usize, f64)>,
+}
+
+impl BiasPatterns {
+    pub fn all(&self) -> [&[(usize, f64)]; 3] {
+        [&self.inwards, &self.sideways, &self.tip]
+    }
+}
+
+/// The bias patterns of one view's residuals, which start at index `at` in the
+/// image model's order (its edges, then its tip); and where the next view's start.
+pub(crate) fn bias_patterns(
+    m: &ViewMeasure,
+    face_depth_px: f64,
+    at: usize,
+) -> (BiasPatterns, usize) {
+    let mut p = BiasPatterns {
+        inwards: Vec::with_capacity(m.edges.len()),
+        sideways: Vec::with_capacity(m.edges.len()),
+        tip: Vec::new(),
+    };
+    for (k, e) in m.edges.iter().enumerate() {
+        let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
+        p.inwards
+            .push((at + k, towards_axis * e.sqrt_weight * EDGE_BIAS_PX));
+        p.sideways.push((at + k, e.sqrt_weight * EDGE_BIAS_PX));
+    }
+    let mut next = at + m.edges.len();
+    // A shading bias moves an end by b σ²/a: the dimmer the end, the further
+    // (in px, 1/tip_sw times an edge's), though it counts for less.
+    if m.tip.is_some() {
+        p.tip
+            .push((next, TIP_WEIGHT.sqrt() * tip_bias_px(face_depth_px)));
+        next += 1;
+    }
+    (p, next)
 }
 
 /// What the scatter covariance s² (JᵀWJ)⁻¹ leaves out of an end's noise (in the

@@ -22,6 +22,7 @@ mod start;
 mod track;
 
 pub use check::{ImageCheck, ViewCheck};
+pub(crate) use covariance::bias_patterns;
 pub use estimate::{Estimate, RejectedShape, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
 pub use measure::ViewMeasure;
 pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};

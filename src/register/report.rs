@@ -39,7 +39,8 @@ pub struct Registration {
     pub rest_median_px: f64,
     pub rest_length_mm: f64,
     pub bent: Vec<BentReport>,
-    /// 1σ of the base point (mm) and of the axes' directions (deg), from the fit.
+    /// 1σ of the base point (mm) and of the axes' directions (deg), from the fit: the
+    /// residuals' scatter and the bias the edges and ends of one recording share.
     pub base_point_sd_mm: f64,
     pub axes_sd_deg: f64,
     /// Whether the solver's steps fell below their thresholds (else it ran out of

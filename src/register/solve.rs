@@ -6,10 +6,10 @@ use super::report::{agreement, Registration};
 use super::{BentFrames, RegisterError, RestLength};
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions};
 use crate::model::{Configuration, LoadModel, Robot};
-use crate::pipeline::{Pipeline, PipelineOptions, ViewMeasure};
+use crate::pipeline::{bias_patterns, Pipeline, PipelineOptions, ViewMeasure};
 use crate::vision::image::StereoFrame;
 use crate::vision::rig::{Pose, Rig};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector, Dyn};
 use std::f64::consts::{PI, TAU};
 
 const ITERATIONS: usize = 25;
@@ -208,6 +208,50 @@ fn residuals(
     true
 }
 
+/// The covariance a bias common to one recording's edges in one view (inwards, or
+/// to one side) or to its ends would add, as the pipeline allows for one frame's
+/// (`EDGE_BIAS_PX`, `TIP_BIAS_PX`): a recording holds one shape under one light, so
+/// its frames share the bias, and more frames do not average it away. Zero when the
+/// residuals are not laid out as the measurements say.
+fn recording_bias(
+    inv: &DMatrix<f64>,
+    report: &lsq::LsqReport<Dyn>,
+    rest: &Measured,
+    bends: &[Bend],
+    ends: &[usize],
+) -> DMatrix<f64> {
+    let np = inv.nrows();
+    let mut sys = DMatrix::zeros(np, np);
+    let recordings = std::iter::once(rest).chain(bends.iter().map(|b| &b.measured));
+    let mut at = 0;
+    for (recording, end) in recordings.zip(ends) {
+        let mut g = [[(); 3]; 2].map(|v| v.map(|_| DVector::zeros(np)));
+        for frame in &recording.views {
+            for (view, m) in frame.iter().enumerate().take(2) {
+                let (patterns, next) = bias_patterns(m, 0.0, at);
+                at = next;
+                for (kind, p) in patterns.all().into_iter().enumerate() {
+                    for (i, c) in p {
+                        let (Some(j), Some(w)) = (report.jacobian.get(*i), report.weights.get(*i))
+                        else {
+                            return DMatrix::zeros(np, np);
+                        };
+                        g[view][kind] += j * (w * c);
+                    }
+                }
+            }
+        }
+        if at != *end {
+            return DMatrix::zeros(np, np);
+        }
+        for gk in g.iter().flatten() {
+            let dx = inv * gk;
+            sys += &dx * dx.transpose();
+        }
+    }
+    sys
+}
+
 pub(super) fn register_once(
     rig: &Rig,
     robot: &Robot,
@@ -262,10 +306,10 @@ pub(super) fn register_once(
     for k in (0..np).filter(|k| held[*k]) {
         normal[(k, k)] = 1.0;
     }
-    let mut cov = normal
+    let inv = normal
         .try_inverse()
-        .map(|c| c * s2)
         .unwrap_or_else(|| nalgebra::DMatrix::zeros(np, np));
+    let mut cov = &inv * s2 + recording_bias(&inv, &report, &rest_m, &bends, &ends);
     // A held parameter is not estimated: no variance of its own.
     for k in (0..np).filter(|k| held[*k]) {
         cov[(k, k)] = 0.0;
