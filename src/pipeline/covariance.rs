@@ -261,20 +261,23 @@ mod tests {
         assert_eq!(sys[(1, 1)], 0.0);
     }
 
+    /// One view's measurement that is its tip alone.
+    fn tip_only() -> ViewMeasure {
+        ViewMeasure {
+            edges: Vec::new(),
+            tip: Some(nalgebra::Vector2::zeros()),
+            tip_near: false,
+            tip_sw: 1.0,
+            g90: 1.0,
+        }
+    }
+
     #[test]
     fn a_deep_end_face_widens_the_tip_bias_in_quadrature() {
         // One view, a tip residual alone moving parameter 2 one-for-one: its SD term
         // is the tip bias, 0.12 px side-on and √(0.12² + (0.025 · 12)²) = 0.323 px
         // when the face is seen 12 px deep.
-        use super::super::measure::ViewMeasure;
-        use nalgebra::Vector2;
-        let m = ViewMeasure {
-            edges: Vec::new(),
-            tip: Some(Vector2::zeros()),
-            tip_near: false,
-            tip_sw: 1.0,
-            g90: 1.0,
-        };
+        let m = tip_only();
         let jac = vec![Vector3::new(0.0, 0.0, 1.0 / TIP_WEIGHT.sqrt())];
         let inv = Matrix3::identity();
         for (face, want) in [(0.0, 0.12), (12.0, 0.323_110)] {
@@ -291,15 +294,7 @@ mod tests {
         // A tip alone moving parameter 2 one-for-one, weighted as TIP_WEIGHT edges:
         // the scatter covariance gives it s² / TIP_WEIGHT; with its noise added, its
         // variance is one edge reading's, s².
-        use super::super::measure::ViewMeasure;
-        use nalgebra::Vector2;
-        let m = ViewMeasure {
-            edges: Vec::new(),
-            tip: Some(Vector2::zeros()),
-            tip_near: false,
-            tip_sw: 1.0,
-            g90: 1.0,
-        };
+        let m = tip_only();
         let jac = vec![Vector3::new(0.0, 0.0, TIP_WEIGHT.sqrt())];
         let normal = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, TIP_WEIGHT));
         let inv = normal.try_inverse().unwrap();

@@ -32,6 +32,18 @@ fn record(
     read_pairs(&Recording::open(dir).unwrap(), usize::MAX)
 }
 
+/// The reported 1σ of the base point holds its error `dt_mm` within 3 (a
+/// recording's frames share its edges' bias: without that the SD was a tenth of the
+/// error on random looks) and stays small enough to be of use (under 1 mm).
+fn assert_base_sd_holds(dt_mm: f64, sd_mm: f64) {
+    eprintln!("base point {dt_mm:.3} mm off, SD {sd_mm:.3} mm");
+    assert!(
+        dt_mm <= 3.0 * sd_mm,
+        "base point off by {dt_mm:.3} mm, SD {sd_mm:.3} mm"
+    );
+    assert!(sd_mm < 1.0, "SD {sd_mm:.3} mm");
+}
+
 #[test]
 fn registers_the_rendered_base_frame() {
     let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
@@ -110,20 +122,7 @@ fn registers_the_rendered_base_frame() {
     );
     eprintln!("registration: base {dt:.3} mm, z axis {dz:.3}°, x axis {dx:.3}°; rest rms {:.3} px; bent {:?}", reg.rest_rms_px, reg.bent);
     assert!(dt < 0.5, "base point off by {dt} mm");
-    // The reported 1σ holds the base point's error (a recording's frames share its
-    // edges' bias: without it the SD was a tenth of the error on random looks) and
-    // stays small enough to be of use.
-    eprintln!("base point SD {:.3} mm", reg.base_point_sd_mm);
-    assert!(
-        dt <= 3.0 * reg.base_point_sd_mm,
-        "base point off by {dt:.3} mm, SD {:.3} mm",
-        reg.base_point_sd_mm
-    );
-    assert!(
-        reg.base_point_sd_mm < 1.0,
-        "SD {:.3} mm",
-        reg.base_point_sd_mm
-    );
+    assert_base_sd_holds(dt, reg.base_point_sd_mm);
     assert!(dz < 0.3, "rest axis off by {dz}°");
     // The rotation about the axis: the bend away from the cameras sees it sideways.
     assert!(dx < 0.3, "x axis off by {dx}°");
@@ -220,20 +219,7 @@ fn registers_point_and_axis_from_a_rest_recording_alone() {
         reg.rest_rms_px
     );
     assert!(dt < 0.5, "base point off by {dt} mm");
-    // The reported 1σ holds the base point's error (a recording's frames share its
-    // edges' bias: without it the SD was a tenth of the error on random looks) and
-    // stays small enough to be of use.
-    eprintln!("base point SD {:.3} mm", reg.base_point_sd_mm);
-    assert!(
-        dt <= 3.0 * reg.base_point_sd_mm,
-        "base point off by {dt:.3} mm, SD {:.3} mm",
-        reg.base_point_sd_mm
-    );
-    assert!(
-        reg.base_point_sd_mm < 1.0,
-        "SD {:.3} mm",
-        reg.base_point_sd_mm
-    );
+    assert_base_sd_holds(dt, reg.base_point_sd_mm);
     assert!(dz < 0.3, "rest axis off by {dz}°");
     // About the axis: the guess's x direction, projected across the new axis, kept.
     let x = |p: &tendonscope::vision::Pose| p.rotation.matrix().column(0).into_owned();
