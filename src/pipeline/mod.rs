@@ -245,9 +245,27 @@ impl Pipeline {
     ) -> Estimate {
         let segment = t0.elapsed();
         let centrelines = [lines[0].points.clone(), lines[1].points.clone()];
-        if lines[0].tip.is_none() && lines[1].tip.is_none() {
-            return Estimate::traced(Status::TipNotVisible, centrelines).with_total(t0.elapsed());
-        }
+        // Where neither view's trace reached its end with both edges, but one limb
+        // ran on to an end (a limb lost against a background as bright as itself),
+        // that end is the start: the ends along the fitted model and the checks
+        // against the images then judge it like any other.
+        let promoted: Vec<Centreline>;
+        let lines = if lines.iter().all(|l| l.tip.is_none()) {
+            if lines.iter().all(|l| l.tip_beyond.is_none()) {
+                return Estimate::traced(Status::TipNotVisible, centrelines)
+                    .with_total(t0.elapsed());
+            }
+            promoted = lines
+                .iter()
+                .map(|l| Centreline {
+                    tip: l.tip_beyond,
+                    ..l.clone()
+                })
+                .collect();
+            &promoted[..]
+        } else {
+            lines
+        };
         let measures = measure::measure(lines);
         // From a prior the centrelines need not be triangulated: it is the start.
         let tri = match prior {

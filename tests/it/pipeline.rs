@@ -1344,6 +1344,66 @@ fn ends_that_the_limbs_run_on_past_are_not_taken() {
     assert!(measured >= 1, "{measured} of 3 measured");
 }
 
+/// Eval seed 601, look 2 (a gradient background, light from 59°/50°): the tube's
+/// limb on the brighter side of the background fades 60 px before its end, so
+/// neither view's trace reaches the end with both edges; the other limb runs on to
+/// an end 3 px from the true one in both views, and frames 5 and 24 were
+/// `tip_not_visible` with both tips in plain view. That end is now the start the
+/// ends along the model and the image checks judge: both frames are measured to
+/// within 1° and 1 mm.
+#[test]
+fn ends_reached_by_one_limb_in_both_views_are_measured() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 6941487866765796798,
+        light_azimuth_deg: 59.383624115031395,
+        light_elevation_deg: 50.46476454814326,
+        brightness: 0.8502457213105228,
+        contrast: 0.6925768268662199,
+        noise_sigma: 1.0145354962373705,
+        blur_sigma_px: 1.1212497573170843,
+        background: Background::Gradient,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 748.9523542209738,
+        baseline_mm: 50.9048146868828,
+        distance_mm: 393.3239668392921,
+        view_azimuth_deg: 10.216261324240854,
+        dist_left: [-0.21, 0.12, 0.0006, -0.0004, -0.03],
+        dist_right: [-0.19, 0.1, -0.0005, 0.0003, -0.02],
+        ..RigSpec::default()
+    }
+    .build();
+    let shapes = [
+        (
+            5,
+            Configuration::from_degrees(33.433493, 27.975660, 156.946847),
+        ),
+        (
+            24,
+            Configuration::from_degrees(20.282498, 37.938033, 158.443438),
+        ),
+    ];
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    for (i, q) in shapes {
+        let f = &pairs[i];
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "frame {i}: {q:?}");
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        assert!(
+            dl.abs() < 1.0 && dth.abs() < 1.0,
+            "frame {i}: Lc {dl:+.2} mm, θ {dth:+.2}°"
+        );
+    }
+}
+
 /// A tube whose far limb is as dim as its background at the mount (drawn by `eval
 /// --seed 601`, look 5: light from behind at 171°/46°, contrast 0.56, clutter): at
 /// the fixed threshold no pair of edges starts at the base in the left view, and the
