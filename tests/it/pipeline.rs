@@ -1353,8 +1353,7 @@ fn ends_that_the_limbs_run_on_past_are_not_taken() {
 /// within 1° and 1 mm.
 #[test]
 fn ends_reached_by_one_limb_in_both_views_are_measured() {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::model::{Configuration, Robot};
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1390,18 +1389,8 @@ fn ends_reached_by_one_limb_in_both_views_are_measured() {
     ];
     let scratch = crate::scratch();
     let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    for (i, q) in shapes {
-        let f = &pairs[i];
-        let e = pipe.process(f.left.view(), f.right.view());
-        assert_eq!(e.status, Status::Ok, "frame {i}: {q:?}");
-        let dl = e.length_mm.unwrap() - q.length_mm;
-        let dth = e.theta_deg.unwrap() - q.theta_deg();
-        assert!(
-            dl.abs() < 1.0 && dth.abs() < 1.0,
-            "frame {i}: Lc {dl:+.2} mm, θ {dth:+.2}°"
-        );
-    }
+    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
 }
 
 /// A tube whose far limb is as dim as its background at the mount (drawn by `eval
@@ -1412,8 +1401,7 @@ fn ends_reached_by_one_limb_in_both_views_are_measured() {
 /// from the base, and frames 10 and 11 are measured to within 1° and 1 mm.
 #[test]
 fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::model::{Configuration, Robot};
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1450,16 +1438,6 @@ fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
     ];
     let scratch = crate::scratch();
     let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    for (i, q) in shapes {
-        let f = &pairs[i];
-        let e = pipe.process(f.left.view(), f.right.view());
-        assert_eq!(e.status, Status::Ok, "frame {i}: {q:?}");
-        let dl = e.length_mm.unwrap() - q.length_mm;
-        let dth = e.theta_deg.unwrap() - q.theta_deg();
-        assert!(
-            dl.abs() < 1.0 && dth.abs() < 1.0,
-            "frame {i}: Lc {dl:+.2} mm, θ {dth:+.2}°"
-        );
-    }
+    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
 }
