@@ -17,6 +17,21 @@ pub const TIP_WEIGHT: f64 = 8.0;
 /// axis is a smooth periodic function of the angle round the rim, whose harmonics
 /// fall off as (r / depth)ᵏ; 8 samples give its first three exactly.
 const RIM_SAMPLES: usize = 8;
+/// (sin, cos) of the rim samples' angles, k · 45°: the rim points and their
+/// harmonics both read them.
+const RIM_UNIT: [(f64, f64); RIM_SAMPLES] = {
+    use std::f64::consts::FRAC_1_SQRT_2 as H;
+    [
+        (0.0, 1.0),
+        (H, H),
+        (1.0, 0.0),
+        (H, -H),
+        (0.0, -1.0),
+        (-H, -H),
+        (-1.0, 0.0),
+        (-H, H),
+    ]
+};
 
 /// The fit's parameters (θ cos ϕ, θ sin ϕ, Lc): the curvature vector form, smooth
 /// at straight.
@@ -228,9 +243,8 @@ impl Pipeline {
         let r_mm = self.model.robot().outer_radius_mm;
         let mut reach = [0.0; RIM_SAMPLES];
         let mut all_projected = true;
-        for (k, d) in reach.iter_mut().enumerate() {
-            let a = k as f64 / RIM_SAMPLES as f64 * std::f64::consts::TAU;
-            let rim = tipf.point_mm + (tipf.normal * a.cos() + tipf.binormal * a.sin()) * r_mm;
+        for (d, (sn, cs)) in reach.iter_mut().zip(RIM_UNIT) {
+            let rim = tipf.point_mm + (tipf.normal * cs + tipf.binormal * sn) * r_mm;
             match cam.project(&pose.apply(&rim)) {
                 Some(px) => *d = (px - tip_px).dot(&dir),
                 None => all_projected = false,
@@ -281,13 +295,10 @@ impl Pipeline {
 /// method from the first harmonic's peak and trough, never below the samples'.
 fn rim_extremes(reach: &[f64; RIM_SAMPLES]) -> (f64, f64) {
     const HARMONICS: usize = RIM_SAMPLES / 2;
-    let step = std::f64::consts::TAU / RIM_SAMPLES as f64;
-    // The samples' angles' sines and cosines, from which every harmonic's are.
-    let unit: [(f64, f64); RIM_SAMPLES] = std::array::from_fn(|k| (k as f64 * step).sin_cos());
     let (mut c, mut s) = ([0.0; HARMONICS + 1], [0.0; HARMONICS + 1]);
     for (k, d) in reach.iter().enumerate() {
         for h in 0..=HARMONICS {
-            let (sn, cs) = unit[(h * k) % RIM_SAMPLES];
+            let (sn, cs) = RIM_UNIT[(h * k) % RIM_SAMPLES];
             c[h] += d * cs;
             s[h] += d * sn;
         }
@@ -461,6 +472,14 @@ mod tests {
         let min = dense.iter().cloned().fold(f64::MAX, f64::min);
         assert!((beyond - max).abs() < 1e-3, "{beyond} vs {max}");
         assert!((before + min).abs() < 1e-3, "{before} vs {}", -min);
+        // The table of the samples' angles is k · 45°'s sine and cosine.
+        for (k, (sn, cs)) in RIM_UNIT.iter().enumerate() {
+            let (want_s, want_c) = (k as f64 * std::f64::consts::FRAC_PI_4).sin_cos();
+            assert!(
+                (sn - want_s).abs() < 1e-15 && (cs - want_c).abs() < 1e-15,
+                "{k}"
+            );
+        }
         // Side-on, the face has no depth: nothing beyond the sampled values.
         let (b, f) = rim_extremes(&[0.0; RIM_SAMPLES]);
         assert_eq!((b, f), (0.0, 0.0));
