@@ -161,16 +161,26 @@ fn print_registration(
         b[0], b[1], b[2], reg.base_point_sd_mm, reg.axes_sd_deg
     );
     println!(
-        "rest: {} frames, RMS {:.3} px, length {:.2} mm{}",
+        "rest: {} frames, RMS {:.3} px (median {:.3}, ends {:.3}), length {:.2} mm{}",
         reg.rest_frames,
         reg.rest_rms_px,
+        reg.rest_median_px,
+        reg.rest_tip_median_px,
         reg.rest_length_mm,
         if fit_rest_length { "" } else { " (held)" }
     );
     for b in &reg.bent {
         println!(
-            "bent towards tendon {}: {} frames, RMS {:.3} px, θ {:.2}°, length {:.2} mm; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
-            b.tendon, b.frames, b.rms_px, b.theta_deg, b.length_mm, b.phi_alone_deg
+            "bent towards tendon {}: {} frames, RMS {:.3} px (median {:.3}, ends {:.3}), θ {:.2}°, length {:.2} mm{}; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
+            b.tendon,
+            b.frames,
+            b.rms_px,
+            b.median_px,
+            b.tip_median_px,
+            b.theta_deg,
+            b.length_mm,
+            if b.tip_median_px.is_nan() { " (held: no end read)" } else { "" },
+            b.phi_alone_deg
         );
     }
     if !reg.rotation_about_axis_measured {

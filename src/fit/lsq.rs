@@ -50,6 +50,24 @@ pub struct Damping {
     pub absolute: f64,
 }
 
+/// What becomes of a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepControl {
+    /// Every Gauss–Newton step is taken: for fits that start close (each frame
+    /// from its neighbour or its measured start), one evaluation per step.
+    Take,
+    /// Levenberg–Marquardt: a step that raises the robust cost, or takes the model
+    /// where it cannot be evaluated, is undone and retried with the damping ×10; a
+    /// step taken lowers it ÷10 (not below `Damping::relative`). For fits that start
+    /// far (a rough base frame), where undamped steps overshoot into curls and
+    /// behind the cameras.
+    Descend,
+}
+
+/// How many times a step is retried with more damping before the fit is at a
+/// minimum no step improves on.
+const DESCEND_RETRIES: usize = 12;
+
 #[derive(Debug, Clone)]
 pub struct LsqOptions<'a> {
     pub max_iterations: usize,
@@ -62,6 +80,7 @@ pub struct LsqOptions<'a> {
     pub held: &'a [bool],
     pub damping: Damping,
     pub refresh: JacobianRefresh,
+    pub step_control: StepControl,
     /// Fewer residuals than this is a failure (the problem is not determined).
     pub min_residuals: usize,
 }
@@ -144,6 +163,7 @@ where
     let mut rms = f64::MAX;
     let mut termination = Termination::MaxIterations;
     let mut iterations = 0;
+    let mut lambda = options.damping.relative;
     for it in 0..options.max_iterations {
         iterations = it + 1;
         if !residuals(&x, &mut r) {
@@ -185,16 +205,46 @@ where
             normal += &jac[i] * jac[i].transpose() * w[i];
             jtr += &jac[i] * (r[i] * w[i]);
         }
-        let damping = normal
-            .diagonal()
-            .map(|d| d * options.damping.relative + options.damping.absolute);
-        let damped = &normal + OMatrix::<f64, D, D>::from_diagonal(&damping);
-        let mut delta = damped.try_inverse().ok_or(LsqError::Singular)? * jtr;
-        for k in (0..p).filter(|k| held(*k)) {
-            delta[k] = 0.0;
-        }
-        x -= &delta;
+        let step = |relative: f64| -> Result<OVector<f64, D>, LsqError> {
+            let damping = normal
+                .diagonal()
+                .map(|d| d * relative + options.damping.absolute);
+            let damped = &normal + OMatrix::<f64, D, D>::from_diagonal(&damping);
+            let mut delta = damped.try_inverse().ok_or(LsqError::Singular)? * &jtr;
+            for k in (0..p).filter(|k| held(*k)) {
+                delta[k] = 0.0;
+            }
+            Ok(delta)
+        };
         rms = (r.iter().zip(&w).map(|(v, w)| v * v * w).sum::<f64>() / r.len() as f64).sqrt();
+        let delta = match options.step_control {
+            StepControl::Take => step(options.damping.relative)?,
+            StepControl::Descend => {
+                let cost: f64 = r.iter().map(|v| huber_cost(*v)).sum();
+                let mut taken = None;
+                for _ in 0..DESCEND_RETRIES {
+                    let delta = step(lambda)?;
+                    let lower = residuals(&(&x - &delta), &mut rp)
+                        && rp.len() == r.len()
+                        && rp.iter().map(|v| huber_cost(*v)).sum::<f64>() <= cost;
+                    if lower {
+                        lambda = (lambda / 10.0).max(options.damping.relative);
+                        taken = Some(delta);
+                        break;
+                    }
+                    lambda *= 10.0;
+                }
+                match taken {
+                    Some(delta) => delta,
+                    // No step lowers the cost: x is the minimum.
+                    None => {
+                        termination = Termination::Converged;
+                        break;
+                    }
+                }
+            }
+        };
+        x -= &delta;
         if (0..p).all(|k| delta[k].abs() < options.stop[k]) {
             termination = Termination::Converged;
             break;
@@ -231,6 +281,7 @@ mod tests {
             absolute: 1e-12,
         },
         refresh: JacobianRefresh::Always,
+        step_control: StepControl::Take,
         min_residuals: 3,
     };
 
@@ -289,6 +340,35 @@ mod tests {
             "centre lifted by {lift}"
         );
         assert!(rep.weights[20] < 0.1, "outlier weight {}", rep.weights[20]);
+    }
+
+    #[test]
+    fn descending_steps_reach_a_minimum_that_undamped_steps_overshoot() {
+        // r = atan(x): Gauss–Newton steps x ← x − atan(x)(1 + x²) overshoot from
+        // |x| > 1.39 and grow (2 → −3.5 → 13.8 …); a step that raises the cost is
+        // retried more damped, so the fit walks down to 0.
+        let opts = LsqOptions {
+            steps: &[1e-7],
+            stop: &[1e-9],
+            min_residuals: 1,
+            max_iterations: 60,
+            ..OPTIONS
+        };
+        let atan = |x: &nalgebra::Vector1<f64>, out: &mut Vec<f64>| {
+            out.clear();
+            out.push(x[0].atan());
+            true
+        };
+        let start = nalgebra::Vector1::new(2.0);
+        let taken = solve(start, &opts, atan).unwrap();
+        assert!(taken.x[0].abs() > 10.0, "undamped: {}", taken.x[0]);
+        let descend = LsqOptions {
+            step_control: StepControl::Descend,
+            ..opts
+        };
+        let rep = solve(start, &descend, atan).unwrap();
+        assert_eq!(rep.termination, Termination::Converged);
+        assert!(rep.x[0].abs() < 1e-6, "descended to {}", rep.x[0]);
     }
 
     #[test]

@@ -100,6 +100,14 @@ impl TipGeometry {
     }
 }
 
+impl ViewMeasure {
+    /// What the tip's residual is multiplied by: its weight's square root. Dividing
+    /// by it gives the tip's miss in pixels.
+    pub(crate) fn tip_residual_scale(&self) -> f64 {
+        TIP_WEIGHT.sqrt() * self.tip_sw
+    }
+}
+
 impl Pipeline {
     /// The camera poses (camera from base) of both views.
     pub(super) fn poses(&self) -> Option<[Pose; 2]> {
@@ -206,7 +214,7 @@ impl Pipeline {
                 let Some(r) = self.tip_residual_pose(&q, view, &pose, &t, m.tip_near) else {
                     return false;
                 };
-                out.push(r * TIP_WEIGHT.sqrt() * m.tip_sw);
+                out.push(r * m.tip_residual_scale());
             }
         }
         true

@@ -5,7 +5,7 @@ use super::covariance::{polar_jacobian, systematic, tip_noise};
 use super::image_model::{from_params, to_params};
 use super::measure::ViewMeasure;
 use super::Pipeline;
-use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, Termination};
+use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, StepControl, Termination};
 use crate::model::Configuration;
 use crate::vision::rig::View;
 use nalgebra::{Matrix3, Vector3};
@@ -35,6 +35,7 @@ const OPTIONS: LsqOptions = LsqOptions {
         fresh_steps: FRESH_JACOBIAN_STEPS,
         every: 3,
     },
+    step_control: StepControl::Take,
     min_residuals: MIN_RESIDUALS,
 };
 

@@ -53,9 +53,10 @@ pub struct BentFrames<'a> {
 
 /// Registers the base frame; the rig's current base frame is the starting guess.
 ///
-/// Twice: the ends of each frame are chosen by a fit through the guessed base, and
-/// a guess millimetres off can make the wrong candidate look right (a clutter bar
-/// continuing a tip); the second pass chooses them again through the first result.
+/// In passes: the ends of each frame are chosen by a fit through the guessed base,
+/// and a guess millimetres off can make the wrong candidate look right (a clutter
+/// bar continuing a tip); the second pass chooses them again through the first
+/// result, and further passes follow while some recording has no frame fitted.
 ///
 /// `rest_length`: [`RestLength::Known`] (the robot's `L0`, the default of the CLI)
 /// or [`RestLength::Fitted`] when the mount's edge is not where `L0` begins.
@@ -68,27 +69,77 @@ pub fn register_base(
     rest_length: RestLength,
     options: PipelineOptions,
 ) -> Result<Registration, RegisterError> {
-    let first = solve::register_once(rig, robot, rest, bent, rest_length, options)?;
-    let mut refined = rig.clone();
-    refined.left_from_base = Some(first.left_from_base);
-    let reg = solve::register_once(&refined, robot, rest, bent, rest_length, options)?;
-    // A frame that does not fit its recordings is no frame: say so rather than
-    // write it. On the twin's looks registered frames fit to an RMS of 0.04–2.1 px
-    // (clutter's outliers included; the median miss is 0.02–0.15 px) and a wrong
-    // minimum 43 mm along the axis to 8.7 px: its edges fit, its tips do not.
-    let worst = reg
-        .bent
-        .iter()
-        .map(|b| (format!("bent (tendon {})", b.tendon), b.rms_px))
-        .chain([("rest".to_string(), reg.rest_rms_px)])
-        .max_by(|a, b| a.1.total_cmp(&b.1));
-    if let Some((what, rms)) = worst.filter(|w| !(w.1 <= MAX_RMS_PX)) {
-        return Err(RegisterError::Input(format!(
-            "the registered frame does not fit the {what} recording (RMS {rms:.2} px, at most {MAX_RMS_PX} expected): start from a closer guess (--guess-base-mm, --guess-axis)"
-        )));
+    let mut pass = solve::register_once(rig, robot, rest, bent, rest_length, options)?;
+    for _ in 1..MAX_PASSES {
+        let mut refined = rig.clone();
+        refined.left_from_base = Some(pass.registration.left_from_base);
+        let next = solve::register_once(&refined, robot, rest, bent, rest_length, options)?;
+        let settled = next.all_fitted;
+        pass = next;
+        if settled {
+            break;
+        }
     }
-    Ok(reg)
+    let reg = pass.registration;
+    if !reg.point_along_axis_measured {
+        return Err(RegisterError::Input(
+            "no recording's end was read through any pass (the pipeline fitted none of their frames): nothing places the base point along the axis; check the tube is found (`tendonscope process REST` through the rough frame) or start from a closer guess (--guess-base-mm, --guess-axis)".into(),
+        ));
+    }
+    misfit(&reg).map_or(Ok(reg), |m| Err(RegisterError::Input(m)))
 }
 
-/// A registered frame fits every recording to this RMS residual (px).
-const MAX_RMS_PX: f64 = 4.0;
+/// Why the registered frame does not fit its recordings, if it does not. A frame
+/// that does not fit is no frame: say so rather than write it. On 80 of the twin's
+/// looks (eval seeds 603–606, cluttered ones included) the fitted recordings had
+/// median misses up to 0.29 px, ends' median misses up to 0.95 px and at most 6 %
+/// of edge residuals beyond 4 px; RMS reached 3.7 px from a few clutter edges
+/// hundreds of px away, so RMS is reported but not judged. A wrong minimum 43 mm
+/// along the axis fits its edges and misses its ends by tens of px.
+fn misfit(reg: &Registration) -> Option<String> {
+    let recordings = std::iter::once((
+        "rest".to_string(),
+        reg.rest_median_px,
+        reg.rest_tip_median_px,
+        reg.rest_edge_outlier_share,
+    ))
+    .chain(reg.bent.iter().map(|b| {
+        (
+            format!("bent (tendon {})", b.tendon),
+            b.median_px,
+            b.tip_median_px,
+            b.edge_outlier_share,
+        )
+    }));
+    for (what, median_px, tip_median_px, outliers) in recordings {
+        let why = if !(median_px <= MAX_MEDIAN_PX) {
+            format!("its residuals' median is {median_px:.2} px, at most {MAX_MEDIAN_PX} expected")
+        } else if tip_median_px > MAX_TIP_MEDIAN_PX {
+            format!("its ends are missed by {tip_median_px:.1} px (median), at most {MAX_TIP_MEDIAN_PX} expected")
+        } else if !(outliers <= MAX_OUTLIER_SHARE) {
+            format!(
+                "{:.0} % of its edges are more than {} px off, at most {:.0} % expected",
+                outliers * 100.0,
+                report::OUTLIER_PX,
+                MAX_OUTLIER_SHARE * 100.0
+            )
+        } else {
+            continue;
+        };
+        return Some(format!(
+            "the registered frame does not fit the {what} recording: {why}; start from a closer guess (--guess-base-mm, --guess-axis)"
+        ));
+    }
+    None
+}
+
+/// The fit check's limits, a few times the largest seen on good frames.
+const MAX_MEDIAN_PX: f64 = 1.0;
+const MAX_TIP_MEDIAN_PX: f64 = 4.0;
+const MAX_OUTLIER_SHARE: f64 = 0.25;
+
+/// Passes at most: each measures the recordings through the last one's frame. Two
+/// when every recording's frames are fitted through the first; more while some
+/// are not (a rough guess can lose the tube where it crosses bright clutter, and
+/// such frames give only their traced edges).
+const MAX_PASSES: usize = 4;

@@ -21,6 +21,19 @@ pub struct BendParams {
     pub length_mm: f64,
 }
 
+/// What the fit holds as started, because nothing in its recordings measures it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Held {
+    /// The rest length, when it is known (the robot's `L0`).
+    pub rest_length: bool,
+    /// The rotation about the rest axis: only a bend turns it.
+    pub turn: bool,
+    /// The base point along the rest axis: only an end read places it.
+    pub along_axis: bool,
+    /// Per bend, its length: only its end places it.
+    pub bend_lengths: Vec<bool>,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
     /// Rotation vector applied after the guessed base rotation (rad).
@@ -93,12 +106,15 @@ impl Params {
         s
     }
 
-    /// Which packed parameters are held: the rest length when it is known, the
-    /// rotation about the base axis when nothing measures it.
-    pub fn held(bends: usize, rest_length_known: bool, keep_turn: bool) -> Vec<bool> {
-        let mut h = vec![false; BENDS + 2 * bends];
-        h[REST_LENGTH] = rest_length_known;
-        h[ROTATION + 2] = keep_turn;
+    /// Which packed parameters are held: those `held` names.
+    pub fn held(held: &Held) -> Vec<bool> {
+        let mut h = vec![false; BENDS + 2 * held.bend_lengths.len()];
+        h[REST_LENGTH] = held.rest_length;
+        h[ROTATION + 2] = held.turn;
+        h[Self::ALONG_AXIS] = held.along_axis;
+        for (k, unread) in held.bend_lengths.iter().enumerate() {
+            h[BENDS + 2 * k + 1] = *unread;
+        }
         h
     }
 
@@ -106,6 +122,8 @@ impl Params {
     /// reading their variances.
     pub const ROTATION_RANGE: std::ops::Range<usize> = ROTATION..ROTATION + 3;
     pub const TRANSLATION_RANGE: std::ops::Range<usize> = TRANSLATION..TRANSLATION + 3;
+    /// Index of the translation along the rest axis.
+    pub const ALONG_AXIS: usize = TRANSLATION + 2;
 }
 
 #[cfg(test)]
@@ -140,9 +158,22 @@ mod tests {
             (1e-5, 1e-3, 1e-5, 1e-3)
         );
         assert_eq!(Params::stop(2)[3], STOP_OTHER);
-        let held = Params::held(2, true, false);
+        let held = Params::held(&Held {
+            rest_length: true,
+            bend_lengths: vec![false, false],
+            ..Held::default()
+        });
+        assert_eq!(held.len(), 11);
         assert_eq!(held.iter().filter(|h| **h).count(), 1);
         assert!(held[6]);
+        let held = Params::held(&Held {
+            turn: true,
+            along_axis: true,
+            bend_lengths: vec![false, true],
+            ..Held::default()
+        });
+        assert_eq!(held.iter().filter(|h| **h).count(), 3);
+        assert!(held[2] && held[5] && held[10]);
     }
 
     #[test]

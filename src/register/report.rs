@@ -3,11 +3,11 @@
 //! with its tendon through the new frame.
 
 use super::params::Params;
-use super::solve::{median, wrap, Bend};
+use super::solve::{median, wrap, Bend, Measured};
 use super::BentFrames;
 use crate::fit::lsq::{LsqReport, Termination};
 use crate::model::{LoadModel, Robot};
-use crate::pipeline::{Pipeline, PipelineOptions};
+use crate::pipeline::{Pipeline, PipelineOptions, ViewMeasure};
 use crate::vision::rig::{Pose, Rig};
 use nalgebra::{DMatrix, Dyn};
 use serde::Serialize;
@@ -20,6 +20,12 @@ pub struct BentReport {
     pub rms_px: f64,
     /// Median |residual| (px): the fit's typical miss, clear of clutter's outliers.
     pub median_px: f64,
+    /// Median miss of the ends read (px, NaN when none was): the edges cannot tell
+    /// a frame slid along the axis, the ends can.
+    pub tip_median_px: f64,
+    /// Share of the edge residuals beyond [`OUTLIER_PX`]: clutter's edges (a few
+    /// hundredths) or a tube the frame does not cover.
+    pub edge_outlier_share: f64,
     pub theta_deg: f64,
     pub length_mm: f64,
     /// This recording fitted alone through the registered frame: its ϕ minus the
@@ -37,6 +43,8 @@ pub struct Registration {
     pub rest_frames: usize,
     pub rest_rms_px: f64,
     pub rest_median_px: f64,
+    pub rest_tip_median_px: f64,
+    pub rest_edge_outlier_share: f64,
     pub rest_length_mm: f64,
     pub bent: Vec<BentReport>,
     /// 1σ of the base point (mm) and of the axes' directions (deg), from the fit: the
@@ -50,6 +58,55 @@ pub struct Registration {
     /// Whether the rotation about the rest axis was measured (bent recordings) or
     /// kept from the starting frame (a rest recording alone cannot see it).
     pub rotation_about_axis_measured: bool,
+    /// Whether some recording's end was read, which places the base point along
+    /// the rest axis (else it stayed as guessed, and the registration is refused).
+    pub point_along_axis_measured: bool,
+}
+
+/// An edge residual beyond this (px) is an outlier: good edges miss by tenths.
+pub const OUTLIER_PX: f64 = 4.0;
+
+/// One recording's residuals by kind: the edges' (weighted, px) and the ends'
+/// misses (px, their weights divided out).
+struct Misses {
+    edges: Vec<f64>,
+    tips_px: Vec<f64>,
+}
+
+impl Misses {
+    /// Splits a recording's block of residuals as [`Pipeline`] laid it out: per
+    /// frame and view, the edges, then the tip if one was read.
+    fn of(block: &[f64], frames: &[Vec<ViewMeasure>]) -> Misses {
+        let mut m = Misses {
+            edges: Vec::new(),
+            tips_px: Vec::new(),
+        };
+        let mut at = 0;
+        for v in frames.iter().flat_map(|f| f.iter().take(2)) {
+            let n = v.edges.len().min(block.len().saturating_sub(at));
+            m.edges.extend_from_slice(&block[at..at + n]);
+            at += n;
+            if v.tip.is_some() {
+                if let Some(r) = block.get(at) {
+                    let scale = v.tip_residual_scale();
+                    if scale > 0.0 {
+                        m.tips_px.push(r / scale);
+                    }
+                }
+                at += 1;
+            }
+        }
+        m
+    }
+
+    fn tip_median_px(&self) -> f64 {
+        median_abs(&self.tips_px)
+    }
+
+    fn edge_outlier_share(&self) -> f64 {
+        let over = self.edges.iter().filter(|r| r.abs() > OUTLIER_PX).count();
+        over as f64 / self.edges.len().max(1) as f64
+    }
 }
 
 fn rms(s: &[f64]) -> f64 {
@@ -100,7 +157,7 @@ impl Registration {
         report: &LsqReport<Dyn>,
         ends: &[usize],
         cov: &DMatrix<f64>,
-        rest_frames: usize,
+        rest: &Measured,
         bends: &[Bend],
         agree: &[f64],
     ) -> Registration {
@@ -109,16 +166,23 @@ impl Registration {
             .iter()
             .zip(&params.bends)
             .enumerate()
-            .map(|(k, (b, bp))| BentReport {
-                tendon: b.tendon,
-                frames: b.frames(),
-                rms_px: rms(&r[ends[k]..ends[k + 1]]),
-                median_px: median_abs(&r[ends[k]..ends[k + 1]]),
-                theta_deg: bp.theta_rad.abs().to_degrees(),
-                length_mm: bp.length_mm,
-                phi_alone_deg: agree[k],
+            .map(|(k, (b, bp))| {
+                let block = &r[ends[k]..ends[k + 1]];
+                let misses = Misses::of(block, &b.measured.views);
+                BentReport {
+                    tendon: b.tendon,
+                    frames: b.frames(),
+                    rms_px: rms(block),
+                    median_px: median_abs(block),
+                    tip_median_px: misses.tip_median_px(),
+                    edge_outlier_share: misses.edge_outlier_share(),
+                    theta_deg: bp.theta_rad.abs().to_degrees(),
+                    length_mm: bp.length_mm,
+                    phi_alone_deg: agree[k],
+                }
             })
             .collect();
+        let rest_misses = Misses::of(&r[..ends[0]], &rest.views);
         let t = base.translation.vector;
         let c = |i: usize| base.rotation.matrix().column(i).into_owned();
         let (x, y, z) = (c(0), c(1), c(2));
@@ -127,9 +191,11 @@ impl Registration {
             left_from_base: base,
             base_point_mm: [t.x, t.y, t.z],
             axes: [[x.x, x.y, x.z], [y.x, y.y, y.z], [z.x, z.y, z.z]],
-            rest_frames,
+            rest_frames: rest.views.len(),
             rest_rms_px: rms(&r[..ends[0]]),
             rest_median_px: median_abs(&r[..ends[0]]),
+            rest_tip_median_px: rest_misses.tip_median_px(),
+            rest_edge_outlier_share: rest_misses.edge_outlier_share(),
             rest_length_mm: params.rest_length_mm,
             bent,
             base_point_sd_mm: var(Params::TRANSLATION_RANGE).max(0.0).sqrt(),
@@ -137,6 +203,7 @@ impl Registration {
             converged: report.termination == Termination::Converged,
             iterations: report.iterations,
             rotation_about_axis_measured: true,
+            point_along_axis_measured: true,
         }
     }
 }

@@ -1,10 +1,10 @@
 //! One registration pass: each recording measured through the current guess, then
 //! every frame's residuals minimised at once by the shared solver.
 
-use super::params::{BendParams, Params};
+use super::params::{BendParams, Held, Params};
 use super::report::{agreement, Registration};
 use super::{BentFrames, RegisterError, RestLength};
-use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions};
+use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions, StepControl};
 use crate::model::{Configuration, LoadModel, Robot};
 use crate::pipeline::{bias_patterns, Pipeline, PipelineOptions, ViewMeasure};
 use crate::vision::image::StereoFrame;
@@ -29,8 +29,8 @@ pub(super) fn median(mut v: Vec<f64>, default: f64) -> f64 {
 /// One recording's measurements: what each `ok` frame's fit used — or, where the
 /// pipeline measured no frame through the guess, every frame's traced edges and
 /// ends — and the pipeline's own shapes of the measured frames.
-struct Measured {
-    views: Vec<Vec<ViewMeasure>>,
+pub(super) struct Measured {
+    pub views: Vec<Vec<ViewMeasure>>,
     shapes: Vec<Configuration>,
 }
 
@@ -65,6 +65,10 @@ fn measure(
         views = unfitted
             .iter()
             .filter_map(|f| pipe.measure_pair(f.left.view(), f.right.view()))
+            .map(|mut frame| {
+                frame.iter_mut().for_each(ViewMeasure::drop_tip);
+                frame
+            })
             .collect();
     }
     if views.is_empty() {
@@ -80,7 +84,7 @@ pub(super) struct Bend {
     pub tendon: usize,
     /// The pulled tendon's direction: the bend's ϕ.
     pub phi_rad: f64,
-    measured: Measured,
+    pub measured: Measured,
     /// The median θ the pipeline measured through the guess.
     theta0_rad: f64,
 }
@@ -88,6 +92,22 @@ pub(super) struct Bend {
 impl Bend {
     pub fn frames(&self) -> usize {
         self.measured.views.len()
+    }
+
+    /// No frame read the end in either view. The edges then fix the curvature and
+    /// nothing the length: the arc would slide along itself (seen: Lc 400–2600 mm
+    /// for a 156 mm bend) and drag the base with it. Its length is held at the rest
+    /// length instead, the longest the backbone is (the tendons only compress it,
+    /// MODEL-NOTES: L0 − Lc = ΣT / (E A) ≥ 0), so the model covers every traced edge.
+    fn length_unread(&self) -> bool {
+        self.measured.length_unread()
+    }
+}
+
+impl Measured {
+    /// No frame read the end in either view.
+    fn length_unread(&self) -> bool {
+        !self.views.iter().flatten().any(|m| m.tip.is_some())
     }
 }
 
@@ -140,24 +160,29 @@ fn start(robot: &Robot, rest: &Measured, bends: &[Bend], rest_length: RestLength
             0.0,
         )
     });
+    let rest_length_mm = match rest_length {
+        RestLength::Known => robot.length_mm,
+        RestLength::Fitted => median(
+            rest.shapes.iter().map(|q| q.length_mm).collect(),
+            robot.length_mm,
+        ),
+    };
     Params {
         rotation: nalgebra::Vector3::new(0.0, 0.0, turn0),
         translation_mm: nalgebra::Vector3::zeros(),
-        rest_length_mm: match rest_length {
-            RestLength::Known => robot.length_mm,
-            RestLength::Fitted => median(
-                rest.shapes.iter().map(|q| q.length_mm).collect(),
-                robot.length_mm,
-            ),
-        },
+        rest_length_mm,
         bends: bends
             .iter()
             .map(|b| BendParams {
                 theta_rad: b.theta0_rad,
-                length_mm: median(
-                    b.measured.shapes.iter().map(|q| q.length_mm).collect(),
-                    robot.length_mm,
-                ),
+                length_mm: if b.length_unread() {
+                    rest_length_mm
+                } else {
+                    median(
+                        b.measured.shapes.iter().map(|q| q.length_mm).collect(),
+                        robot.length_mm,
+                    )
+                },
             })
             .collect(),
     }
@@ -252,6 +277,13 @@ fn recording_bias(
     sys
 }
 
+/// One pass's registration, and whether every recording had frames the pipeline
+/// fitted through the starting frame (else some rest on traced edges alone).
+pub(super) struct Pass {
+    pub registration: Registration,
+    pub all_fitted: bool,
+}
+
 pub(super) fn register_once(
     rig: &Rig,
     robot: &Robot,
@@ -259,7 +291,7 @@ pub(super) fn register_once(
     bent: &[BentFrames],
     rest_length: RestLength,
     pipeline_options: PipelineOptions,
-) -> Result<Registration, RegisterError> {
+) -> Result<Pass, RegisterError> {
     let guess = rig
         .left_from_base
         .ok_or_else(|| RegisterError::Input("the rig has no base frame to start from: give a rough one (--guess-base-mm, --guess-axis)".into()))?;
@@ -269,13 +301,19 @@ pub(super) fn register_once(
     let bends = bends(&pipe, robot, bent)?;
     let x0 = start(robot, &rest_m, &bends, rest_length).pack();
     let (steps, stop) = (Params::steps(bends.len()), Params::stop(bends.len()));
-    // Without a bent recording nothing in the images turns the base about its axis:
-    // that rotation stays as guessed.
-    let held = Params::held(
-        bends.len(),
-        rest_length == RestLength::Known,
-        bends.is_empty(),
-    );
+    let bend_lengths: Vec<bool> = bends.iter().map(Bend::length_unread).collect();
+    let held = Params::held(&Held {
+        rest_length: rest_length == RestLength::Known,
+        // Without a bent recording nothing in the images turns the base about its
+        // axis: that rotation stays as guessed.
+        turn: bends.is_empty(),
+        // Where no recording read an end (every frame unfitted through a rough
+        // guess), nothing places the base along the axis: it stays as guessed for
+        // this pass, and the next, through a frame closer across the axis, reads
+        // the ends.
+        along_axis: rest_m.length_unread() && bend_lengths.iter().all(|u| *u),
+        bend_lengths,
+    });
     let options = LsqOptions {
         max_iterations: ITERATIONS,
         steps: &steps,
@@ -286,6 +324,7 @@ pub(super) fn register_once(
             absolute: 1e-9,
         },
         refresh: JacobianRefresh::Always,
+        step_control: StepControl::Descend,
         min_residuals: 1,
     };
     let mut ends = Vec::new();
@@ -316,18 +355,13 @@ pub(super) fn register_once(
     }
     let base = params.base(&guess);
     let agree = agreement(rig, robot, &base, &bends, bent, pipeline_options);
-    Ok(Registration::new(
-        base,
-        &params,
-        &report,
-        &ends,
-        &cov,
-        rest_m.views.len(),
-        &bends,
-        &agree,
-    ))
-    .map(|mut r| {
-        r.rotation_about_axis_measured = !bends.is_empty();
-        r
+    let mut registration =
+        Registration::new(base, &params, &report, &ends, &cov, &rest_m, &bends, &agree);
+    registration.rotation_about_axis_measured = !bends.is_empty();
+    registration.point_along_axis_measured = !held[Params::ALONG_AXIS];
+    Ok(Pass {
+        registration,
+        all_fitted: !rest_m.shapes.is_empty()
+            && bends.iter().all(|b| !b.measured.shapes.is_empty()),
     })
 }

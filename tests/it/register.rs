@@ -237,8 +237,6 @@ fn registers_point_and_axis_from_a_rest_recording_alone() {
 #[test]
 fn a_rest_tip_on_a_bright_patch_of_clutter_does_not_refuse_the_registration() {
     use tendonscope::twin::{Background, RigSpec};
-    let robot = Robot::paper(4);
-    let model = LoadModel::new(robot.clone());
     let look = Appearance {
         seed: 10734615299936077112,
         light_azimuth_deg: 38.56,
@@ -250,19 +248,71 @@ fn a_rest_tip_on_a_bright_patch_of_clutter_does_not_refuse_the_registration() {
         background: Background::Cluttered,
         ..Appearance::default()
     };
-    let truth = RigSpec {
+    let rig = RigSpec {
         focal_px: 833.09,
         baseline_mm: 77.35,
         distance_mm: 499.06,
         view_azimuth_deg: 30.83,
         ..RigSpec::default()
-    }
-    .build();
+    };
+    // The eval's registered bases lie 0.05–0.3 mm from the renderer's.
+    assert_registers_from_rough_guesses(&look, &rig, 0.5, 1.0);
+}
+
+/// A cluttered look (`eval --seed 603`, look 1) where through rough guesses the
+/// trace loses the tube where it crosses bright clutter: in the rest recording at a
+/// disc behind it, in the bend towards the cameras at a bar (left view) in every
+/// frame. The frames the pipeline cannot fit used to give their traced ends, short
+/// by 100–170 px: the fit slid the bend along itself (Lc 400–2600 mm), the model
+/// left the images, and 5 guesses in 10 were refused (the frames kept were 3.5°
+/// turned). Such frames now give their edges only, a bend whose end no frame read
+/// keeps the rest length, and passes repeat while some recording has no frame
+/// fitted.
+#[test]
+fn a_tube_lost_at_clutter_through_a_rough_guess_still_registers() {
+    use tendonscope::twin::{Background, RigSpec};
+    let look = Appearance {
+        seed: 2926696588957681526,
+        light_azimuth_deg: 233.123,
+        light_elevation_deg: 40.877,
+        brightness: 1.134,
+        contrast: 0.614,
+        noise_sigma: 3.629,
+        blur_sigma_px: 0.910,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 958.20,
+        baseline_mm: 83.22,
+        distance_mm: 470.83,
+        view_azimuth_deg: 22.80,
+        ..RigSpec::default()
+    };
+    // Measured: 0.08–0.18 mm and 0.3–1.4° from these four guesses, 0.12–0.32 mm and
+    // 0.65–0.98° from ten random ones; the frames kept before were 3.5° turned.
+    assert_registers_from_rough_guesses(&look, &rig, 0.5, 2.0);
+}
+
+/// Renders a look's rest recording and its bends towards tendons 1 and 2 (40°,
+/// three frames each, as `eval` does) and registers them from four guesses 2 mm
+/// off in different directions, 1.4° tilted and turned ±20° about the axis: each
+/// must land within `max_offset_mm` of the rendered base point, within three of
+/// its reported SDs, and turn the axes by at most `max_rotation_deg`.
+fn assert_registers_from_rough_guesses(
+    look: &Appearance,
+    rig: &tendonscope::twin::RigSpec,
+    max_offset_mm: f64,
+    max_rotation_deg: f64,
+) {
+    let robot = Robot::paper(4);
+    let model = LoadModel::new(robot.clone());
+    let truth = rig.build();
     let scratch = crate::scratch();
     let record = |name: &str, q: Configuration| {
         let dir = scratch.path().join(name);
         std::fs::create_dir(&dir).unwrap();
-        crate::render_frames(&dir, &truth, &robot, &look, &[q; 3])
+        crate::render_frames(&dir, &truth, &robot, look, &[q; 3])
     };
     let bend = |phi: f64| {
         model
@@ -291,7 +341,6 @@ fn a_rest_tip_on_a_bright_patch_of_clutter_does_not_refuse_the_registration() {
         },
     ];
     let t = truth.left_from_base.unwrap();
-    // Guesses 2 mm off in four directions, 1.4° tilted, turned ±20° about the axis.
     let offsets = [
         Vector3::new(2.0, 0.0, 0.0),
         Vector3::new(0.0, 0.0, -2.0),
@@ -317,16 +366,15 @@ fn a_rest_tip_on_a_bright_patch_of_clutter_does_not_refuse_the_registration() {
         )
         .unwrap_or_else(|e| panic!("guess {k} ({off:?}): {e}"));
         let dt = (reg.left_from_base.translation.vector - t.translation.vector).norm();
+        let rot = (reg.left_from_base.rotation.inverse() * t.rotation)
+            .angle()
+            .to_degrees();
         eprintln!(
-            "guess {k}: base {dt:.3} mm off, rest RMS {:.2} px",
-            reg.rest_rms_px
+            "guess {k}: base {dt:.3} mm (1σ {:.3}), axes {rot:.3}° off; rest median {:.2} px, ends {:.2} px",
+            reg.base_point_sd_mm, reg.rest_median_px, reg.rest_tip_median_px
         );
-        // The eval's registered bases lie 0.05–0.3 mm from the renderer's.
-        assert!(dt < 0.5, "guess {k}: base point off by {dt} mm");
-        assert!(
-            reg.rest_rms_px < 2.0,
-            "guess {k}: rest RMS {} px",
-            reg.rest_rms_px
-        );
+        assert!(dt < max_offset_mm, "guess {k}: base point off by {dt} mm");
+        assert_base_sd_holds(dt, reg.base_point_sd_mm);
+        assert!(rot < max_rotation_deg, "guess {k}: axes turned by {rot}°");
     }
 }
