@@ -112,11 +112,11 @@ fn misfit(reg: &Registration) -> Option<String> {
         )
     }));
     for (what, median_px, tip_median_px, outliers) in recordings {
-        let why = if !(median_px <= MAX_MEDIAN_PX) {
+        let why = if median_px.is_nan() || median_px > MAX_MEDIAN_PX {
             format!("its residuals' median is {median_px:.2} px, at most {MAX_MEDIAN_PX} expected")
         } else if tip_median_px > MAX_TIP_MEDIAN_PX {
             format!("its ends are missed by {tip_median_px:.1} px (median), at most {MAX_TIP_MEDIAN_PX} expected")
-        } else if !(outliers <= MAX_OUTLIER_SHARE) {
+        } else if outliers > MAX_OUTLIER_SHARE {
             format!(
                 "{:.0} % of its edges are more than {} px off, at most {:.0} % expected",
                 outliers * 100.0,
