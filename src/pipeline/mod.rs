@@ -25,6 +25,8 @@ pub use check::{ImageCheck, ViewCheck};
 pub(crate) use covariance::bias_patterns;
 pub use estimate::{Estimate, RejectedShape, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
 pub use measure::ViewMeasure;
+#[cfg(test)]
+pub(crate) use measure::WeightedEdge;
 pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};
 
 use crate::model::{Configuration, LoadModel};

@@ -207,3 +207,54 @@ impl Registration {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::WeightedEdge;
+    use nalgebra::Vector2;
+
+    fn view(edges: usize, tip_sw: Option<f64>) -> ViewMeasure {
+        ViewMeasure {
+            edges: (0..edges)
+                .map(|_| WeightedEdge {
+                    px: Vector2::zeros(),
+                    side: 1.0,
+                    sqrt_weight: 1.0,
+                })
+                .collect(),
+            tip: tip_sw.map(|_| Vector2::zeros()),
+            tip_near: false,
+            tip_sw: tip_sw.unwrap_or(1.0),
+            g90: 10.0,
+        }
+    }
+
+    #[test]
+    fn a_recordings_residuals_split_into_edges_and_ends_in_pixels() {
+        // Two frames: (3 edges + a tip of weight 0.5, 2 edges), (1 edge, 2 edges + a
+        // sharp tip). Residual values name their place; ends carry √8 · sw.
+        let frames = vec![
+            vec![view(3, Some(0.5)), view(2, None)],
+            vec![view(1, None), view(2, Some(1.0))],
+        ];
+        let (a, b) = (
+            frames[0][0].tip_residual_scale(),
+            frames[1][1].tip_residual_scale(),
+        );
+        assert!((a - 8f64.sqrt() * 0.5).abs() < 1e-12 && (b - 8f64.sqrt()).abs() < 1e-12);
+        let block = [0.1, 0.2, 0.3, 4.0 * a, 0.4, 5.0, 0.6, 0.7, -0.8, -2.0 * b];
+        let m = Misses::of(&block, &frames);
+        assert_eq!(m.edges, vec![0.1, 0.2, 0.3, 0.4, 5.0, 0.6, 0.7, -0.8]);
+        assert_eq!(m.tips_px.len(), 2);
+        assert!((m.tips_px[0] - 4.0).abs() < 1e-12 && (m.tips_px[1] + 2.0).abs() < 1e-12);
+        assert!(
+            (m.tip_median_px() - 4.0).abs() < 1e-12,
+            "{}",
+            m.tip_median_px()
+        );
+        // One edge of eight beyond 4 px.
+        assert!((m.edge_outlier_share() - 0.125).abs() < 1e-12);
+        assert!(Misses::of(&[], &[]).tip_median_px().is_nan());
+    }
+}
