@@ -286,7 +286,19 @@ impl Pipeline {
             None => self.best_start(tri.arc.map(|f| f.configuration), &measures),
         };
         let refined = self.refine(q0, &measures);
-        let settled = self.settle_ends(views, lines, refined, measures);
+        let implausible =
+            |r: Option<refine::Refinement>| r.is_some_and(|r| !self.plausible(&r.configuration));
+        let retry = implausible(refined).then(|| measures.clone());
+        let mut settled = self.settle_ends(views, lines, refined, measures);
+        if let Some(both) = retry.filter(|_| {
+            settled
+                .refinement
+                .is_none_or(|r| !self.plausible(&r.configuration))
+        }) {
+            if let Some((one_fit, one)) = self.plausible_with_one_end(q0, both) {
+                settled = self.settle_ends(views, lines, Some(one_fit), one);
+            }
+        }
         let measures = settled.measures;
         let mut checked = self.check_mirror(settled.refinement, &measures);
         // The length rests on one view's end while the other view's own end lay
@@ -466,6 +478,31 @@ impl Pipeline {
             .trace_pair(&[self.grey_view(left), self.grey_view(right)], STEP_PX)
             .ok()?;
         Some(measure::measure(&traced.lines))
+    }
+
+    /// A fit the body cannot take, from both views' ends, that their look along the
+    /// fit did not mend: a trace that stopped where clutter as bright as the tube
+    /// crosses it (or ran on along the clutter) gives an end far from the other
+    /// view's, and the two pull the fit to a long curl (seen: Lc 195–315 mm for
+    /// 150–160 mm bends). Each view's end is left out in turn, the other deciding
+    /// the length alone; the plausible fit that fits best, if any, is returned, for
+    /// the ends along it to be looked at as for any fit.
+    fn plausible_with_one_end(
+        &self,
+        q0: Configuration,
+        measures: Vec<ViewMeasure>,
+    ) -> Option<(refine::Refinement, Vec<ViewMeasure>)> {
+        if measures.iter().filter(|m| m.tip.is_some()).count() < 2 {
+            return None;
+        }
+        (0..measures.len())
+            .filter_map(|k| {
+                let mut one = measures.clone();
+                one[k].drop_tip();
+                let r = self.refine(q0, &one)?;
+                self.plausible(&r.configuration).then_some((r, one))
+            })
+            .min_by(|a, b| a.0.rms_px.total_cmp(&b.0.rms_px))
     }
 
     /// Physically possible for this robot: bends up to 180°, lengths within what the

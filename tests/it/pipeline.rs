@@ -1441,3 +1441,55 @@ fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
     let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
     assert_measured_within_gross(rig, robot, &frames);
 }
+
+/// Eval seed 601, look 4 (cluttered, contrast 0.50, light from 320°/16°): in the
+/// left view a bright bar as bright as the tube crosses it, and the left trace
+/// ends there, 100–150 px short; with the right view's end the fit went to a curl
+/// the body cannot take (Lc 195–315 mm) and 7 of 100 frames were `fit_failed`.
+/// Each view's end is now left out in turn when that happens: these three are
+/// measured to within 1° and 1 mm.
+#[test]
+fn an_end_cut_short_by_clutter_in_one_view_leaves_the_other_to_decide() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 12494912489134139871,
+        light_azimuth_deg: 320.1360818264897,
+        light_elevation_deg: 16.170420793994786,
+        brightness: 1.180710680673934,
+        contrast: 0.5018564794235812,
+        noise_sigma: 2.079296221822017,
+        blur_sigma_px: 0.6481725091770695,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 823.2477936147526,
+        baseline_mm: 75.27869758845286,
+        distance_mm: 442.29095369110127,
+        view_azimuth_deg: 3.4448673779420957,
+        dist_left: [-0.21, 0.12, 0.0006, -0.0004, -0.03],
+        dist_right: [-0.19, 0.1, -0.0005, 0.0003, -0.02],
+        ..RigSpec::default()
+    }
+    .build();
+    let shapes = [
+        (
+            11,
+            Configuration::from_degrees(75.783689, 62.773969, 153.100205),
+        ),
+        (
+            26,
+            Configuration::from_degrees(49.792251, 52.713834, 155.577838),
+        ),
+        (
+            47,
+            Configuration::from_degrees(61.658936, 125.413668, 154.263510),
+        ),
+    ];
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
+    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
+}
