@@ -183,6 +183,9 @@ fn print_registration(
             b.phi_alone_deg
         );
     }
+    for why in &reg.left_out {
+        println!("warning: left out: {why}");
+    }
     if !reg.rotation_about_axis_measured {
         println!(
             "rotation about the rest axis: kept from the starting frame (not measured: \

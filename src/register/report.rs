@@ -61,6 +61,8 @@ pub struct Registration {
     /// Whether some recording's end was read, which places the base point along
     /// the rest axis (else it stayed as guessed, and the registration is refused).
     pub point_along_axis_measured: bool,
+    /// Bent recordings left out, and why (the tube not found in any frame).
+    pub left_out: Vec<String>,
 }
 
 /// An edge residual beyond this (px) is an outlier: good edges miss by tenths.
@@ -132,17 +134,17 @@ pub(super) fn agreement(
     let alone = Pipeline::new(rig2, LoadModel::new(robot.clone()), options).ok();
     bends
         .iter()
-        .zip(bent)
-        .map(|(b, frames)| {
-            alone.as_ref().map_or(f64::NAN, |p| {
-                let phis = frames
-                    .frames
-                    .iter()
-                    .filter_map(|f| p.process(f.left.view(), f.right.view()).phi_deg)
-                    .map(|ph| wrap(ph.to_radians() - b.phi_rad).to_degrees())
-                    .collect();
-                median(phis, f64::NAN)
-            })
+        .map(|b| {
+            let (Some(p), Some(frames)) = (alone.as_ref(), bent.get(b.index)) else {
+                return f64::NAN;
+            };
+            let phis = frames
+                .frames
+                .iter()
+                .filter_map(|f| p.process(f.left.view(), f.right.view()).phi_deg)
+                .map(|ph| wrap(ph.to_radians() - b.phi_rad).to_degrees())
+                .collect();
+            median(phis, f64::NAN)
         })
         .collect()
 }
@@ -204,6 +206,7 @@ impl Registration {
             iterations: report.iterations,
             rotation_about_axis_measured: true,
             point_along_axis_measured: true,
+            left_out: Vec::new(),
         }
     }
 }

@@ -81,6 +81,8 @@ fn measure(
 
 /// A bent recording as the fit sees it.
 pub(super) struct Bend {
+    /// Its place among the bent recordings given.
+    pub index: usize,
     pub tendon: usize,
     /// The pulled tendon's direction: the bend's ϕ.
     pub phi_rad: f64,
@@ -111,9 +113,17 @@ impl Measured {
     }
 }
 
-fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend>, RegisterError> {
+/// The bent recordings as the fit sees them, and those left out: a bend in which
+/// the tube is not found at all (it can leave the images, or cross clutter the
+/// trace cannot follow) is left out when another bend remains, and said.
+fn bends(
+    pipe: &Pipeline,
+    robot: &Robot,
+    bent: &[BentFrames],
+) -> Result<(Vec<Bend>, Vec<String>), RegisterError> {
     let mut out = Vec::new();
-    for b in bent {
+    let mut left_out = Vec::new();
+    for (index, b) in bent.iter().enumerate() {
         let tendon = b.tendon;
         if tendon < 1 || tendon > robot.tendons {
             return Err(RegisterError::Input(format!(
@@ -123,7 +133,14 @@ fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend
         }
         // Pulling tendon k alone bends the catheter towards it: ϕ = β_k.
         let phi_rad = robot.tendon_angle_rad(tendon - 1);
-        let measured = measure(pipe, robot, b.frames, &format!("bent (tendon {tendon})"))?;
+        let measured = match measure(pipe, robot, b.frames, &format!("bent (tendon {tendon})")) {
+            Ok(m) => m,
+            Err(e) if bent.len() > 1 => {
+                left_out.push(e.to_string());
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         // Where no frame could be measured through the rough guess (a bend the guess
         // puts off the images' edges), the joint fit starts from a typical bend and
         // the traced edges pull it to the real one.
@@ -136,13 +153,17 @@ fn bends(pipe: &Pipeline, robot: &Robot, bent: &[BentFrames]) -> Result<Vec<Bend
             return Err(RegisterError::Input(format!("the bent recording for tendon {tendon} is bent by only {:.1}°: pull it further (≥ 20° is best)", theta0_rad.to_degrees())));
         }
         out.push(Bend {
+            index,
             tendon,
             phi_rad,
             measured,
             theta0_rad,
         });
     }
-    Ok(out)
+    if out.is_empty() && !bent.is_empty() {
+        return Err(RegisterError::Input(left_out.join("; ")));
+    }
+    Ok((out, left_out))
 }
 
 /// The start: the guess, turned about z so that the first bend lies at its tendon;
@@ -298,7 +319,7 @@ pub(super) fn register_once(
     let pipe = Pipeline::new(rig.clone(), LoadModel::new(robot.clone()), pipeline_options)
         .map_err(|e| RegisterError::Input(e.to_string()))?;
     let rest_m = measure(&pipe, robot, rest, "rest")?;
-    let bends = bends(&pipe, robot, bent)?;
+    let (bends, left_out) = bends(&pipe, robot, bent)?;
     let x0 = start(robot, &rest_m, &bends, rest_length).pack();
     let (steps, stop) = (Params::steps(bends.len()), Params::stop(bends.len()));
     let bend_lengths: Vec<bool> = bends.iter().map(Bend::length_unread).collect();
@@ -358,6 +379,7 @@ pub(super) fn register_once(
     let mut registration =
         Registration::new(base, &params, &report, &ends, &cov, &rest_m, &bends, &agree);
     registration.rotation_about_axis_measured = !bends.is_empty();
+    registration.left_out = left_out;
     registration.point_along_axis_measured = !held[Params::ALONG_AXIS];
     Ok(Pass {
         registration,
