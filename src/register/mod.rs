@@ -86,7 +86,38 @@ pub fn register_base(
             "no recording's end was read through any pass (the pipeline fitted none of their frames): nothing places the base point along the axis; check the tube is found (`tendonscope process REST` through the rough frame) or start from a closer guess (--guess-base-mm, --guess-axis)".into(),
         ));
     }
-    misfit(&reg).map_or(Ok(reg), |m| Err(RegisterError::Input(m)))
+    let Some(bad) = misfit(&reg) else {
+        return Ok(reg);
+    };
+    // A frame that does not fit: with bends to spare, the worst-fitting bend (one
+    // whose tube the trace lost to clutter drags the others) is left out, and the
+    // rest registered again.
+    let worst = reg
+        .bent
+        .iter()
+        .max_by(|a, b| a.median_px.total_cmp(&b.median_px));
+    if let Some(w) = worst.filter(|_| bent.len() > 1) {
+        let others: Vec<BentFrames> = bent
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != w.recording)
+            .map(|(_, b)| BentFrames {
+                frames: b.frames,
+                tendon: b.tendon,
+            })
+            .collect();
+        if let Ok(mut again) = register_base(rig, robot, rest, &others, rest_length, options) {
+            for b in again.bent.iter_mut() {
+                b.recording += usize::from(b.recording >= w.recording);
+            }
+            again.left_out.push(format!(
+                "the bent (tendon {}) recording: the frame through every recording did not fit the {} recording ({})",
+                w.tendon, bad.what, bad.why
+            ));
+            return Ok(again);
+        }
+    }
+    Err(RegisterError::Input(bad.to_string()))
 }
 
 /// Why the registered frame does not fit its recordings, if it does not. A frame
@@ -96,7 +127,7 @@ pub fn register_base(
 /// of edge residuals beyond 4 px; RMS reached 3.7 px from a few clutter edges
 /// hundreds of px away, so RMS is reported but not judged. A wrong minimum 43 mm
 /// along the axis fits its edges and misses its ends by tens of px.
-fn misfit(reg: &Registration) -> Option<String> {
+fn misfit(reg: &Registration) -> Option<Misfit> {
     let recordings = std::iter::once((
         "rest".to_string(),
         reg.rest_median_px,
@@ -126,11 +157,25 @@ fn misfit(reg: &Registration) -> Option<String> {
         } else {
             continue;
         };
-        return Some(format!(
-            "the registered frame does not fit the {what} recording: {why}; start from a closer guess (--guess-base-mm, --guess-axis)"
-        ));
+        return Some(Misfit { what, why });
     }
     None
+}
+
+/// A recording the registered frame does not fit, and how.
+struct Misfit {
+    what: String,
+    why: String,
+}
+
+impl std::fmt::Display for Misfit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the registered frame does not fit the {} recording: {}; start from a closer guess (--guess-base-mm, --guess-axis)",
+            self.what, self.why
+        )
+    }
 }
 
 /// The fit check's limits, a few times the largest seen on good frames.

@@ -15,6 +15,8 @@ use serde::Serialize;
 /// One bent recording's result.
 #[derive(Debug, Clone, Serialize)]
 pub struct BentReport {
+    /// Its place among the bent recordings given (0-based).
+    pub recording: usize,
     pub tendon: usize,
     pub frames: usize,
     pub rms_px: f64,
@@ -172,6 +174,7 @@ impl Registration {
                 let block = &r[ends[k]..ends[k + 1]];
                 let misses = Misses::of(block, &b.measured.views);
                 BentReport {
+                    recording: b.index,
                     tendon: b.tendon,
                     frames: b.frames(),
                     rms_px: rms(block),

@@ -378,3 +378,86 @@ fn assert_registers_from_rough_guesses(
         assert!(rot < max_rotation_deg, "guess {k}: axes turned by {rot}°");
     }
 }
+
+/// A bent recording without the tube (rendered without it: its traces follow the
+/// shading below the mount, and the frame through every recording misses them by
+/// 17 px) is left out, and said, when another bend remains; alone it is refused.
+/// Before, it refused the whole registration.
+#[test]
+fn a_bend_that_does_not_fit_is_left_out_and_said() {
+    let truth = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let robot = Robot::paper(4);
+    let scratch = crate::scratch();
+    let tmp = scratch.path();
+    let rest = record(
+        &tmp.join("rest"),
+        &truth,
+        &robot,
+        Configuration::from_degrees(0.0, 0.0, 160.0),
+        41,
+    );
+    let bent_q = LoadModel::new(robot.clone())
+        .no_slack(
+            40f64.to_radians(),
+            0.0,
+            tendonscope::model::SlackRule::WorstCase,
+        )
+        .unwrap()
+        .configuration;
+    let bent = record(&tmp.join("bent"), &truth, &robot, bent_q, 42);
+    let empty_dir = tmp.join("empty");
+    let r = StereoRenderer::new(
+        &truth,
+        &robot,
+        &Appearance {
+            seed: 43,
+            catheter: false,
+            ..Appearance::default()
+        },
+    )
+    .unwrap();
+    let frames: Vec<_> = (0..3).map(|i| (i as f64 / 200.0, Some(bent_q))).collect();
+    write_recording(&empty_dir, &r, &robot, &frames, ImageFormat::Png, &|| {}).unwrap();
+    let empty = read_pairs(&Recording::open(&empty_dir).unwrap(), usize::MAX);
+    let t = truth.left_from_base.unwrap();
+    let mut guess = truth.clone();
+    guess.left_from_base = Some(pose(
+        t.rotation.matrix() * Rotation3::from_euler_angles(0.01, -0.01, 0.2).matrix(),
+        t.translation.vector + Vector3::new(1.0, -1.0, 1.0),
+    ));
+    let both = [
+        BentFrames {
+            frames: &bent,
+            tendon: 1,
+        },
+        BentFrames {
+            frames: &empty,
+            tendon: 2,
+        },
+    ];
+    let reg = register_base(
+        &guess,
+        &robot,
+        &rest,
+        &both,
+        RestLength::Known,
+        PipelineOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(reg.bent.len(), 1);
+    assert_eq!(reg.bent[0].tendon, 1);
+    assert_eq!(reg.left_out.len(), 1, "{:?}", reg.left_out);
+    assert!(reg.left_out[0].contains("tendon 2"), "{:?}", reg.left_out);
+    let dt = (reg.left_from_base.translation.vector - t.translation.vector).norm();
+    assert!(dt < 0.5, "base point off by {dt} mm");
+    assert!(reg.left_out[0].contains("does not fit") || reg.left_out[0].contains("did not fit"));
+    let alone = register_base(
+        &guess,
+        &robot,
+        &rest,
+        &both[1..],
+        RestLength::Known,
+        PipelineOptions::default(),
+    );
+    assert!(alone.is_err(), "registered through a bend without a tube");
+}
