@@ -107,6 +107,9 @@ fn print(r: &EvalReport) {
                 ))
                 .unwrap_or_default()
         );
+        for why in &l.registration_left_out {
+            println!("  registered  left out {why}");
+        }
         match (&l.registered, &l.registration_error) {
             (Some(b), _) => println!("{}", line("registered", b, l.in_view)),
             (None, Some(e)) => println!("  registered  failed: {e}"),

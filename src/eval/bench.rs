@@ -79,6 +79,8 @@ pub struct LookResult {
     pub registered_base_offset_mm: Option<f64>,
     /// The registration's own 1σ of the base point (mm), to hold the offset against.
     pub registered_base_sd_mm: Option<f64>,
+    /// Bent recordings the registration left out, and why.
+    pub registration_left_out: Vec<String>,
     #[serde(skip)]
     pub truth: Vec<Option<Configuration>>,
 }
@@ -253,6 +255,7 @@ fn run_look(
             tendon: second,
         },
     ];
+    let mut left_out = Vec::new();
     let (registered, registration_error, offset, sd) = match register_base(
         &guess,
         robot,
@@ -267,6 +270,7 @@ fn run_look(
             let offset = rig
                 .left_from_base
                 .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());
+            left_out = reg.left_out;
             (
                 Some(measure(&r, robot, &frames, &shapes, &in_view)?),
                 None,
@@ -285,6 +289,7 @@ fn run_look(
         registration_error,
         registered_base_offset_mm: offset,
         registered_base_sd_mm: sd,
+        registration_left_out: left_out,
         truth: shapes.iter().map(|q| Some(*q)).collect(),
     })
 }
