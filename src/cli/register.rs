@@ -160,27 +160,42 @@ fn print_registration(
         "base point (left camera) [{:.3}, {:.3}, {:.3}] mm (1σ {:.3} mm); axes 1σ {:.3}°",
         b[0], b[1], b[2], reg.base_point_sd_mm, reg.axes_sd_deg
     );
+    // An end miss or a bend's ϕ alone is NaN where nothing measured it.
+    let ends = |px: f64| {
+        if px.is_nan() {
+            "no end read".to_string()
+        } else {
+            format!("ends {px:.3}")
+        }
+    };
     println!(
-        "rest: {} frames, RMS {:.3} px (median {:.3}, ends {:.3}), length {:.2} mm{}",
+        "rest: {} frames, RMS {:.3} px (median {:.3}, {}), length {:.2} mm{}",
         reg.rest_frames,
         reg.rest_rms_px,
         reg.rest_median_px,
-        reg.rest_tip_median_px,
+        ends(reg.rest_tip_median_px),
         reg.rest_length_mm,
         if fit_rest_length { "" } else { " (held)" }
     );
     for b in &reg.bent {
+        let alone = if b.phi_alone_deg.is_nan() {
+            "alone through the new frame none of its frames is measured".to_string()
+        } else {
+            format!(
+                "alone through the new frame it bends {:.3}° from its tendon (0 expected)",
+                b.phi_alone_deg
+            )
+        };
         println!(
-            "bent towards tendon {}: {} frames, RMS {:.3} px (median {:.3}, ends {:.3}), θ {:.2}°, length {:.2} mm{}; alone through the new frame it bends {:.3}° from its tendon (0 expected)",
+            "bent towards tendon {}: {} frames, RMS {:.3} px (median {:.3}, {}), θ {:.2}°, length {:.2} mm{}; {alone}",
             b.tendon,
             b.frames,
             b.rms_px,
             b.median_px,
-            b.tip_median_px,
+            ends(b.tip_median_px),
             b.theta_deg,
             b.length_mm,
-            if b.tip_median_px.is_nan() { " (held: no end read)" } else { "" },
-            b.phi_alone_deg
+            if b.tip_median_px.is_nan() { " (held)" } else { "" },
         );
     }
     for why in &reg.left_out {
