@@ -287,14 +287,10 @@ impl Pipeline {
         };
         let refined = self.refine(q0, &measures);
         let implausible =
-            |r: Option<refine::Refinement>| r.is_some_and(|r| !self.plausible(&r.configuration));
-        let retry = implausible(refined).then(|| measures.clone());
+            |r: Option<refine::Refinement>| r.is_none_or(|r| !self.plausible(&r.configuration));
+        let retry = (refined.is_some() && implausible(refined)).then(|| measures.clone());
         let mut settled = self.settle_ends(views, lines, refined, measures);
-        if let Some(both) = retry.filter(|_| {
-            settled
-                .refinement
-                .is_none_or(|r| !self.plausible(&r.configuration))
-        }) {
+        if let Some(both) = retry.filter(|_| implausible(settled.refinement)) {
             if let Some((one_fit, one)) = self.plausible_with_one_end(q0, both) {
                 settled = self.settle_ends(views, lines, Some(one_fit), one);
             }

@@ -95,19 +95,15 @@ impl Bend {
     pub fn frames(&self) -> usize {
         self.measured.views.len()
     }
-
-    /// No frame read the end in either view. The edges then fix the curvature and
-    /// nothing the length: the arc would slide along itself (seen: Lc 400–2600 mm
-    /// for a 156 mm bend) and drag the base with it. Its length is held at the rest
-    /// length instead, the longest the backbone is (the tendons only compress it,
-    /// MODEL-NOTES: L0 − Lc = ΣT / (E A) ≥ 0), so the model covers every traced edge.
-    fn length_unread(&self) -> bool {
-        self.measured.length_unread()
-    }
 }
 
 impl Measured {
-    /// No frame read the end in either view.
+    /// No frame read the end in either view. The edges then fix a bend's curvature
+    /// and nothing its length: the arc would slide along itself (seen: Lc
+    /// 400–2600 mm for a 156 mm bend) and drag the base with it. Such a bend's
+    /// length is held at the rest length instead, the longest the backbone is (the
+    /// tendons only compress it, MODEL-NOTES: L0 − Lc = ΣT / (E A) ≥ 0), so the
+    /// model covers every traced edge.
     fn length_unread(&self) -> bool {
         !self.views.iter().flatten().any(|m| m.tip.is_some())
     }
@@ -196,7 +192,7 @@ fn start(robot: &Robot, rest: &Measured, bends: &[Bend], rest_length: RestLength
             .iter()
             .map(|b| BendParams {
                 theta_rad: b.theta0_rad,
-                length_mm: if b.length_unread() {
+                length_mm: if b.measured.length_unread() {
                     rest_length_mm
                 } else {
                     median(
@@ -322,7 +318,7 @@ pub(super) fn register_once(
     let (bends, left_out) = bends(&pipe, robot, bent)?;
     let x0 = start(robot, &rest_m, &bends, rest_length).pack();
     let (steps, stop) = (Params::steps(bends.len()), Params::stop(bends.len()));
-    let bend_lengths: Vec<bool> = bends.iter().map(Bend::length_unread).collect();
+    let bend_lengths: Vec<bool> = bends.iter().map(|b| b.measured.length_unread()).collect();
     let held = Params::held(&Held {
         rest_length: rest_length == RestLength::Known,
         // Without a bent recording nothing in the images turns the base about its
