@@ -102,6 +102,10 @@ pub struct Estimate {
     pub rejected: Option<RejectedShape>,
     /// The fitted shape checked against both images (see [`Status::Inconsistent`]).
     pub image_check: Option<ImageCheck>,
+    /// Per view, how far (px) the edges lie inside the fitted silhouette on average
+    /// (negative: outside): light pulling on the outline, or a tube whose radius is
+    /// not robot.yaml's. Kept on flagged frames, for diagnosis.
+    pub edges_inward_px: [Option<f64>; 2],
     /// Image centrelines (px), for overlays.
     #[serde(skip)]
     pub centrelines: [Vec<Vector2<f64>>; 2],
@@ -156,6 +160,7 @@ impl Estimate {
             base_offset_px: None,
             rejected: None,
             image_check: None,
+            edges_inward_px: [None; 2],
             centrelines: [Vec::new(), Vec::new()],
             timings: Timings::default(),
         }
@@ -173,6 +178,7 @@ impl Estimate {
             }),
             base_offset_px: self.base_offset_px,
             image_check: self.image_check,
+            edges_inward_px: self.edges_inward_px,
             centrelines: self.centrelines,
             timings: self.timings,
             ..Estimate::without_shape(status)
@@ -222,6 +228,7 @@ impl Estimate {
             base_offset_px: None,
             rejected: None,
             image_check: None,
+            edges_inward_px: fit.edges_inward_px,
             centrelines: frame.centrelines,
             timings: Timings::default(),
         }
@@ -260,6 +267,7 @@ mod tests {
             scatter: Matrix3::from_diagonal(&sd.map(|s| s * s / 2.0).into()),
             residuals: 500,
             systematic: Matrix3::from_diagonal(&sd.map(|s| s * s / 2.0).into()),
+            edges_inward_px: [None; 2],
         }
     }
 

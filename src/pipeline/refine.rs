@@ -52,6 +52,11 @@ pub struct Refinement {
     /// Covariance of (θ, ϕ, Lc) an edge or tip bias of
     /// [`super::covariance::EDGE_BIAS_PX`] would add.
     pub systematic: Matrix3<f64>,
+    /// Per view, how far (px) the measured edges lie inside the fitted silhouette
+    /// on average (negative: outside), weighted as the fit weighs them. The fit
+    /// cannot take it up (the radius is fixed), so it shows a pull on the edges, or
+    /// a radius that is not the tube's.
+    pub edges_inward_px: [Option<f64>; 2],
 }
 
 impl Refinement {
@@ -101,6 +106,7 @@ impl Pipeline {
                 .map_or(0.0, |g| g.face_depth_px(near, capped))
         });
         let sys = systematic(&inv, &report.jacobian, &report.weights, measures, &faces);
+        let edges_inward_px = edges_inward_px(measures, &report.residuals, &report.weights);
         let t = polar_jacobian(&x, &q);
         Some(Refinement {
             configuration: q,
@@ -108,14 +114,92 @@ impl Pipeline {
             scatter: t * cov_x * t.transpose(),
             residuals: n,
             systematic: t * sys * t.transpose(),
+            edges_inward_px,
         })
     }
+}
+
+/// Each view's weighted mean of its edges' misses towards the axis (px): see
+/// [`Refinement::edges_inward_px`]. `residuals` and `robust` are the fit's, in the
+/// image model's order (each view's edges, then its tip).
+fn edges_inward_px(
+    measures: &[ViewMeasure],
+    residuals: &[f64],
+    robust: &[f64],
+) -> [Option<f64>; 2] {
+    let mut out = [None; 2];
+    let mut at = 0;
+    for (m, slot) in measures.iter().zip(out.iter_mut()) {
+        let (mut sum, mut weight) = (0.0, 0.0);
+        for (k, e) in m.edges.iter().enumerate() {
+            let (Some(r), Some(h)) = (residuals.get(at + k), robust.get(at + k)) else {
+                break;
+            };
+            if e.sqrt_weight <= 0.0 {
+                continue;
+            }
+            let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
+            let w = h * e.sqrt_weight * e.sqrt_weight;
+            sum += w * towards_axis * r / e.sqrt_weight;
+            weight += w;
+        }
+        at += m.edges.len() + usize::from(m.tip.is_some());
+        *slot = (weight > 0.0).then(|| sum / weight);
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::model::arc_point;
+    use crate::pipeline::WeightedEdge;
+    use nalgebra::Vector2;
+
+    #[test]
+    fn edges_inside_the_silhouette_on_both_sides_read_as_inwards() {
+        // Left view: side −1 edges miss by +0.2 px (towards the axis for that side),
+        // side +1 edges by −0.2 px (also towards it), weights 1 and 0.25 (√: 1, 0.5);
+        // a tip follows and is not an edge. Right view: one edge 0.3 px outside.
+        let edge = |side: f64, sqrt_weight: f64| WeightedEdge {
+            px: Vector2::zeros(),
+            side,
+            sqrt_weight,
+        };
+        let left = ViewMeasure {
+            edges: vec![edge(-1.0, 1.0), edge(1.0, 0.5)],
+            tip: Some(Vector2::zeros()),
+            tip_near: false,
+            tip_sw: 1.0,
+            g90: 1.0,
+        };
+        let right = ViewMeasure {
+            edges: vec![edge(-1.0, 1.0)],
+            tip: None,
+            tip_near: false,
+            tip_sw: 1.0,
+            g90: 1.0,
+        };
+        // Weighted residuals: the miss times √weight; the tip's is 5 (ignored).
+        let residuals = [0.2, -0.2 * 0.5, 5.0, -0.3];
+        let robust = [1.0, 1.0, 1.0, 1.0];
+        let m = edges_inward_px(&[left, right], &residuals, &robust);
+        assert!((m[0].unwrap() - 0.2).abs() < 1e-12, "{m:?}");
+        assert!((m[1].unwrap() + 0.3).abs() < 1e-12, "{m:?}");
+        // A robust weight of 0 leaves an edge out: the right view then has none.
+        let m = edges_inward_px(
+            &[ViewMeasure {
+                edges: vec![edge(-1.0, 1.0)],
+                tip: None,
+                tip_near: false,
+                tip_sw: 1.0,
+                g90: 1.0,
+            }],
+            &[0.4],
+            &[0.0],
+        );
+        assert_eq!(m, [None, None]);
+    }
 
     #[test]
     fn an_end_widened_along_the_arc_keeps_the_fitted_circle() {
@@ -128,6 +212,7 @@ mod tests {
             scatter: Matrix3::zeros(),
             residuals: 100,
             systematic: Matrix3::zeros(),
+            edges_inward_px: [None; 2],
         };
         let dl_mm = 3.0;
         r.widen_along_the_arc(dl_mm * dl_mm);
