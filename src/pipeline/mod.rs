@@ -420,14 +420,17 @@ impl Pipeline {
             if l.tip.is_some() || l.tip_beyond.is_some() || l.left_image {
                 continue;
             }
-            let Some(sensitive) = more_sensitive(img) else {
-                continue;
-            };
-            if let Ok(a) = self.acquire(&sensitive, start, step_px) {
-                if a.line.tip.is_some() {
-                    lines[k] = a.line;
-                    offsets[k] = a.offset_px;
-                    thresholds[k] = sensitive.min_edge_gradient;
+            // Then, if that finds none either, read by its bands too.
+            let sensitive = more_sensitive(img);
+            let dimmest = sensitive.unwrap_or(*img).banded();
+            for view in sensitive.into_iter().chain([dimmest]) {
+                if let Ok(a) = self.acquire(&view, start, step_px) {
+                    if a.line.tip.is_some() {
+                        lines[k] = a.line;
+                        offsets[k] = a.offset_px;
+                        thresholds[k] = view.min_edge_gradient;
+                        break;
+                    }
                 }
             }
         }
@@ -450,18 +453,22 @@ impl Pipeline {
         start: &TraceStart,
         step_px: f64,
     ) -> Result<(acquire::Acquired, GreyView<'a>), TraceFailure> {
-        let sensitive = more_sensitive(img).ok_or(TraceFailure::NoCatheter)?;
-        match self.acquire(&sensitive, start, step_px) {
+        let found = |view: GreyView<'a>| match self.acquire(&view, start, step_px) {
             Ok(a)
                 if a.line.tip.is_some()
                     && a.offset_px <= BASE_OFF_WIDTHS * start.width_px
                     && a.line.points.len() as f64 * step_px
                         >= FOUND_BY_NOISE_MIN_WIDTHS * start.width_px =>
             {
-                Ok((a, sensitive))
+                Some((a, view))
             }
-            _ => Err(TraceFailure::NoCatheter),
-        }
+            _ => None,
+        };
+        let sensitive = more_sensitive(img);
+        sensitive
+            .and_then(found)
+            .or_else(|| found(sensitive.unwrap_or(*img).banded()))
+            .ok_or(TraceFailure::NoCatheter)
     }
 
     /// Traces both views (from the rig's base frame) and returns what the fit uses.

@@ -41,6 +41,9 @@ pub struct GreyView<'a> {
     /// [`super::edge::MIN_EDGE_GRADIENT`], or, in a [`Self::sensitive`] view, one
     /// from the image's own noise.
     pub min_edge_gradient: f64,
+    /// A station whose edges both fall short of the threshold still counts when the
+    /// band between them stands clear of its flanks ([`Self::banded`]).
+    pub band_pairs: bool,
 }
 
 impl<'a> GreyView<'a> {
@@ -53,6 +56,17 @@ impl<'a> GreyView<'a> {
             polarity,
             tube_end,
             min_edge_gradient: super::edge::MIN_EDGE_GRADIENT,
+            band_pairs: false,
+        }
+    }
+
+    /// The same image read also by the band between two edges too weak to count
+    /// alone: for a tube whose edges the noise hides, where the edges alone find no
+    /// tube or no end.
+    pub fn banded(&self) -> Self {
+        GreyView {
+            band_pairs: true,
+            ..*self
         }
     }
 

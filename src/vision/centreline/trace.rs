@@ -4,7 +4,7 @@
 
 use super::edge::tube_edge;
 use super::end::{find_end, EndSearch, TIP_REACH_WIDTHS};
-use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
+use super::profile::{derivative, parabola_offset, GreyView, PROFILE_STEP_PX};
 use super::{BeyondStation, Centreline, Edge, TraceFailure};
 use nalgebra::Vector2;
 
@@ -35,6 +35,25 @@ const FADE_FRACTION: f64 = 0.2;
 /// stations just before ends the tube ([`dim_run_start`]).
 const DROP_FRACTION: f64 = 0.35;
 const DROP_REFERENCE_STATIONS: usize = 5;
+/// A station where neither edge reaches the image's threshold is still the tube's
+/// when both reach this fraction of it, each near its predicted place a tube's width
+/// apart, around a band brighter than both flanks by [`DIM_CONTRAST_GRADIENTS`]
+/// times the threshold (grey, per px of it): noise makes such an edge alone, not a
+/// pair that agrees with the prediction around a band whose mean, over ≈ 100
+/// pixels, stands clear of the flanks'.
+const DIM_CONTRAST_GRADIENTS: f64 = 1.5;
+/// … and with a contrast within this factor of the tube's recent one, either way.
+const DIM_LIKE_THE_TUBE: f64 = 0.6;
+/// Only on a tube that is dim: one whose paired stations so far (the last
+/// [`DIM_REFERENCE_STATIONS`]) have a median contrast under this many times the
+/// threshold. A blurred step's gradient peaks at about a third of its height, so a
+/// brighter tube's edges clear the threshold, and a station where both fall short is
+/// a crossing or a shadow, not the tube.
+const DIM_TUBE_GRADIENTS: f64 = 4.0;
+const DIM_REFERENCE_STATIONS: usize = 10;
+/// Samples on either side of each edge that the band's match sums (1.5 px: the
+/// blurred step's rise).
+const BAND_EDGE_SAMPLES: usize = 3;
 /// Stations without edges skipped in a row (the mount's face below the base, a
 /// highlight or a crossing clutter edge along the body) before the trace ends.
 const MAX_MISSES: usize = 2;
@@ -139,7 +158,7 @@ pub fn trace(
             samples,
             half,
         };
-        match s.classify(&p, img.min_edge_gradient) {
+        match s.classify(&p, img.min_edge_gradient, img.band_pairs) {
             Station::Single { at, gradient, side } => {
                 s.place_single(&p, across, at, gradient, side, step_px)
             }
@@ -172,7 +191,7 @@ impl TraceState {
     /// extremum nearest its place, so that a shading ramp inside a side-lit tube is
     /// not taken for its edge), else one edge where predicted, else nothing.
     /// `min_gradient` (grey/px) is the image's edge threshold.
-    fn classify(&self, p: &Profile, min_gradient: f64) -> Station {
+    fn classify(&self, p: &Profile, min_gradient: f64, band_pairs: bool) -> Station {
         let d = derivative(&p.samples);
         let (mid, half_w, width) = (p.mid, p.half_w, self.width);
         // How far outside its predicted place an edge may be taken (samples).
@@ -206,17 +225,76 @@ impl TraceState {
                 gb,
             },
             None if self.singles_run < MAX_SINGLE_RUN => {
-                single(p, width, near_a, near_b, lopsided, min_gradient).map_or(
-                    Station::Miss,
-                    |(f, side)| Station::Single {
+                match single(p, width, near_a, near_b, lopsided, min_gradient) {
+                    Some((f, side)) => Station::Single {
                         at: f.0,
                         gradient: f.1,
                         side,
                     },
-                )
+                    None if band_pairs => self.dim_pair(p, &d, min_gradient),
+                    None => Station::Miss,
+                }
             }
+            None if band_pairs => self.dim_pair(p, &d, min_gradient),
             None => Station::Miss,
         }
+    }
+
+    /// A pair below the edge threshold that the band between its edges confirms
+    /// ([`DIM_EDGE_FRACTION`]), or a miss.
+    fn dim_pair(&self, p: &Profile, d: &[f64], min_gradient: f64) -> Station {
+        let recent = self.recent_contrast();
+        if recent.is_some_and(|c| c >= DIM_TUBE_GRADIENTS * min_gradient) {
+            return Station::Miss;
+        }
+        let (mid, half_w, width) = (p.mid, p.half_w, self.width);
+        let tol = PAIR_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
+        let Some(centre) = band_centre(&p.samples, mid, half_w, tol) else {
+            return Station::Miss;
+        };
+        let (a, b) = (centre - half_w, centre + half_w);
+        let slope = |x: f64| d[(x.round().max(0.0) as usize).min(d.len() - 1)] / PROFILE_STEP_PX;
+        let (ga, gb) = (slope(a), -slope(b));
+        if ga >= min_gradient || gb >= min_gradient {
+            // One edge is clear of the threshold and the other is not where a tube's
+            // would be: a limb the light leaves dark, which the one-edge station reads.
+            return Station::Miss;
+        }
+        let levels = pair_levels(&p.samples, a, b);
+        // As bright as the tube so far: past its end, dimmer clutter would carry the
+        // trace on, and brighter clutter touching it would too.
+        let like_the_tube = recent.is_none_or(|c| {
+            levels.contrast >= DIM_LIKE_THE_TUBE * c && levels.contrast * DIM_LIKE_THE_TUBE <= c
+        });
+        if like_the_tube && levels.above_both_flanks >= DIM_CONTRAST_GRADIENTS * min_gradient {
+            Station::Pair {
+                a,
+                b,
+                width_px: width,
+                ga: ga.max(0.0),
+                gb: gb.max(0.0),
+            }
+        } else {
+            Station::Miss
+        }
+    }
+
+    /// The median contrast of the last [`DIM_REFERENCE_STATIONS`] paired stations
+    /// (grey), if any.
+    fn recent_contrast(&self) -> Option<f64> {
+        let mut recent: Vec<f64> = self
+            .contrasts
+            .iter()
+            .rev()
+            .filter(|c| !c.is_nan())
+            .take(DIM_REFERENCE_STATIONS)
+            .copied()
+            .collect();
+        if recent.is_empty() {
+            return None;
+        }
+        let mid = recent.len() / 2;
+        Some(*recent.select_nth_unstable_by(mid, f64::total_cmp).1)
     }
 
     /// A one-edge station: the centre half the running width inside the edge found;
@@ -388,6 +466,8 @@ impl TraceState {
 
 /// The grey levels a pair of edges encloses and lies in.
 struct PairLevels {
+    /// The middle's mean above the brighter of the two ends' (see `background`).
+    above_both_flanks: f64,
     /// Mean of the profile's three outermost samples at each end.
     background: f64,
     /// Mean over the middle half between the edges (not its centre sample alone,
@@ -396,6 +476,43 @@ struct PairLevels {
     /// The middle is darker than both sides: not a bright tube, whatever its edges
     /// (a tube crossing bright clutter is still brighter than one side).
     reversed: bool,
+}
+
+/// The centre (samples) within `tol` of `mid` where a band `2 half_w` wide best
+/// matches the profile `prof`: the rise onto it and the fall off it, each summed
+/// over [`BAND_EDGE_SAMPLES`] on either side of its edge, both at once — every
+/// sample near both edges votes, where a gradient peak is one noisy sample.
+/// `None` when the band's edges leave the profile.
+fn band_centre(prof: &[f64], mid: f64, half_w: f64, tol: f64) -> Option<f64> {
+    let n = prof.len() as isize;
+    let k = BAND_EDGE_SAMPLES as isize;
+    let score = |c: isize| -> Option<f64> {
+        let (a, b) = (c - half_w.round() as isize, c + half_w.round() as isize);
+        if a - k < 0 || b + k >= n {
+            return None;
+        }
+        let s = |i: isize| prof[i as usize];
+        Some(
+            (1..=k)
+                .map(|j| (s(a + j) - s(a - j)) + (s(b - j) - s(b + j)))
+                .sum::<f64>(),
+        )
+    };
+    let (lo, hi) = ((mid - tol).ceil() as isize, (mid + tol).floor() as isize);
+    let mut best: Option<(isize, f64)> = None;
+    for c in lo..=hi {
+        if let Some(v) = score(c) {
+            if best.is_none_or(|b| v > b.1) {
+                best = Some((c, v));
+            }
+        }
+    }
+    let (c, v) = best?;
+    let off = match (score(c - 1), score(c + 1)) {
+        (Some(l), Some(r)) if c > lo && c < hi => parabola_offset(l, v, r),
+        _ => 0.0,
+    };
+    Some(c as f64 + off)
 }
 
 /// The levels of a profile `prof` with edges at samples `a` < `b`.
@@ -407,9 +524,11 @@ fn pair_levels(prof: &[f64], a: f64, b: f64) -> PairLevels {
     );
     let background = (before + after) / 2.0;
     let (ia, ib) = ((a + (b - a) * 0.25) as usize, (a + (b - a) * 0.75) as usize);
-    let inner = &prof[ia.min(n - 1)..=ib.min(n - 1)];
+    let ib = ib.min(n - 1);
+    let inner = &prof[ia.min(ib)..=ib];
     let mean = inner.iter().sum::<f64>() / inner.len() as f64;
     PairLevels {
+        above_both_flanks: mean - before.max(after),
         background,
         contrast: mean - background,
         reversed: mean < before.min(after),
@@ -636,6 +755,80 @@ mod tests {
         assert!((tip.y - 99.5).abs() < 1.0, "tip {tip:?}");
         let lost = trace_from_top(&fixed, 12.0);
         assert!(!lost.is_ok_and(|l| l.tip.is_some()));
+    }
+
+    /// A tube `contrast` grey above a background of 60, 12 px wide (columns 24–35)
+    /// and 100 px long, its edges ramped over 2.6 px (a blur of ≈ 1.1 px), with
+    /// Gaussian noise of σ `noise` grey.
+    fn blurred_noisy_tube(contrast: f64, noise: f64, seed: u64) -> Vec<u8> {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let n = Normal::new(0.0, noise.max(1e-9)).unwrap();
+        let ramp = |d: f64| (d / 2.6 + 0.5).clamp(0.0, 1.0);
+        (0..60 * 160)
+            .map(|i| {
+                let (x, y) = ((i % 60) as f64, (i / 60) as f64);
+                let across = ramp(x - 23.5).min(ramp(35.5 - x));
+                let v = 60.0 + contrast * across * ramp(99.5 - y);
+                (v + n.sample(&mut rng)).round().clamp(0.0, 255.0) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_dim_blurred_tube_under_the_edge_threshold_is_traced_by_its_band() {
+        // 12 grey of contrast ramped over 2.6 px with noise σ 4 (eval seed 607's
+        // look 7): edges peak at ≈ 4.5 grey/px against a threshold of 5 that the
+        // noise does not let fall. The pairs the band confirms carry the trace to
+        // the end; with every edge peak noise, the centre still stays on the tube.
+        let (mut reached, mut reached_by_edges) = (0, 0);
+        for seed in 0..8 {
+            let data = blurred_noisy_tube(12.0, 4.0, seed);
+            let edges = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free).sensitive();
+            let view = edges.banded();
+            assert!(
+                view.min_edge_gradient >= 4.5,
+                "seed {seed}: threshold {}",
+                view.min_edge_gradient
+            );
+            let line = trace_from_top(&view, 12.0).expect("traced");
+            let last = line.points.last().expect("stations");
+            let off: Vec<f64> = line.points.iter().map(|p| (p.x - 29.5).abs()).collect();
+            let mean = off.iter().sum::<f64>() / off.len() as f64;
+            assert!(mean < 0.7, "seed {seed}: centres {mean} px off on average");
+            if last.y > 85.0 {
+                reached += 1;
+            }
+            let by_edges = trace_from_top(&edges, 12.0)
+                .ok()
+                .and_then(|l| l.points.last().map(|p| p.y > 85.0));
+            if by_edges == Some(true) {
+                reached_by_edges += 1;
+            }
+        }
+        assert!(reached >= 7, "{reached} of 8 traces reached 85 of 100 px");
+        assert!(
+            reached_by_edges <= 2,
+            "{reached_by_edges} of 8 reached it by the edges alone"
+        );
+    }
+
+    #[test]
+    fn noise_alone_is_not_a_dim_tube() {
+        // The same noise with no tube: no station pairs up around a band.
+        for seed in 0..8 {
+            let data = blurred_noisy_tube(0.0, 4.0, seed);
+            let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free)
+                .sensitive()
+                .banded();
+            let found = trace_from_top(&view, 12.0);
+            assert!(
+                found.as_ref().map_or(true, |l| l.points.len() < 5),
+                "seed {seed}: {:?}",
+                found.map(|l| l.points.len())
+            );
+        }
     }
 
     /// Noise of σ 6 keeps the threshold at its fixed value: no noise is an edge.
