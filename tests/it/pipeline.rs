@@ -608,6 +608,56 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     assert_covered("second look, registered base", &e);
 }
 
+/// A dim look (eval seed 607's look 7, which is a tuning seed): a plain background,
+/// contrast 0.53, noise σ 4, blur 1.1 px, light from above. The tube stands ≈ 12 grey
+/// above the background and its edges peak near the edge threshold, which the noise
+/// keeps at 5: by its edges alone 14 of these 40 frames are measured. Read by its
+/// bands where the edges find no tube or no end, all 40 are (θ 0.43°, Lc 0.60 mm
+/// mean; 8 gross errors, 7 within 3 SD). Asserted: at least 36 measured, means
+/// within a third above those, the 2-SD coverage at least 80 %.
+#[test]
+fn a_dim_tube_the_noise_hides_the_edges_of_is_measured_by_its_band() {
+    let look = [
+        "--seed",
+        "7",
+        "--light-azimuth-deg",
+        "129",
+        "--light-elevation-deg",
+        "70",
+        "--brightness",
+        "0.85",
+        "--contrast",
+        "0.53",
+        "--noise",
+        "4",
+        "--blur-px",
+        "1.1",
+        "--background",
+        "plain",
+        "--background-level",
+        "70",
+        "--focal-px",
+        "826",
+        "--baseline-mm",
+        "68",
+        "--distance-mm",
+        "361",
+        "--view-azimuth-deg",
+        "27",
+    ];
+    let (_tmp, dir) = render_look(&look);
+    let e = measure_look(&dir);
+    assert!(e.ok >= 36, "{} of 40 measured", e.ok);
+    assert!(e.theta_mean <= 0.58, "θ mean {:.3}°", e.theta_mean);
+    assert!(e.length_mean <= 0.8, "Lc mean {:.3} mm", e.length_mean);
+    assert!(
+        e.theta_covered >= 0.8 && e.length_covered >= 0.8,
+        "within 2 SD: θ {:.2}, Lc {:.2}",
+        e.theta_covered,
+        e.length_covered
+    );
+}
+
 /// A third look and rig: light from behind and above, a dimmer catheter at low
 /// contrast, dark gradient background, noise σ 3, seed 9, a wide baseline seen from
 /// 35° to the side. Meets every
