@@ -35,12 +35,12 @@ const FADE_FRACTION: f64 = 0.2;
 /// stations just before ends the tube ([`dim_run_start`]).
 const DROP_FRACTION: f64 = 0.35;
 const DROP_REFERENCE_STATIONS: usize = 5;
-/// A station where neither edge reaches the image's threshold is still the tube's
-/// when both reach this fraction of it, each near its predicted place a tube's width
-/// apart, around a band brighter than both flanks by [`DIM_CONTRAST_GRADIENTS`]
-/// times the threshold (grey, per px of it): noise makes such an edge alone, not a
-/// pair that agrees with the prediction around a band whose mean, over ≈ 100
-/// pixels, stands clear of the flanks'.
+/// In a view read by its bands ([`GreyView::banded`]), a station where neither edge
+/// reaches the image's threshold is still the tube's where a band of the running
+/// width, placed where it best matches the profile ([`band_centre`]), stands clear
+/// of both flanks by this many times the threshold (grey, per grey/px of it): noise
+/// makes a weak edge alone, not a band whose mean over ≈ 100 pixels stands clear of
+/// its flanks'.
 const DIM_CONTRAST_GRADIENTS: f64 = 1.5;
 /// … and with a contrast within this factor of the tube's recent one, either way.
 const DIM_LIKE_THE_TUBE: f64 = 0.6;
@@ -240,8 +240,8 @@ impl TraceState {
         }
     }
 
-    /// A pair below the edge threshold that the band between its edges confirms
-    /// ([`DIM_EDGE_FRACTION`]), or a miss.
+    /// A pair below the edge threshold read by the band between its edges
+    /// ([`DIM_CONTRAST_GRADIENTS`]), or a miss.
     fn dim_pair(&self, p: &Profile, d: &[f64], min_gradient: f64) -> Station {
         let recent = self.recent_contrast();
         if recent.is_some_and(|c| c >= DIM_TUBE_GRADIENTS * min_gradient) {
