@@ -421,9 +421,7 @@ impl Pipeline {
                 continue;
             }
             // Then, if that finds none either, read by its bands too.
-            let sensitive = more_sensitive(img);
-            let dimmest = sensitive.unwrap_or(*img).banded();
-            for view in sensitive.into_iter().chain([dimmest]) {
+            for view in dimmer_views(img) {
                 if let Ok(a) = self.acquire(&view, start, step_px) {
                     if a.line.tip.is_some() {
                         lines[k] = a.line;
@@ -464,10 +462,8 @@ impl Pipeline {
             }
             _ => None,
         };
-        let sensitive = more_sensitive(img);
-        sensitive
-            .and_then(found)
-            .or_else(|| found(sensitive.unwrap_or(*img).banded()))
+        dimmer_views(img)
+            .find_map(found)
             .ok_or(TraceFailure::NoCatheter)
     }
 
@@ -569,4 +565,13 @@ pub struct ViewDiagnosis {
 fn more_sensitive<'a>(img: &GreyView<'a>) -> Option<GreyView<'a>> {
     let sensitive = img.sensitive();
     (sensitive.min_edge_gradient < img.min_edge_gradient).then_some(sensitive)
+}
+
+/// The ways to read a view whose edges found no tube or no end, in the order they
+/// are tried: at the threshold its noise allows (where lower), then, at the lower
+/// of the two, also by its bands.
+fn dimmer_views<'a>(img: &GreyView<'a>) -> impl Iterator<Item = GreyView<'a>> {
+    let sensitive = more_sensitive(img);
+    let banded = sensitive.unwrap_or(*img).banded();
+    sensitive.into_iter().chain([banded])
 }
