@@ -30,7 +30,7 @@ pub(crate) use measure::WeightedEdge;
 pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};
 
 use crate::model::{Configuration, LoadModel};
-use crate::vision::centreline::{Centreline, GreyView, Polarity, TraceFailure, TubeEnd};
+use crate::vision::centreline::{Centreline, GreyView, Polarity, Reading, TraceFailure, TubeEnd};
 use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, Rig, View};
 use estimate::{MeasuredFrame, StageMarks};
@@ -87,9 +87,9 @@ struct TraceStart {
 struct Traced {
     lines: Vec<Centreline>,
     base_offset_px: [f64; 2],
-    /// The edge threshold each view was traced with (grey/px): the rest of the frame
-    /// reads that view with it.
-    min_edge_gradient: [f64; 2],
+    /// How each view was read where its tube was found (the edge threshold, the
+    /// profiles): the rest of the frame reads that view the same way.
+    readings: [Reading; 2],
 }
 
 /// The pipeline for one rig and robot; everything per-rig is computed once.
@@ -207,8 +207,8 @@ impl Pipeline {
         };
         match self.trace_pair(&views, step_px) {
             Ok(t) => {
-                for (v, g) in views.iter_mut().zip(t.min_edge_gradient) {
-                    v.min_edge_gradient = g;
+                for (v, r) in views.iter_mut().zip(t.readings) {
+                    *v = v.read_as(r);
                 }
                 let mut e = self.fit_traced(&views, &t.lines, t0, kept, prior);
                 e.base_offset_px = Some(t.base_offset_px);
@@ -395,7 +395,7 @@ impl Pipeline {
     fn trace_pair(&self, views: &[GreyView; 2], step_px: f64) -> Result<Traced, TraceFailure> {
         let mut lines = Vec::with_capacity(2);
         let mut offsets = [0.0; 2];
-        let mut thresholds = [0.0; 2];
+        let mut readings = [views[0].reading(), views[1].reading()];
         for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
             let (a, used) = match self.acquire(img, start, step_px) {
                 // Found only by the search, off the base: a tube at the base too dim
@@ -410,7 +410,7 @@ impl Pipeline {
             };
             lines.push(a.line);
             offsets[k] = a.offset_px;
-            thresholds[k] = used.min_edge_gradient;
+            readings[k] = used.reading();
         }
         // A view whose trace found no end and did not run off the image may show a
         // tube dimmer than the fixed threshold allows: it is traced again with the
@@ -426,7 +426,7 @@ impl Pipeline {
                     if a.line.tip.is_some() {
                         lines[k] = a.line;
                         offsets[k] = a.offset_px;
-                        thresholds[k] = view.min_edge_gradient;
+                        readings[k] = view.reading();
                         break;
                     }
                 }
@@ -435,7 +435,7 @@ impl Pipeline {
         Ok(Traced {
             lines,
             base_offset_px: offsets,
-            min_edge_gradient: thresholds,
+            readings,
         })
     }
 
@@ -569,9 +569,17 @@ fn more_sensitive<'a>(img: &GreyView<'a>) -> Option<GreyView<'a>> {
 
 /// The ways to read a view whose edges found no tube or no end, in the order they
 /// are tried: at the threshold its noise allows (where lower), then, at the lower
-/// of the two, also by its bands.
+/// of the two, also by its bands; then the same with profiles averaged over a
+/// longer stretch of the axis (their noise, and the threshold, √3 lower).
 fn dimmer_views<'a>(img: &GreyView<'a>) -> impl Iterator<Item = GreyView<'a>> {
     let sensitive = more_sensitive(img);
     let banded = sensitive.unwrap_or(*img).banded();
-    sensitive.into_iter().chain([banded])
+    let longer = img.along_longer();
+    let long_sensitive = more_sensitive(&longer);
+    let long_banded = long_sensitive.unwrap_or(longer).banded();
+    sensitive
+        .into_iter()
+        .chain([banded])
+        .chain(long_sensitive)
+        .chain([long_banded])
 }

@@ -20,7 +20,7 @@ pub use noise::{gradient_noise, min_edge_gradient};
 pub use probe::{
     probe_section, section_contrast, PredictedSection, ProbedEdge, ProbedSection, SectionContrast,
 };
-pub use profile::{GreyView, Polarity, TubeEnd};
+pub use profile::{GreyView, Polarity, Reading, TubeEnd};
 pub use trace::trace;
 
 use nalgebra::Vector2;

@@ -5,8 +5,11 @@ use nalgebra::Vector2;
 
 /// Profile sample spacing (px).
 pub(crate) const PROFILE_STEP_PX: f64 = 0.5;
-/// Parallel profile lines averaged per station, offsets along the axis (px).
-const PROFILE_LINES: [f64; 3] = [-1.0, 0.0, 1.0];
+/// Parallel profile lines averaged per station, 1 px apart along the axis.
+const PROFILE_LINES: usize = 3;
+/// … and in a view read [`GreyView::along_longer`]: ±4 px, √3 times less noise
+/// (a bend's sagitta over it is under 0.1 px).
+const LONG_PROFILE_LINES: usize = 9;
 
 /// Which way the catheter differs from its background.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
@@ -44,9 +47,37 @@ pub struct GreyView<'a> {
     /// A station whose edges both fall short of the threshold still counts when the
     /// band between them stands clear of its flanks ([`Self::banded`]).
     pub band_pairs: bool,
+    /// Parallel lines each profile averages ([`PROFILE_LINES`], or
+    /// [`LONG_PROFILE_LINES`] in a view read [`Self::along_longer`]).
+    profile_lines: usize,
+}
+
+/// How a view was read where the trace found the tube: the rest of the frame (its
+/// ends, its checks against the image) reads the view the same way.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    pub min_edge_gradient: f64,
+    profile_lines: usize,
 }
 
 impl<'a> GreyView<'a> {
+    /// How this view reads profiles and edges (not whether it reads bands).
+    pub fn reading(&self) -> Reading {
+        Reading {
+            min_edge_gradient: self.min_edge_gradient,
+            profile_lines: self.profile_lines,
+        }
+    }
+
+    /// The same image read as `r` says.
+    pub fn read_as(&self, r: Reading) -> Self {
+        GreyView {
+            min_edge_gradient: r.min_edge_gradient,
+            profile_lines: r.profile_lines,
+            ..*self
+        }
+    }
+
     /// A view of `data` (`w × h`) with the fixed edge threshold.
     pub fn new(data: &'a [u8], w: usize, h: usize, polarity: Polarity, tube_end: TubeEnd) -> Self {
         GreyView {
@@ -57,6 +88,18 @@ impl<'a> GreyView<'a> {
             tube_end,
             min_edge_gradient: super::edge::MIN_EDGE_GRADIENT,
             band_pairs: false,
+            profile_lines: PROFILE_LINES,
+        }
+    }
+
+    /// The same image with every profile averaged over a longer stretch along the
+    /// axis: for a tube too dim in a noisy image for the edges of the usual
+    /// profiles. Its [`Self::sensitive`] threshold is measured with these profiles,
+    /// so it falls with their noise.
+    pub fn along_longer(&self) -> Self {
+        GreyView {
+            profile_lines: LONG_PROFILE_LINES,
+            ..*self
         }
     }
 
@@ -123,7 +166,8 @@ impl<'a> GreyView<'a> {
             |k: usize, o: f64| centre + across * (-half + k as f64 * PROFILE_STEP_PX) + along * o;
         // The samples fill a parallelogram: with its four corners inside the image,
         // every sample is (the hot loop of the trace then checks nothing).
-        let (first, last) = (PROFILE_LINES[0], PROFILE_LINES[PROFILE_LINES.len() - 1]);
+        let last = (self.profile_lines - 1) as f64 / 2.0;
+        let first = -last;
         if ![at(0, first), at(0, last), at(n - 1, first), at(n - 1, last)]
             .into_iter()
             .all(|p| self.inside(p))
@@ -131,10 +175,10 @@ impl<'a> GreyView<'a> {
             return None;
         }
         let mut out = vec![0.0; n];
-        for o in PROFILE_LINES {
-            self.add_line(&mut out, at(0, o), across * PROFILE_STEP_PX);
+        for k in 0..self.profile_lines {
+            self.add_line(&mut out, at(0, first + k as f64), across * PROFILE_STEP_PX);
         }
-        let lines = PROFILE_LINES.len() as f64;
+        let lines = self.profile_lines as f64;
         for v in out.iter_mut() {
             *v = match self.polarity {
                 Polarity::Bright => *v / lines,
@@ -257,16 +301,17 @@ mod tests {
                 let n = (2.0 * half / PROFILE_STEP_PX).round() as usize + 1;
                 let raw: Vec<f64> = (0..n)
                     .map(|k| {
-                        PROFILE_LINES
+                        // Three lines, 1 px apart along the axis.
+                        [-1.0, 0.0, 1.0]
                             .iter()
-                            .map(|o| {
+                            .map(|o: &f64| {
                                 let p = centre
                                     + across * (-half + k as f64 * PROFILE_STEP_PX)
                                     + along * *o;
                                 img.sample(p).unwrap()
                             })
                             .sum::<f64>()
-                            / PROFILE_LINES.len() as f64
+                            / 3.0
                     })
                     .collect();
                 let want = smooth(&raw);

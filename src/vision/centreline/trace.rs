@@ -831,6 +831,64 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_tube_too_dim_for_its_bands_is_traced_by_longer_profiles() {
+        // 7 grey of contrast with noise σ 3 (a look at contrast 0.5, brightness 0.74,
+        // noise 3.1): the usual three-line profiles leave edges and band at the
+        // noise, so neither reading reaches the end; averaged over 9 lines their
+        // noise, and with it the threshold measured on them, falls by √3.
+        let (mut reached, mut reached_before) = (0, 0);
+        for seed in 0..8 {
+            let data = blurred_noisy_tube(7.0, 3.0, seed);
+            let fixed = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free);
+            let (usual, longer) = (fixed.sensitive(), fixed.along_longer().sensitive());
+            let ratio = usual.min_edge_gradient / longer.min_edge_gradient;
+            assert!(
+                (1.4..2.0).contains(&ratio),
+                "seed {seed}: thresholds {} and {}",
+                usual.min_edge_gradient,
+                longer.min_edge_gradient
+            );
+            let reaches = |v: &GreyView| {
+                trace_from_top(&v.banded(), 12.0)
+                    .ok()
+                    .filter(|l| l.points.last().is_some_and(|p| p.y > 85.0))
+            };
+            if reaches(&usual).is_some() {
+                reached_before += 1;
+            }
+            if let Some(line) = reaches(&longer) {
+                let off: Vec<f64> = line.points.iter().map(|p| (p.x - 29.5).abs()).collect();
+                let mean = off.iter().sum::<f64>() / off.len() as f64;
+                assert!(mean < 0.7, "seed {seed}: centres {mean} px off on average");
+                reached += 1;
+            }
+        }
+        // Measured: 6 of 8 and 0 of 8.
+        assert!(reached >= 5, "{reached} of 8 traces reached 85 of 100 px");
+        assert!(
+            reached_before <= 1,
+            "{reached_before} of 8 reached it with the usual profiles"
+        );
+    }
+
+    #[test]
+    fn noise_alone_is_no_tube_in_longer_profiles_either() {
+        for seed in 0..8 {
+            let data = blurred_noisy_tube(0.0, 3.0, seed);
+            let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free)
+                .along_longer()
+                .sensitive()
+                .banded();
+            let found = trace_from_top(&view, 12.0);
+            assert!(
+                found.as_ref().map_or(true, |l| l.points.len() < 5),
+                "seed {seed}: {:?}",
+                found.map(|l| l.points.len())
+            );
+        }
+    }
+
     /// Noise of σ 6 keeps the threshold at its fixed value: no noise is an edge.
     #[test]
     fn a_noisy_image_keeps_the_fixed_edge_threshold() {
