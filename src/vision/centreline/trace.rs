@@ -794,8 +794,7 @@ mod tests {
             );
             let line = trace_from_top(&view, 12.0).expect("traced");
             let last = line.points.last().expect("stations");
-            let off: Vec<f64> = line.points.iter().map(|p| (p.x - 29.5).abs()).collect();
-            let mean = off.iter().sum::<f64>() / off.len() as f64;
+            let mean = mean_off_axis_px(&line);
             assert!(mean < 0.7, "seed {seed}: centres {mean} px off on average");
             if last.y > 85.0 {
                 reached += 1;
@@ -814,14 +813,18 @@ mod tests {
         );
     }
 
-    #[test]
-    fn noise_alone_is_not_a_dim_tube() {
-        // The same noise with no tube: no station pairs up around a band.
+    /// Noise of σ `noise` with no tube, read as `read` makes the view: no trace
+    /// runs 5 stations.
+    fn assert_noise_alone_is_no_tube(noise: f64, read: impl Fn(GreyView) -> GreyView) {
         for seed in 0..8 {
-            let data = blurred_noisy_tube(0.0, 4.0, seed);
-            let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free)
-                .sensitive()
-                .banded();
+            let data = blurred_noisy_tube(0.0, noise, seed);
+            let view = read(GreyView::new(
+                &data,
+                60,
+                160,
+                Polarity::Bright,
+                TubeEnd::Free,
+            ));
             let found = trace_from_top(&view, 12.0);
             assert!(
                 found.as_ref().map_or(true, |l| l.points.len() < 5),
@@ -829,6 +832,17 @@ mod tests {
                 found.map(|l| l.points.len())
             );
         }
+    }
+
+    /// Mean distance (px) of a trace's centres from the synthetic tube's axis.
+    fn mean_off_axis_px(line: &Centreline) -> f64 {
+        line.points.iter().map(|p| (p.x - 29.5).abs()).sum::<f64>() / line.points.len() as f64
+    }
+
+    #[test]
+    fn noise_alone_is_not_a_dim_tube() {
+        // The same noise with no tube: no station pairs up around a band.
+        assert_noise_alone_is_no_tube(4.0, |v| v.sensitive().banded());
     }
 
     #[test]
@@ -858,8 +872,7 @@ mod tests {
                 reached_before += 1;
             }
             if let Some(line) = reaches(&longer) {
-                let off: Vec<f64> = line.points.iter().map(|p| (p.x - 29.5).abs()).collect();
-                let mean = off.iter().sum::<f64>() / off.len() as f64;
+                let mean = mean_off_axis_px(&line);
                 assert!(mean < 0.7, "seed {seed}: centres {mean} px off on average");
                 reached += 1;
             }
@@ -874,19 +887,7 @@ mod tests {
 
     #[test]
     fn noise_alone_is_no_tube_in_longer_profiles_either() {
-        for seed in 0..8 {
-            let data = blurred_noisy_tube(0.0, 3.0, seed);
-            let view = GreyView::new(&data, 60, 160, Polarity::Bright, TubeEnd::Free)
-                .along_longer()
-                .sensitive()
-                .banded();
-            let found = trace_from_top(&view, 12.0);
-            assert!(
-                found.as_ref().map_or(true, |l| l.points.len() < 5),
-                "seed {seed}: {:?}",
-                found.map(|l| l.points.len())
-            );
-        }
+        assert_noise_alone_is_no_tube(3.0, |v| v.along_longer().sensitive().banded());
     }
 
     /// Noise of σ 6 keeps the threshold at its fixed value: no noise is an edge.
