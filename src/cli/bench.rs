@@ -24,6 +24,9 @@ pub struct Args {
     /// against time, as `serve --track` does.
     #[arg(long)]
     track: bool,
+    /// Fit each side's common shift (as `process --side-shifts`).
+    #[arg(long)]
+    side_shifts: bool,
 }
 
 /// The pipeline alone, on one thread, on frames already decoded in memory.
@@ -33,7 +36,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
         &rec,
         a.rig.clone(),
         a.robot.clone(),
-        tendonscope::vision::centreline::Polarity::Bright,
+        tendonscope::pipeline::PipelineOptions {
+            side_shifts: a.side_shifts,
+            ..Default::default()
+        },
     )?;
     let frames: Vec<_> = rec
         .frames

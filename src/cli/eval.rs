@@ -26,6 +26,9 @@ pub struct Args {
     keep: Option<PathBuf>,
     #[arg(long)]
     json: bool,
+    /// Measure with each side's common shift fitted (as `process --side-shifts`).
+    #[arg(long)]
+    side_shifts: bool,
 }
 
 fn line(name: &str, b: &BaseResult, in_view: usize) -> String {
@@ -142,6 +145,10 @@ pub fn run_cli(a: Args) -> Result<ExitCode> {
         frames: a.frames,
         seed: a.seed,
         keep: a.keep.clone(),
+        pipeline: tendonscope::pipeline::PipelineOptions {
+            side_shifts: a.side_shifts,
+            ..Default::default()
+        },
     };
     let bar = super::render::progress((a.looks * a.frames) as u64);
     let report = run(&robot, &opts, &|| bar.inc(1))?;

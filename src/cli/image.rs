@@ -1,6 +1,7 @@
 //! How the images are read, shared by `process` and `serve`: which way the catheter
 //! differs from its background, and which grey image to trace.
 
+use tendonscope::pipeline::PipelineOptions;
 use tendonscope::vision::centreline::Polarity;
 use tendonscope::vision::colour::{GreyFrom, Rgb};
 
@@ -43,6 +44,10 @@ pub struct ImageArgs {
     /// for a catheter that differs from its background in hue, not brightness.
     #[arg(long, value_parser = parse_rgb)]
     colour: Option<[u8; 3]>,
+    /// Refit each frame with each side of the outline shifted by its own common
+    /// amount (for a glossy tube lit from behind and aside; see README).
+    #[arg(long)]
+    side_shifts: bool,
 }
 
 impl ImageArgs {
@@ -53,6 +58,14 @@ impl ImageArgs {
             (Some(ChannelArg::Blue), _) => GreyFrom::Channel(Rgb::Blue),
             (None, Some(c)) => GreyFrom::Near(c),
             (None, None) => GreyFrom::Luminance,
+        }
+    }
+
+    /// The pipeline's options these flags ask for.
+    pub fn pipeline_options(&self) -> PipelineOptions {
+        PipelineOptions {
+            polarity: self.polarity(),
+            side_shifts: self.side_shifts,
         }
     }
 

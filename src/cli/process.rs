@@ -13,7 +13,6 @@ use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status, TimeVer
 use tendonscope::source::bag;
 use tendonscope::source::recording::{read_pair_within, Recording};
 use tendonscope::source::video::VideoPair;
-use tendonscope::vision::centreline::Polarity;
 use tendonscope::vision::Rig;
 
 #[derive(clap::Args, Debug)]
@@ -57,7 +56,7 @@ pub fn setup(
     rec: &Recording,
     rig: Option<PathBuf>,
     robot: Option<PathBuf>,
-    polarity: Polarity,
+    options: PipelineOptions,
 ) -> Result<Pipeline> {
     let rig_path = rig
         .or_else(|| rec.rig_path())
@@ -67,7 +66,6 @@ pub fn setup(
         .unwrap_or_else(|| super::default_calib("robot.yaml"));
     let rig = Rig::load(&rig_path)?;
     let robot = Robot::from_file(&robot_path)?;
-    let options = PipelineOptions { polarity };
     Ok(Pipeline::new(rig, LoadModel::new(robot), options)
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))?)
 }
@@ -255,8 +253,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
         _ => None,
     };
     let pipe = match &rec {
-        Some(r) => setup(r, a.rig.clone(), a.robot.clone(), a.image.polarity())?,
-        None => setup_files(a.rig.clone(), a.robot.clone(), a.image.polarity())?,
+        Some(r) => setup(
+            r,
+            a.rig.clone(),
+            a.robot.clone(),
+            a.image.pipeline_options(),
+        )?,
+        None => setup_files(a.rig.clone(), a.robot.clone(), a.image.pipeline_options())?,
     };
     let n = pipe.model().tendons();
     let start = std::time::Instant::now();
@@ -485,12 +488,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
 fn setup_files(
     rig: Option<PathBuf>,
     robot: Option<PathBuf>,
-    polarity: Polarity,
+    options: PipelineOptions,
 ) -> Result<Pipeline> {
     let rig_path = rig.unwrap_or_else(|| super::default_calib("rig.yaml"));
     let rig = Rig::load(&rig_path)?;
     let robot = Robot::from_file(robot.unwrap_or_else(|| super::default_calib("robot.yaml")))?;
-    let options = PipelineOptions { polarity };
     Pipeline::new(rig, LoadModel::new(robot), options)
         .map_err(|e| anyhow::anyhow!("{}: {e}", rig_path.display()))
 }

@@ -122,9 +122,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     } else {
         RestLength::Known
     };
-    let options = tendonscope::pipeline::PipelineOptions {
-        polarity: a.image.polarity(),
-    };
+    let options = a.image.pipeline_options();
     let reg = register_base(&rig, &robot, &rest, &refs, rest_length, options)?;
     if let Some(old) = rig.left_from_base {
         let d = (reg.left_from_base.translation.vector - old.translation.vector).norm();

@@ -3,7 +3,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::model::{LoadModel, Robot};
-use tendonscope::pipeline::{Pipeline, PipelineOptions};
+use tendonscope::pipeline::Pipeline;
 use tendonscope::source::live::Source;
 use tendonscope::source::recording::Recording;
 use tendonscope::twin::{trajectory, Appearance};
@@ -177,9 +177,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     };
     let rig = Rig::load(a.rig.clone().unwrap_or(rig_default))?;
     let robot = Robot::from_file(a.robot.clone().unwrap_or(robot_default))?;
-    let options = PipelineOptions {
-        polarity: a.image.polarity(),
-    };
+    let options = a.image.pipeline_options();
     let model = LoadModel::new(robot);
     let (limits, smoothing) = a.monitor.watching(&model)?;
     let pipeline = Pipeline::new(rig, model, options).map_err(|e| anyhow::anyhow!("{e}"))?;

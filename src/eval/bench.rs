@@ -39,6 +39,8 @@ pub struct EvalOptions {
     pub seed: u64,
     /// Keep the rendered recordings here (else a temporary folder).
     pub keep: Option<PathBuf>,
+    /// How every look is measured and registered.
+    pub pipeline: PipelineOptions,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -133,6 +135,7 @@ fn record(
 }
 
 fn measure(
+    options: PipelineOptions,
     rig: &Rig,
     robot: &Robot,
     frames: &[StereoFrame],
@@ -140,7 +143,7 @@ fn measure(
     in_view: &[bool],
 ) -> Result<BaseResult, EvalRunError> {
     let model = LoadModel::new(robot.clone());
-    let pipe = Pipeline::new(rig.clone(), model.clone(), PipelineOptions::default())
+    let pipe = Pipeline::new(rig.clone(), model.clone(), options)
         .map_err(|e| EvalRunError::Setup(e.to_string()))?;
     let estimates: Vec<_> = frames
         .par_iter()
@@ -191,6 +194,7 @@ fn rough_guess(rig: &Rig, rng: &mut ChaCha8Rng) -> Option<Rig> {
 
 /// One look: its recordings, its registration, its measurements.
 fn run_look(
+    options: PipelineOptions,
     index: usize,
     look: Look,
     shapes: Vec<Configuration>,
@@ -242,7 +246,7 @@ fn run_look(
         &vec![bend(second)?; n],
         &|| {},
     )?;
-    let true_base = measure(&rig, robot, &frames, &shapes, &in_view)?;
+    let true_base = measure(options, &rig, robot, &frames, &shapes, &in_view)?;
     let guess = rough_guess(&rig, guess_rng)
         .ok_or_else(|| EvalRunError::Setup("the rendered rig has no base frame".into()))?;
     let bent = [
@@ -256,30 +260,24 @@ fn run_look(
         },
     ];
     let mut left_out = Vec::new();
-    let (registered, registration_error, offset, sd) = match register_base(
-        &guess,
-        robot,
-        &rest,
-        &bent,
-        RestLength::Known,
-        PipelineOptions::default(),
-    ) {
-        Ok(reg) => {
-            let mut r = rig.clone();
-            r.left_from_base = Some(reg.left_from_base);
-            let offset = rig
-                .left_from_base
-                .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());
-            left_out = reg.left_out;
-            (
-                Some(measure(&r, robot, &frames, &shapes, &in_view)?),
-                None,
-                offset,
-                Some(reg.base_point_sd_mm),
-            )
-        }
-        Err(e) => (None, Some(e.to_string()), None, None),
-    };
+    let (registered, registration_error, offset, sd) =
+        match register_base(&guess, robot, &rest, &bent, RestLength::Known, options) {
+            Ok(reg) => {
+                let mut r = rig.clone();
+                r.left_from_base = Some(reg.left_from_base);
+                let offset = rig
+                    .left_from_base
+                    .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());
+                left_out = reg.left_out;
+                (
+                    Some(measure(options, &r, robot, &frames, &shapes, &in_view)?),
+                    None,
+                    offset,
+                    Some(reg.base_point_sd_mm),
+                )
+            }
+            Err(e) => (None, Some(e.to_string()), None, None),
+        };
     Ok(LookResult {
         index,
         look,
@@ -320,6 +318,7 @@ pub fn run(
         let mut guess_rng = ChaCha8Rng::seed_from_u64(rng.gen());
         let dir = root.join(format!("look-{k:02}"));
         looks.push(run_look(
+            opts.pipeline,
             k,
             look,
             shapes,

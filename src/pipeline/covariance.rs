@@ -1,7 +1,9 @@
 //! The uncertainty of a fit: the residuals' scatter, which thousands of edges
-//! average away, plus what a bias common to one view's edges or to its tip would
-//! move the solution by (shading leaves such a bias on the outline, and it does
-//! not average away); and its propagation to (θ, ϕ, Lc) and to the tensions.
+//! average away, plus what a bias on one view's edges or on its tip would move the
+//! solution by (shading leaves such a bias on the outline, and it does not average
+//! away); and its propagation to (θ, ϕ, Lc) and to the tensions. A frame fit that
+//! takes out each side's common shift ([`super::shift`]) allows for a bias that
+//! changes along the tube instead of a common one.
 
 use super::image_model::TIP_WEIGHT;
 use super::measure::ViewMeasure;
@@ -13,6 +15,13 @@ use nalgebra::{Matrix3, Vector3};
 /// At 0.1 px, 2-SD intervals hold 90–100 % of the θ and Lc errors on all six
 /// rendered recordings (without it: 15–63 %).
 pub const EDGE_BIAS_PX: f64 = 0.1;
+/// Edge bias allowed for in a frame's uncertainty once each side's common shift is
+/// fitted (px): the shading's pull changes along a bent tube as its outline turns
+/// to the light, by up to ± this much from the base to the end. At 0.1 px the 2-SD
+/// θ intervals hold 99–100 % of the errors on the six light sweeps and 99.0–99.2 %
+/// on tuning seeds 601 and 607; at 0.07–0.08 px, 98.1–98.8 %, with one more gross
+/// error of 601 outside 3 SD.
+pub const EDGE_BIAS_CHANGE_PX: f64 = 0.1;
 /// Tip bias allowed for (px), beyond the end's noise ([`tip_noise`]): a traced end's
 /// residual at the true shape has a 68th percentile of 0.10 px on the default look
 /// (fixtures/sweep) and 0.2 px side-on over eval seed 601's twenty random looks,
@@ -33,9 +42,10 @@ pub fn tip_bias_px(face_depth_px: f64) -> f64 {
 }
 
 /// Covariance of the parameters (kx, ky, Lc) that a bias of [`EDGE_BIAS_PX`] common
-/// to one view's edges (inwards, or to one side) or of [`TIP_BIAS_PX`] to its tip
-/// would cause: each pattern Δr moves the solution by (JᵀWJ)⁻¹ JᵀW Δr, and their
-/// spreads add.
+/// to one view's edges (inwards, or to one side) — of [`EDGE_BIAS_CHANGE_PX`]
+/// changing along them where the fit took out each side's common shift
+/// (`shifts_fitted`) — or of [`TIP_BIAS_PX`] to its tip would cause: each pattern
+/// Δr moves the solution by (JᵀWJ)⁻¹ JᵀW Δr, and their spreads add.
 /// `inverse_normal` is (JᵀWJ)⁻¹; `jacobian` and `weights` are per residual, in the
 /// order the image model writes them (each view's edges, then its tip);
 /// `face_depth_px` is each view's end face depth (see [`tip_bias_px`]).
@@ -45,11 +55,16 @@ pub fn systematic(
     weights: &[f64],
     measures: &[ViewMeasure],
     face_depth_px: &[f64; 2],
+    shifts_fitted: bool,
 ) -> Matrix3<f64> {
     let mut sys = Matrix3::zeros();
     let mut at = 0;
     for (m, face) in measures.iter().zip(face_depth_px) {
-        let (patterns, next) = bias_patterns(m, *face, at);
+        let (patterns, next) = if shifts_fitted {
+            changing_bias_patterns(m, *face, at)
+        } else {
+            bias_patterns(m, *face, at)
+        };
         at = next;
         for p in patterns.all() {
             let g: Vector3<f64> = p
@@ -103,6 +118,34 @@ pub(crate) fn bias_patterns(
         p.tip
             .push((next, TIP_WEIGHT.sqrt() * tip_bias_px(face_depth_px)));
         next += 1;
+    }
+    (p, next)
+}
+
+/// The patterns of [`bias_patterns`] for a bias that changes along the tube
+/// instead of a common one: on each side it runs from −[`EDGE_BIAS_CHANGE_PX`] at
+/// the first edge (the base's end of the trace) to + at the last; the tip's is the
+/// same.
+pub(crate) fn changing_bias_patterns(
+    m: &ViewMeasure,
+    face_depth_px: f64,
+    at: usize,
+) -> (BiasPatterns, usize) {
+    let (mut p, next) = bias_patterns(m, face_depth_px, at);
+    p.inwards.clear();
+    p.sideways.clear();
+    for outer in [false, true] {
+        let side: Vec<usize> = (0..m.edges.len())
+            .filter(|k| (m.edges[*k].side > 0.0) == outer)
+            .collect();
+        let span = side.len().saturating_sub(1).max(1) as f64;
+        for (j, k) in side.iter().enumerate() {
+            let e = &m.edges[*k];
+            let b = e.sqrt_weight * EDGE_BIAS_CHANGE_PX * (2.0 * j as f64 / span - 1.0);
+            let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
+            p.inwards.push((at + k, towards_axis * b));
+            p.sideways.push((at + k, b));
+        }
     }
     (p, next)
 }
@@ -227,17 +270,13 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_common_edge_bias_moves_an_offset_like_parameter_by_the_bias() {
-        // One view, residuals that all move one-for-one with parameter 0 and are on
-        // one side: a 0.1 px bias to that side moves it by 0.1 (its SD term).
+    /// One view's edges, all on one side, at full weight.
+    fn one_sided_edges(n: usize) -> ViewMeasure {
         use super::super::measure::WeightedEdge;
-        use nalgebra::Vector2;
-        let n = 50;
-        let m = ViewMeasure {
+        ViewMeasure {
             edges: (0..n)
                 .map(|_| WeightedEdge {
-                    px: Vector2::zeros(),
+                    px: nalgebra::Vector2::zeros(),
                     side: 1.0,
                     sqrt_weight: 1.0,
                 })
@@ -246,19 +285,50 @@ mod tests {
             tip_near: false,
             tip_sw: 1.0,
             g90: 1.0,
-        };
-        let jac = vec![Vector3::new(1.0, 0.0, 0.0); n];
+        }
+    }
+
+    /// The systematic covariance of one view's edges for a Jacobian whose parameter
+    /// 0 moves residual k by `column(k)`, parameters 1 and 2 seen by nothing else.
+    fn systematic_for(column: impl Fn(usize) -> f64, n: usize) -> Matrix3<f64> {
+        let jac: Vec<Vector3<f64>> = (0..n).map(|k| Vector3::new(column(k), 0.0, 0.0)).collect();
         let w = vec![1.0; n];
         let normal: Matrix3<f64> = jac.iter().map(|j| j * j.transpose()).sum::<Matrix3<f64>>()
             + Matrix3::from_diagonal(&Vector3::new(0.0, 1.0, 1.0));
         let inv = normal.try_inverse().unwrap();
-        let sys = systematic(&inv, &jac, &w, &[m], &[0.0; 2]);
-        // Inwards and sideways patterns each move it by 0.1: variance 2 · 0.01.
+        systematic(&inv, &jac, &w, &[one_sided_edges(n)], &[0.0; 2], true)
+    }
+
+    #[test]
+    fn a_bias_changing_along_the_edges_moves_a_tilt_by_the_bias_and_a_shift_not_at_all() {
+        // 51 edges on one side. A parameter that tilts them (residual k moves by
+        // t_k = k/25 − 1, the pattern's own profile) is moved by the change's
+        // amplitude, 0.1 px, by the inwards and the sideways patterns alike:
+        // variance 2 · 0.01. One that shifts them all (the fitted common shift's
+        // business) sees a pattern that sums to zero: variance 0.
+        let n = 51;
+        let tilt = systematic_for(|k| k as f64 / 25.0 - 1.0, n);
         assert!(
-            (sys[(0, 0)] - 2.0 * EDGE_BIAS_PX * EDGE_BIAS_PX).abs() < 1e-12,
-            "{sys}"
+            (tilt[(0, 0)] - 2.0 * EDGE_BIAS_CHANGE_PX * EDGE_BIAS_CHANGE_PX).abs() < 1e-12,
+            "{tilt}"
         );
-        assert_eq!(sys[(1, 1)], 0.0);
+        assert_eq!(tilt[(1, 1)], 0.0);
+        let shift = systematic_for(|_| 1.0, n);
+        assert!(shift[(0, 0)].abs() < 1e-24, "{shift}");
+    }
+
+    #[test]
+    fn a_common_edge_bias_moves_an_offset_like_parameter_by_the_bias() {
+        // The registration's patterns (no shift fitted): residuals that all move
+        // one-for-one with a parameter and are on one side; a 0.1 px bias to that
+        // side moves it by 0.1, inwards and sideways alike.
+        let n = 50;
+        let (p, next) = bias_patterns(&one_sided_edges(n), 0.0, 0);
+        assert_eq!(next, n);
+        for pattern in [&p.inwards, &p.sideways] {
+            let moved: f64 = pattern.iter().map(|(_, c)| c).sum::<f64>() / n as f64;
+            assert!((moved.abs() - EDGE_BIAS_PX).abs() < 1e-12, "{moved}");
+        }
     }
 
     /// One view's measurement that is its tip alone.
@@ -281,7 +351,14 @@ mod tests {
         let jac = vec![Vector3::new(0.0, 0.0, 1.0 / TIP_WEIGHT.sqrt())];
         let inv = Matrix3::identity();
         for (face, want) in [(0.0, 0.12), (12.0, 0.323_110)] {
-            let sys = systematic(&inv, &jac, &[1.0], std::slice::from_ref(&m), &[face, 0.0]);
+            let sys = systematic(
+                &inv,
+                &jac,
+                &[1.0],
+                std::slice::from_ref(&m),
+                &[face, 0.0],
+                false,
+            );
             assert!(
                 (sys[(2, 2)].sqrt() - want).abs() < 1e-5,
                 "face {face}: {sys}"

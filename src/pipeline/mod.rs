@@ -18,6 +18,7 @@ mod estimate;
 mod image_model;
 mod measure;
 mod refine;
+mod shift;
 mod start;
 mod track;
 
@@ -72,6 +73,11 @@ pub const MAX_FIT_RMS_PX: f64 = 2.0;
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PipelineOptions {
     pub polarity: Polarity,
+    /// Refit each frame with each side's common shift taken out of its edges
+    /// ([`shift`]): mends looks whose light pulls one side of the outline (a glossy
+    /// tube lit from behind and aside), costs the depth of bends towards the
+    /// cameras elsewhere (docs/NOTES.md, session 15). Off by default.
+    pub side_shifts: bool,
 }
 
 /// Where a view's trace starts: the projected point just below the base, the

@@ -4,6 +4,7 @@
 use super::covariance::{polar_jacobian, systematic, tip_noise};
 use super::image_model::{from_params, to_params};
 use super::measure::ViewMeasure;
+use super::shift::{remove_side_shifts, PRIOR_RESIDUALS};
 use super::Pipeline;
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, StepControl, Termination};
 use crate::model::Configuration;
@@ -49,8 +50,8 @@ pub struct Refinement {
     pub scatter: Matrix3<f64>,
     /// Residuals the fit used.
     pub residuals: usize,
-    /// Covariance of (θ, ϕ, Lc) an edge or tip bias of
-    /// [`super::covariance::EDGE_BIAS_PX`] would add.
+    /// Covariance of (θ, ϕ, Lc) an edge bias changing along the tube by
+    /// [`super::covariance::EDGE_BIAS_CHANGE_PX`] or a tip bias would add.
     pub systematic: Matrix3<f64>,
     /// Per view, how far (px) the measured edges lie inside the fitted silhouette
     /// on average (negative: outside), weighted as the fit weighs them. The fit
@@ -79,11 +80,29 @@ impl Refinement {
 impl Pipeline {
     /// Robust Gauss–Newton from `q0`; `None` when the model leaves the images, the
     /// residuals are too few, or the normal equations are singular.
+    /// With [`super::PipelineOptions::side_shifts`] the fit runs twice: from `q0`
+    /// with the outline as traced, then from there with each side's common shift
+    /// taken out ([`remove_side_shifts`]), which started from afar could explain a
+    /// wrong shape's misfit away.
     pub(super) fn refine(&self, q0: Configuration, measures: &[ViewMeasure]) -> Option<Refinement> {
-        let report = lsq::solve(to_params(&q0), &OPTIONS, |x, out| {
+        let traced = lsq::solve(to_params(&q0), &OPTIONS, |x, out| {
             self.residuals(x, measures, out)
         })
         .ok()?;
+        let shifted = self.options.side_shifts;
+        let report = if shifted {
+            let noise_var = traced.scatter_variance(3);
+            lsq::solve(traced.x, &OPTIONS, |x, out| {
+                let ok = self.residuals(x, measures, out);
+                if ok {
+                    remove_side_shifts(measures, out, noise_var);
+                }
+                ok
+            })
+            .ok()?
+        } else {
+            traced
+        };
         if report.termination == Termination::MaxIterations {
             tracing::trace!(iterations = report.iterations, "refinement still moving");
         }
@@ -105,14 +124,27 @@ impl Pipeline {
             self.tip_geometry_in_rig(&q, v)
                 .map_or(0.0, |g| g.face_depth_px(near, capped))
         });
-        let sys = systematic(&inv, &report.jacobian, &report.weights, measures, &faces);
-        let edges_inward_px = edges_inward_px(measures, &report.residuals, &report.weights);
+        let sys = systematic(
+            &inv,
+            &report.jacobian,
+            &report.weights,
+            measures,
+            &faces,
+            shifted,
+        );
+        let mut unshifted = Vec::with_capacity(n);
+        if !self.residuals(&report.x, measures, &mut unshifted)
+            || unshifted.len() + if shifted { PRIOR_RESIDUALS } else { 0 } != n
+        {
+            return None;
+        }
+        let edges_inward_px = edges_inward_px(measures, &unshifted, &report.weights);
         let t = polar_jacobian(&x, &q);
         Some(Refinement {
             configuration: q,
             rms_px: rms,
             scatter: t * cov_x * t.transpose(),
-            residuals: n,
+            residuals: unshifted.len(),
             systematic: t * sys * t.transpose(),
             edges_inward_px,
         })

@@ -1543,3 +1543,50 @@ fn an_end_cut_short_by_clutter_in_one_view_leaves_the_other_to_decide() {
     let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
     assert_measured_within_gross(rig, robot, &frames);
 }
+
+/// The issue's sweep 16: light from 128° at 42°, whose specular rim hugs one limb
+/// and pulls that side of the outline ≈ 0.3 px out in one view and 0.17 px in the
+/// other (the edges' misfit at the true shape); 40 frames of it, JPEG 90 as in the
+/// issue.
+const RIM_LIT_LOOK: [&str; 10] = [
+    "--format",
+    "jpg",
+    "--jpeg-quality",
+    "90",
+    "--seed",
+    "16",
+    "--light-azimuth-deg",
+    "128",
+    "--light-elevation-deg",
+    "42",
+];
+
+/// With `--side-shifts` each side's common shift is fitted instead of read as a
+/// bend: the rim-lit sweep meets the issue's mean bars and its θ error is less than
+/// 0.6 of the default fit's (measured: 0.24° against 0.52°, Lc 0.19 against 0.37
+/// mm, 1 gross error against 7; as PNG the same look reads 0.29° and 0.39 mm).
+#[test]
+fn a_rim_lit_sweep_is_measured_within_the_bars_when_each_sides_shift_is_fitted() {
+    let (_tmp, dir) = render_look(&RIM_LIT_LOOK);
+    let rec = dir.to_str().unwrap();
+    let (plain_csv, _) = run_process(rec, &[]);
+    let plain = errors(&plain_csv, &dir);
+    let (csv, summary) = run_process(rec, &["--side-shifts"]);
+    eprintln!("{summary}");
+    let e = errors(&csv, &dir);
+    eprintln!(
+        "rim-lit sweep: default θ {:.3}°, Lc {:.3} mm, gross {}; side shifts θ {:.3}°, ϕ {:.3}°, Lc {:.3} mm, gross {} ({} within 3 SD)",
+        plain.theta_mean, plain.length_mean, plain.gross, e.theta_mean, e.phi_mean, e.length_mean, e.gross, e.gross_covered
+    );
+    assert_eq!(e.ok, 40);
+    assert!(e.theta_mean <= 0.3, "mean θ error {}", e.theta_mean);
+    assert!(e.phi_mean <= 0.5, "mean ϕ error {}", e.phi_mean);
+    assert!(e.length_mean <= 0.3, "mean Lc error {}", e.length_mean);
+    assert!(
+        e.theta_mean < 0.6 * plain.theta_mean,
+        "θ {} against the default fit's {}",
+        e.theta_mean,
+        plain.theta_mean
+    );
+    assert_eq!(e.gross, e.gross_covered, "a gross error outside 3 SD");
+}
