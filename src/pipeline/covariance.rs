@@ -41,10 +41,9 @@ pub fn tip_bias_px(face_depth_px: f64) -> f64 {
     TIP_BIAS_PX.hypot(TIP_FACE_BIAS_SHARE * face_depth_px)
 }
 
-/// Covariance of the parameters (kx, ky, Lc) that a bias of [`EDGE_BIAS_PX`] common
-/// to one view's edges (inwards, or to one side) — of [`EDGE_BIAS_CHANGE_PX`]
-/// changing along them where the fit took out each side's common shift
-/// (`shifts_fitted`) — or of [`TIP_BIAS_PX`] to its tip would cause: each pattern
+/// Covariance of the parameters (kx, ky, Lc) that a bias of one view's edges
+/// (inwards, or to one side; shaped along them as `shape` says) or of
+/// [`TIP_BIAS_PX`] to its tip would cause: each pattern
 /// Δr moves the solution by (JᵀWJ)⁻¹ JᵀW Δr, and their spreads add.
 /// `inverse_normal` is (JᵀWJ)⁻¹; `jacobian` and `weights` are per residual, in the
 /// order the image model writes them (each view's edges, then its tip);
@@ -55,16 +54,12 @@ pub fn systematic(
     weights: &[f64],
     measures: &[ViewMeasure],
     face_depth_px: &[f64; 2],
-    shifts_fitted: bool,
+    shape: EdgeBias,
 ) -> Matrix3<f64> {
     let mut sys = Matrix3::zeros();
     let mut at = 0;
     for (m, face) in measures.iter().zip(face_depth_px) {
-        let (patterns, next) = if shifts_fitted {
-            changing_bias_patterns(m, *face, at)
-        } else {
-            bias_patterns(m, *face, at)
-        };
+        let (patterns, next) = bias_patterns(m, *face, at, shape);
         at = next;
         for p in patterns.all() {
             let g: Vector3<f64> = p
@@ -93,23 +88,50 @@ impl BiasPatterns {
     }
 }
 
+/// How an edge bias allowed for runs along one side of a view's outline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EdgeBias {
+    /// The same all along: [`EDGE_BIAS_PX`].
+    Common,
+    /// From −[`EDGE_BIAS_CHANGE_PX`] at the side's first edge (the base's end of the
+    /// trace) to + at its last: what is left where the fit took out each side's
+    /// common shift.
+    Changing,
+}
+
 /// The bias patterns of one view's residuals, which start at index `at` in the
 /// image model's order (its edges, then its tip); and where the next view's start.
 pub(crate) fn bias_patterns(
     m: &ViewMeasure,
     face_depth_px: f64,
     at: usize,
+    shape: EdgeBias,
 ) -> (BiasPatterns, usize) {
     let mut p = BiasPatterns {
         inwards: Vec::with_capacity(m.edges.len()),
         sideways: Vec::with_capacity(m.edges.len()),
         tip: Vec::new(),
     };
+    let outer = |e: &super::measure::WeightedEdge| usize::from(e.side > 0.0);
+    let mut per_side = [0usize; 2];
+    for e in &m.edges {
+        per_side[outer(e)] += 1;
+    }
+    let mut seen = [0usize; 2];
     for (k, e) in m.edges.iter().enumerate() {
+        let s = outer(e);
+        let bias = match shape {
+            EdgeBias::Common => EDGE_BIAS_PX,
+            EdgeBias::Changing => {
+                let span = per_side[s].saturating_sub(1).max(1) as f64;
+                EDGE_BIAS_CHANGE_PX * (2.0 * seen[s] as f64 / span - 1.0)
+            }
+        };
+        seen[s] += 1;
         let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
         p.inwards
-            .push((at + k, towards_axis * e.sqrt_weight * EDGE_BIAS_PX));
-        p.sideways.push((at + k, e.sqrt_weight * EDGE_BIAS_PX));
+            .push((at + k, towards_axis * e.sqrt_weight * bias));
+        p.sideways.push((at + k, e.sqrt_weight * bias));
     }
     let mut next = at + m.edges.len();
     // A shading bias moves an end by b σ²/a: the dimmer the end, the further
@@ -118,34 +140,6 @@ pub(crate) fn bias_patterns(
         p.tip
             .push((next, TIP_WEIGHT.sqrt() * tip_bias_px(face_depth_px)));
         next += 1;
-    }
-    (p, next)
-}
-
-/// The patterns of [`bias_patterns`] for a bias that changes along the tube
-/// instead of a common one: on each side it runs from −[`EDGE_BIAS_CHANGE_PX`] at
-/// the first edge (the base's end of the trace) to + at the last; the tip's is the
-/// same.
-pub(crate) fn changing_bias_patterns(
-    m: &ViewMeasure,
-    face_depth_px: f64,
-    at: usize,
-) -> (BiasPatterns, usize) {
-    let (mut p, next) = bias_patterns(m, face_depth_px, at);
-    p.inwards.clear();
-    p.sideways.clear();
-    for outer in [false, true] {
-        let side: Vec<usize> = (0..m.edges.len())
-            .filter(|k| (m.edges[*k].side > 0.0) == outer)
-            .collect();
-        let span = side.len().saturating_sub(1).max(1) as f64;
-        for (j, k) in side.iter().enumerate() {
-            let e = &m.edges[*k];
-            let b = e.sqrt_weight * EDGE_BIAS_CHANGE_PX * (2.0 * j as f64 / span - 1.0);
-            let towards_axis = if e.side < 0.0 { 1.0 } else { -1.0 };
-            p.inwards.push((at + k, towards_axis * b));
-            p.sideways.push((at + k, b));
-        }
     }
     (p, next)
 }
@@ -296,7 +290,14 @@ mod tests {
         let normal: Matrix3<f64> = jac.iter().map(|j| j * j.transpose()).sum::<Matrix3<f64>>()
             + Matrix3::from_diagonal(&Vector3::new(0.0, 1.0, 1.0));
         let inv = normal.try_inverse().unwrap();
-        systematic(&inv, &jac, &w, &[one_sided_edges(n)], &[0.0; 2], true)
+        systematic(
+            &inv,
+            &jac,
+            &w,
+            &[one_sided_edges(n)],
+            &[0.0; 2],
+            EdgeBias::Changing,
+        )
     }
 
     #[test]
@@ -323,7 +324,7 @@ mod tests {
         // one-for-one with a parameter and are on one side; a 0.1 px bias to that
         // side moves it by 0.1, inwards and sideways alike.
         let n = 50;
-        let (p, next) = bias_patterns(&one_sided_edges(n), 0.0, 0);
+        let (p, next) = bias_patterns(&one_sided_edges(n), 0.0, 0, EdgeBias::Common);
         assert_eq!(next, n);
         for pattern in [&p.inwards, &p.sideways] {
             let moved: f64 = pattern.iter().map(|(_, c)| c).sum::<f64>() / n as f64;
@@ -357,7 +358,7 @@ mod tests {
                 &[1.0],
                 std::slice::from_ref(&m),
                 &[face, 0.0],
-                false,
+                EdgeBias::Common,
             );
             assert!(
                 (sys[(2, 2)].sqrt() - want).abs() < 1e-5,

@@ -1,7 +1,7 @@
 //! Refinement of (θ cos ϕ, θ sin ϕ, Lc) against both images with the shared robust
 //! solver, and the covariance of the result.
 
-use super::covariance::{polar_jacobian, systematic, tip_noise};
+use super::covariance::{polar_jacobian, systematic, tip_noise, EdgeBias};
 use super::image_model::{from_params, to_params};
 use super::measure::ViewMeasure;
 use super::shift::{remove_side_shifts, PRIOR_RESIDUALS};
@@ -50,8 +50,8 @@ pub struct Refinement {
     pub scatter: Matrix3<f64>,
     /// Residuals the fit used.
     pub residuals: usize,
-    /// Covariance of (θ, ϕ, Lc) an edge bias changing along the tube by
-    /// [`super::covariance::EDGE_BIAS_CHANGE_PX`] or a tip bias would add.
+    /// Covariance of (θ, ϕ, Lc) an edge or tip bias would add (see
+    /// [`super::covariance::systematic`]).
     pub systematic: Matrix3<f64>,
     /// Per view, how far (px) the measured edges lie inside the fitted silhouette
     /// on average (negative: outside), weighted as the fit weighs them. The fit
@@ -130,14 +130,22 @@ impl Pipeline {
             &report.weights,
             measures,
             &faces,
-            shifted,
+            if shifted {
+                EdgeBias::Changing
+            } else {
+                EdgeBias::Common
+            },
         );
-        let mut unshifted = Vec::with_capacity(n);
-        if !self.residuals(&report.x, measures, &mut unshifted)
-            || unshifted.len() + if shifted { PRIOR_RESIDUALS } else { 0 } != n
-        {
-            return None;
-        }
+        // The edges' misfit is the outline's as traced, shifts and all.
+        let unshifted = if shifted {
+            let mut r = Vec::with_capacity(n);
+            if !self.residuals(&report.x, measures, &mut r) || r.len() + PRIOR_RESIDUALS != n {
+                return None;
+            }
+            r
+        } else {
+            report.residuals
+        };
         let edges_inward_px = edges_inward_px(measures, &unshifted, &report.weights);
         let t = polar_jacobian(&x, &q);
         Some(Refinement {

@@ -6,7 +6,7 @@ use super::report::{agreement, Registration};
 use super::{BentFrames, RegisterError, RestLength};
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions, StepControl};
 use crate::model::{Configuration, LoadModel, Robot};
-use crate::pipeline::{bias_patterns, Pipeline, PipelineOptions, ViewMeasure};
+use crate::pipeline::{bias_patterns, EdgeBias, Pipeline, PipelineOptions, ViewMeasure};
 use crate::vision::image::StereoFrame;
 use crate::vision::rig::{Pose, Rig};
 use nalgebra::{DMatrix, DVector, Dyn};
@@ -270,7 +270,7 @@ fn recording_bias(
         let mut g = [[(); 3]; 2].map(|v| v.map(|_| DVector::zeros(np)));
         for frame in &recording.views {
             for (view, m) in frame.iter().enumerate().take(2) {
-                let (patterns, next) = bias_patterns(m, 0.0, at);
+                let (patterns, next) = bias_patterns(m, 0.0, at, EdgeBias::Common);
                 at = next;
                 for (kind, p) in patterns.all().into_iter().enumerate() {
                     for (i, c) in p {
