@@ -4,7 +4,7 @@
 use super::covariance::{polar_jacobian, systematic, tip_noise, EdgeBias};
 use super::image_model::{from_params, to_params};
 use super::measure::ViewMeasure;
-use super::shift::{remove_side_shifts, PRIOR_RESIDUALS};
+use super::shift::{remove_side_shifts, SideGroups, PRIOR_RESIDUALS};
 use super::Pipeline;
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, StepControl, Termination};
 use crate::model::Configuration;
@@ -92,10 +92,11 @@ impl Pipeline {
         let shifted = self.options.side_shifts;
         let report = if shifted {
             let noise_var = traced.scatter_variance(3);
+            let groups = SideGroups::of(measures);
             lsq::solve(traced.x, &OPTIONS, |x, out| {
                 let ok = self.residuals(x, measures, out);
                 if ok {
-                    remove_side_shifts(measures, out, noise_var);
+                    remove_side_shifts(&groups, out, noise_var);
                 }
                 ok
             })

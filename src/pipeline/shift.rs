@@ -38,37 +38,48 @@ pub struct SideShifts {
     pub px: [[f64; 2]; 2],
 }
 
-/// Takes each side's shift out of `residuals` (weighted, in the image model's
-/// order: each view's edges, then its tip; tips have no side and are left alone),
-/// appends the priors on the views' differences ([`PRIOR_RESIDUALS`]) and returns
-/// the shifts. `noise_var` is the edges' scatter variance (px²), which scales the
-/// prior against them.
+/// Which residuals belong to each view's each side: (index, edge √weight), a side
+/// with fewer than [`MIN_SIDE_EDGES`] edges in a view left empty. Fixed by the
+/// measurements, so found once per fit rather than at every evaluation.
+pub struct SideGroups {
+    members: [[Vec<(usize, f64)>; 2]; 2],
+}
+
+impl SideGroups {
+    /// The groups of `measures`' edges in the image model's residual order (each
+    /// view's edges, then its tip).
+    pub fn of(measures: &[ViewMeasure]) -> SideGroups {
+        let mut members: [[Vec<(usize, f64)>; 2]; 2] = Default::default();
+        let mut at = 0;
+        for (m, view) in measures.iter().zip(members.iter_mut()) {
+            for (k, e) in m.edges.iter().enumerate() {
+                view[usize::from(e.side > 0.0)].push((at + k, e.sqrt_weight));
+            }
+            at += m.edges.len() + usize::from(m.tip.is_some());
+        }
+        for g in members.iter_mut().flatten() {
+            if g.len() < MIN_SIDE_EDGES {
+                g.clear();
+            }
+        }
+        SideGroups { members }
+    }
+}
+
+/// Takes each side's shift out of `residuals` (weighted, in the order `groups`
+/// were found in; tips have no side and are left alone), appends the priors on the
+/// views' differences ([`PRIOR_RESIDUALS`]) and returns the shifts. `noise_var` is
+/// the edges' scatter variance (px²), which scales the prior against them.
 pub fn remove_side_shifts(
-    measures: &[ViewMeasure],
+    groups: &SideGroups,
     residuals: &mut Vec<f64>,
     noise_var: f64,
 ) -> SideShifts {
-    let mut sides: [[Vec<(usize, f64)>; 2]; 2] = Default::default();
-    let mut at = 0;
-    for (m, view) in measures.iter().zip(sides.iter_mut()) {
-        for (k, e) in m.edges.iter().enumerate() {
-            if at + k < residuals.len() {
-                view[usize::from(e.side > 0.0)].push((at + k, e.sqrt_weight));
-            }
-        }
-        at += m.edges.len() + usize::from(m.tip.is_some());
-    }
     let mu = noise_var / (VIEW_DIFFERENCE_PX * VIEW_DIFFERENCE_PX);
     let mut shifts = SideShifts::default();
     let mut priors = [0.0; PRIOR_RESIDUALS];
     for side in 0..2 {
-        let groups = [&sides[0][side], &sides[1][side]].map(|g| {
-            if g.len() >= MIN_SIDE_EDGES {
-                &g[..]
-            } else {
-                &[][..]
-            }
-        });
+        let groups = [&groups.members[0][side], &groups.members[1][side]];
         if groups.iter().all(|g| g.is_empty()) {
             continue;
         }
@@ -78,10 +89,11 @@ pub fn remove_side_shifts(
             let mut a = [0.0; 2];
             let mut g = [0.0; 2];
             for v in 0..2 {
-                for &(i, s) in groups[v] {
-                    let h = huber_weight(residuals[i] + s * b[v]);
+                for &(i, s) in groups[v].iter() {
+                    let Some(r) = residuals.get(i) else { continue };
+                    let h = huber_weight(r + s * b[v]);
                     a[v] += h * s * s;
-                    g[v] -= h * s * residuals[i];
+                    g[v] -= h * s * r;
                 }
             }
             let det = (a[0] + mu) * (a[1] + mu) - mu * mu;
@@ -94,8 +106,10 @@ pub fn remove_side_shifts(
             ];
         }
         for v in 0..2 {
-            for &(i, s) in groups[v] {
-                residuals[i] += s * b[v];
+            for &(i, s) in groups[v].iter() {
+                if let Some(r) = residuals.get_mut(i) {
+                    *r += s * b[v];
+                }
             }
             shifts.px[v][side] = if groups[v].is_empty() { 0.0 } else { b[v] };
         }
@@ -157,7 +171,7 @@ mod tests {
         r.extend(off(0.3, -0.1));
         let mu = 5.0;
         let noise_var = mu * VIEW_DIFFERENCE_PX * VIEW_DIFFERENCE_PX;
-        let shifts = remove_side_shifts(&measures, &mut r, noise_var);
+        let shifts = remove_side_shifts(&SideGroups::of(&measures), &mut r, noise_var);
         for v in 0..2 {
             assert!((shifts.px[v][0] + 0.3).abs() < 1e-9, "{shifts:?}");
         }
@@ -183,7 +197,7 @@ mod tests {
         let mut r = off(0.0, -0.1);
         r[1] = 0.5 * 5.0;
         r.extend([0.2; 5]);
-        let shifts = remove_side_shifts(&measures, &mut r, 0.01);
+        let shifts = remove_side_shifts(&SideGroups::of(&measures), &mut r, 0.01);
         // The Huber mean: the outlier pulls it by ≈ 0.03 px (a plain mean, by 0.26).
         assert!((shifts.px[0][1] - 0.1).abs() < 0.04, "{shifts:?}");
         assert_eq!(shifts.px[1], [0.0, 0.0]);
