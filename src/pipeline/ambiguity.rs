@@ -130,6 +130,7 @@ mod tests {
             tip_near: false,
             tip_sw: 1.0,
             g90: 1.0,
+            rim: Vec::new(),
         }
     }
 

@@ -36,6 +36,13 @@ pub const TIP_BIAS_PX: f64 = 0.12;
 /// [`TIP_BIAS_PX`] follows it.
 pub const TIP_FACE_BIAS_SHARE: f64 = 0.025;
 
+/// Bias of the end face's rim allowed for (px), inwards and as a shift of its
+/// outline in each image direction: at the true shape the rim edges of four
+/// looks of tuning seed 601 lie 0.15 px in or out (RMS of each view's mean) and
+/// their outline is shifted 0.16–0.18 px (RMS per direction), the face's shading
+/// and the blur of its rim; the rim's shift across is the end's disparity.
+pub const RIM_BIAS_PX: f64 = 0.2;
+
 /// The tip bias allowed for (px) where the end face is seen `face_depth_px` deep.
 pub fn tip_bias_px(face_depth_px: f64) -> f64 {
     TIP_BIAS_PX.hypot(TIP_FACE_BIAS_SHARE * face_depth_px)
@@ -58,17 +65,38 @@ pub fn systematic(
 ) -> Matrix3<f64> {
     let mut sys = Matrix3::zeros();
     let mut at = 0;
+    let mut add = |p: &[(usize, f64)]| {
+        let g: Vector3<f64> = p
+            .iter()
+            .filter_map(|(i, c)| Some(jacobian.get(*i)? * (weights.get(*i)? * c)))
+            .sum();
+        let dx = inverse_normal * g;
+        sys += dx * dx.transpose();
+    };
     for (m, face) in measures.iter().zip(face_depth_px) {
         let (patterns, next) = bias_patterns(m, *face, at, shape);
         at = next;
         for p in patterns.all() {
-            let g: Vector3<f64> = p
-                .iter()
-                .map(|(i, c)| jacobian[*i] * (weights[*i] * c))
-                .sum();
-            let dx = inverse_normal * g;
-            sys += dx * dx.transpose();
+            add(p);
         }
+    }
+    // The rims' edges follow both views' edges and tips.
+    for m in measures {
+        let first = at;
+        at += m.rim.len();
+        if m.rim.is_empty() {
+            continue;
+        }
+        let along = |f: &dyn Fn(&super::measure::RimEdge) -> f64| -> Vec<(usize, f64)> {
+            m.rim
+                .iter()
+                .enumerate()
+                .map(|(k, e)| (first + k, e.sqrt_weight * RIM_BIAS_PX * f(e)))
+                .collect()
+        };
+        add(&along(&|_| 1.0));
+        add(&along(&|e| e.outward.x));
+        add(&along(&|e| e.outward.y));
     }
     sys
 }
@@ -279,6 +307,7 @@ mod tests {
             tip_near: false,
             tip_sw: 1.0,
             g90: 1.0,
+            rim: Vec::new(),
         }
     }
 
@@ -340,6 +369,7 @@ mod tests {
             tip_near: false,
             tip_sw: 1.0,
             g90: 1.0,
+            rim: Vec::new(),
         }
     }
 

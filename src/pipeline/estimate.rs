@@ -93,6 +93,9 @@ pub struct Estimate {
     /// Whether each view's end entered the final fit: with one alone the length is
     /// fixed along that view's rays only (see `length_sd_mm`).
     pub tip_seen: [bool; 2],
+    /// Edges of each view's end-face rim in the final fit: where a bend turns the
+    /// end towards the cameras, its outline places the end across the axis too.
+    pub rim_edges: [usize; 2],
     /// Distance (px) from the base's projection to the catheter traced in each view:
     /// well under a tube width with a registered base; `None` where nothing was
     /// traced.
@@ -125,6 +128,7 @@ pub struct RejectedShape {
 pub(crate) struct MeasuredFrame {
     pub refinement: Refinement,
     pub tip_seen: [bool; 2],
+    pub rim_edges: [usize; 2],
     pub triangulated: usize,
     pub rms_3d_mm: Option<f64>,
     pub centrelines: [Vec<Vector2<f64>>; 2],
@@ -157,6 +161,7 @@ impl Estimate {
             points_used: 0,
             triangulated: 0,
             tip_seen: [false, false],
+            rim_edges: [0, 0],
             base_offset_px: None,
             rejected: None,
             image_check: None,
@@ -225,6 +230,7 @@ impl Estimate {
             points_used: fit.residuals,
             triangulated: frame.triangulated,
             tip_seen: frame.tip_seen,
+            rim_edges: frame.rim_edges,
             base_offset_px: None,
             rejected: None,
             image_check: None,
@@ -278,6 +284,7 @@ mod tests {
         let frame = MeasuredFrame {
             refinement: refinement(q, [0.01, 0.02, 0.3]),
             tip_seen: [true, false],
+            rim_edges: [0, 0],
             triangulated: 80,
             rms_3d_mm: Some(0.1),
             centrelines: [Vec::new(), Vec::new()],
@@ -302,6 +309,7 @@ mod tests {
         let frame = MeasuredFrame {
             refinement: refinement(q, [0.01, 0.02, 0.3]),
             tip_seen: [true, true],
+            rim_edges: [9, 0],
             triangulated: 80,
             rms_3d_mm: None,
             centrelines: [Vec::new(), Vec::new()],

@@ -17,6 +17,9 @@ pub const TIP_WEIGHT: f64 = 8.0;
 /// axis is a smooth periodic function of the angle round the rim, whose harmonics
 /// fall off as (r / depth)ᵏ; 8 samples give its first three exactly.
 const RIM_SAMPLES: usize = 8;
+/// Points round the end face's rim for its projected outline (the rim edges'
+/// residuals): at 32 the polygon lies within 0.005 radii of the ellipse.
+pub const RIM_OUTLINE_SAMPLES: usize = 32;
 /// (sin, cos) of the rim samples' angles, k · 45°: the rim points and their
 /// harmonics both read them.
 const RIM_UNIT: [(f64, f64); RIM_SAMPLES] = {
@@ -97,6 +100,25 @@ impl TipGeometry {
         } else {
             self.beyond_px
         }
+    }
+}
+
+/// The end face's rim as one view sees it.
+pub struct RimOutline {
+    /// Projected centre of the face and axis direction there, as [`TipGeometry`].
+    pub centre_px: Vector2<f64>,
+    pub along: Vector2<f64>,
+    /// The projected rim, closed (the first point repeated at the end).
+    pub points: Vec<Vector2<f64>>,
+    /// What [`Polyline::signed_distance`] to `points` is multiplied by to be
+    /// positive outside the rim, whichever way round the projection runs.
+    pub outward_sign: f64,
+}
+
+impl RimOutline {
+    /// Signed distance (px) of `p` from the rim's outline, positive outside.
+    pub fn distance_px(&self, poly: &Polyline, p: &Vector2<f64>) -> f64 {
+        self.outward_sign * poly.signed_distance(p, &mut 0)
     }
 }
 
@@ -217,7 +239,56 @@ impl Pipeline {
                 out.push(r * m.tip_residual_scale());
             }
         }
+        // The rims' edges come after both views' edges and tips, so that what
+        // indexes those per view stays as it is.
+        for (view, m) in View::BOTH.into_iter().zip(measures) {
+            if m.rim.is_empty() {
+                continue;
+            }
+            let Some(rim) = self.rim_outline(&q, view, &poses[view.index()]) else {
+                return false;
+            };
+            let poly = Polyline::new(&rim.points);
+            for e in &m.rim {
+                out.push(rim.distance_px(&poly, &e.px) * e.sqrt_weight);
+            }
+        }
         true
+    }
+
+    /// The projected rim of the end face of `q` in `view` seen through `pose`.
+    pub(super) fn rim_outline(
+        &self,
+        q: &Configuration,
+        view: View,
+        pose: &Pose,
+    ) -> Option<RimOutline> {
+        let cam = self.rig.camera(view);
+        let g = self.tip_geometry(q, view, pose)?;
+        let tipf = arc_frame(q, q.length_mm);
+        let r_mm = self.model.robot().outer_radius_mm;
+        let mut points = Vec::with_capacity(RIM_OUTLINE_SAMPLES + 1);
+        for k in 0..RIM_OUTLINE_SAMPLES {
+            let (sn, cs) =
+                (std::f64::consts::TAU * k as f64 / RIM_OUTLINE_SAMPLES as f64).sin_cos();
+            let rim = tipf.point_mm + (tipf.normal * cs + tipf.binormal * sn) * r_mm;
+            points.push(cam.project(&pose.apply(&rim))?);
+        }
+        points.push(points[0]);
+        let poly = Polyline::new(&points);
+        let widest = points.iter().max_by(|a, b| {
+            (*a - g.centre_px)
+                .norm()
+                .total_cmp(&(*b - g.centre_px).norm())
+        })?;
+        let far = g.centre_px + (widest - g.centre_px) * 2.0;
+        let outward_sign = poly.signed_distance(&far, &mut 0).signum();
+        Some(RimOutline {
+            centre_px: g.centre_px,
+            along: g.along,
+            points,
+            outward_sign,
+        })
     }
 
     /// [`Self::tip_residual_pose`] through the rig's own pose of `view`.

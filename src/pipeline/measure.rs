@@ -40,6 +40,20 @@ pub struct ViewMeasure {
     pub(crate) tip_sw: f64,
     /// G: the view's 90th-percentile edge gradient (grey/px).
     pub(crate) g90: f64,
+    /// Edges on the outline of the end face's rim, where the face is seen open
+    /// enough for its outline to place the end across the axis as well as along it
+    /// (see [`super::rim`]). Empty until a fit has placed the end.
+    pub(crate) rim: Vec<RimEdge>,
+}
+
+/// One edge of the end face's rim as the fit uses it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RimEdge {
+    pub px: Vector2<f64>,
+    /// The outline's outward normal where it was probed (unit).
+    pub outward: Vector2<f64>,
+    /// √ of its weight, as an edge's ([`edge_sqrt_weight`]).
+    pub sqrt_weight: f64,
 }
 
 impl ViewMeasure {
@@ -48,6 +62,13 @@ impl ViewMeasure {
         self.tip = None;
         self.tip_near = false;
         self.tip_sw = 1.0;
+        self.rim.clear();
+    }
+
+    /// Forgets the end face's rim edges: the base registration lays out and bounds
+    /// its residuals by edges and ends alone.
+    pub(crate) fn drop_rim(&mut self) {
+        self.rim.clear();
     }
 
     /// This view's edges alone, without its tip.
@@ -58,6 +79,7 @@ impl ViewMeasure {
             tip_near: false,
             tip_sw: 1.0,
             g90: self.g90,
+            rim: Vec::new(),
         }
     }
 
@@ -94,6 +116,7 @@ pub fn measure(lines: &[Centreline]) -> Vec<ViewMeasure> {
                 tip_near: false,
                 tip_sw: 1.0,
                 g90,
+                rim: Vec::new(),
             }
         })
         .collect()

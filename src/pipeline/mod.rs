@@ -18,6 +18,7 @@ mod estimate;
 mod image_model;
 mod measure;
 mod refine;
+mod rim;
 mod shift;
 mod start;
 mod track;
@@ -301,8 +302,22 @@ impl Pipeline {
                 settled = self.settle_ends(views, lines, Some(one_fit), one);
             }
         }
-        let measures = settled.measures;
-        let mut checked = self.check_mirror(settled.refinement, &measures);
+        let mut measures = settled.measures;
+        let mut refinement = settled.refinement;
+        // With the end placed, the rim of a face seen open says where it is across
+        // the axis too: the fit again with its edges.
+        if let Some(r) = refinement {
+            if let Some(with_rims) = self.with_rims(views, &r.configuration, &measures) {
+                if let Some(again) = self
+                    .refine(r.configuration, &with_rims)
+                    .filter(|a| self.plausible(&a.configuration))
+                {
+                    refinement = Some(again);
+                    measures = with_rims;
+                }
+            }
+        }
+        let mut checked = self.check_mirror(refinement, &measures);
         // The length rests on one view's end while the other view's own end lay
         // elsewhere: it is only as certain as the choice between the two.
         let tips = measures.iter().filter(|m| m.tip.is_some()).count();
@@ -354,6 +369,7 @@ impl Pipeline {
             MeasuredFrame {
                 refinement,
                 tip_seen: [measures[0].tip.is_some(), measures[1].tip.is_some()],
+                rim_edges: [measures[0].rim.len(), measures[1].rim.len()],
                 triangulated: tri.points.len(),
                 rms_3d_mm: tri.arc.map(|f| f.rms_mm),
                 centrelines,

@@ -213,6 +213,7 @@ mod tests {
             tip_near: false,
             tip_sw: 1.0,
             g90: 1.0,
+            rim: Vec::new(),
         };
         let right = ViewMeasure {
             edges: vec![edge(-1.0, 1.0)],
@@ -220,6 +221,7 @@ mod tests {
             tip_near: false,
             tip_sw: 1.0,
             g90: 1.0,
+            rim: Vec::new(),
         };
         // Weighted residuals: the miss times √weight; the tip's is 5 (ignored).
         let residuals = [0.2, -0.2 * 0.5, 5.0, -0.3];
@@ -235,6 +237,7 @@ mod tests {
                 tip_near: false,
                 tip_sw: 1.0,
                 g90: 1.0,
+                rim: Vec::new(),
             }],
             &[0.4],
             &[0.0],

@@ -233,6 +233,7 @@ mod tests {
             tip_near: false,
             tip_sw: tip_sw.unwrap_or(1.0),
             g90: 10.0,
+            rim: Vec::new(),
         }
     }
 

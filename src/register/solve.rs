@@ -50,7 +50,8 @@ fn measure(
     for f in frames {
         let (lv, rv) = (f.left.view(), f.right.view());
         match pipe.process_measured(lv, rv) {
-            (e, Some(m)) => {
+            (e, Some(mut m)) => {
+                m.iter_mut().for_each(ViewMeasure::drop_rim);
                 shapes.push(Configuration::from_degrees(
                     e.theta_deg.unwrap_or(0.0),
                     e.phi_deg.unwrap_or(0.0),

@@ -1590,3 +1590,56 @@ fn a_rim_lit_sweep_is_measured_within_the_bars_when_each_sides_shift_is_fitted()
     );
     assert_eq!(e.gross, e.gross_covered, "a gross error outside 3 SD");
 }
+
+/// Bends of 78–86° turned towards the cameras (ϕ 45–135°): the end is foreshortened
+/// and sliding it along the fitted circle moves it mostly along the line of sight,
+/// so the length rests on where each view sees the end face — across the axis as
+/// well as along it, from the rim's outline. Measured: Lc mean 0.18 mm, max 0.68 mm,
+/// θ mean 0.11°, no gross error, rims in both views of every frame; the tip alone
+/// (before the rims) gave 0.30 / 1.39 mm, 0.20° and 2 gross errors.
+#[test]
+fn bends_towards_the_cameras_are_measured_through_their_end_faces_rims() {
+    let tmp = crate::scratch();
+    let csv = tmp.path().join("towards.csv");
+    let mut shapes = String::from("theta_deg,phi_deg\n");
+    for theta in [78, 82, 86] {
+        for phi in [45, 60, 75, 105, 120, 135] {
+            shapes += &format!("{theta},{phi}\n");
+        }
+    }
+    std::fs::write(&csv, shapes).unwrap();
+    let dir = tmp.path().join("towards");
+    let o = bin()
+        .args(["render", "--out"])
+        .arg(&dir)
+        .arg("--configs")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = dir.to_str().unwrap();
+    let e = measure_rendered(&dir, 18);
+    eprintln!(
+        "towards the cameras: θ {:.3}°, Lc {:.3}/{:.3} mm, gross {}",
+        e.theta_mean, e.length_mean, e.length_max, e.gross
+    );
+    assert_eq!(e.ok, 18);
+    assert!(e.length_mean <= 0.25, "mean Lc error {} mm", e.length_mean);
+    assert!(e.length_max <= 1.0, "max Lc error {} mm", e.length_max);
+    assert!(e.theta_mean <= 0.16, "mean θ error {}°", e.theta_mean);
+    assert_eq!(e.gross, 0);
+    let (jl, _) = run_process(rec, &["--jsonl"]);
+    let with_rims = jl
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| {
+            v["rim_edges"]
+                .as_array()
+                .is_some_and(|r| r.iter().all(|n| n.as_u64().unwrap_or(0) >= 4))
+        })
+        .count();
+    assert!(
+        with_rims >= 15,
+        "{with_rims} of 18 frames fitted both views' rims"
+    );
+}

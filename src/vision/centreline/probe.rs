@@ -105,6 +105,41 @@ pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) ->
     }
 }
 
+/// Looks for one outline edge of the tube near `at_px`, where the tube lies on the
+/// far side from `outward` (unit): the significant gradient extremum of the tube's
+/// polarity nearest `at_px` across the outline, within `tol_px` of it, with the
+/// same edge model and threshold as [`probe_section`]. `None` where there is none
+/// or the profile leaves the image.
+pub fn probe_edge(
+    img: &GreyView,
+    at_px: Vector2<f64>,
+    outward: Vector2<f64>,
+    tol_px: f64,
+) -> Option<ProbedEdge> {
+    // Across from outside into the tube: the edge rises onto a bright tube.
+    let across = -outward;
+    let along = Vector2::new(-across.y, across.x);
+    let half = tol_px + WINDOW_MARGIN_PX;
+    let samples = img.profile(at_px, along, across, half)?;
+    let d = derivative(&samples);
+    let predicted = half / PROFILE_STEP_PX;
+    let thr = PROBE_THRESHOLD_FRACTION * img.min_edge_gradient * PROFILE_STEP_PX;
+    let (pos, g) = tube_edge_above(
+        &d,
+        predicted,
+        tol_px / PROFILE_STEP_PX,
+        true,
+        thr,
+        img.min_edge_gradient,
+    )?;
+    let offset = (pos - predicted) * PROFILE_STEP_PX;
+    (offset.abs() <= tol_px).then(|| ProbedEdge {
+        px: at_px + across * offset,
+        gradient: g,
+        offset_px: offset,
+    })
+}
+
 /// A cross-section's contrast in three parts: its middle and both shoulders, each
 /// the mean grey there minus the mean just outside both edges (the polarity's way
 /// round). A tube fills all three, even shaded (the light dims them, it does not
