@@ -82,23 +82,35 @@ pub fn systematic(
     }
     // The rims' edges follow both views' edges and tips.
     for m in measures {
-        let first = at;
-        at += m.rim.len();
-        if m.rim.is_empty() {
-            continue;
+        let (patterns, next) = rim_bias_patterns(m, at);
+        at = next;
+        for p in &patterns {
+            add(p);
         }
-        let along = |f: &dyn Fn(&super::measure::RimEdge) -> f64| -> Vec<(usize, f64)> {
-            m.rim
-                .iter()
-                .enumerate()
-                .map(|(k, e)| (first + k, e.sqrt_weight * RIM_BIAS_PX * f(e)))
-                .collect()
-        };
-        add(&along(&|_| 1.0));
-        add(&along(&|e| e.outward.x));
-        add(&along(&|e| e.outward.y));
     }
     sys
+}
+
+/// How a bias of one view's rim edges (inwards, and a shift of the outline along
+/// each image axis; [`RIM_BIAS_PX`]) moves each of its residuals, which start at
+/// index `at`; and where the next view's rim starts. Empty patterns for a view
+/// without rim edges.
+pub(crate) fn rim_bias_patterns(m: &ViewMeasure, at: usize) -> ([Vec<(usize, f64)>; 3], usize) {
+    let along = |f: &dyn Fn(&super::measure::RimEdge) -> f64| -> Vec<(usize, f64)> {
+        m.rim
+            .iter()
+            .enumerate()
+            .map(|(k, e)| (at + k, e.sqrt_weight * RIM_BIAS_PX * f(e)))
+            .collect()
+    };
+    (
+        [
+            along(&|_| 1.0),
+            along(&|e| e.outward.x),
+            along(&|e| e.outward.y),
+        ],
+        at + m.rim.len(),
+    )
 }
 
 /// How a bias common to one view's edges (inwards, or to one side) or to its end

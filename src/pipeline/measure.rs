@@ -65,12 +65,6 @@ impl ViewMeasure {
         self.rim.clear();
     }
 
-    /// Forgets the end face's rim edges: the base registration lays out and bounds
-    /// its residuals by edges and ends alone.
-    pub(crate) fn drop_rim(&mut self) {
-        self.rim.clear();
-    }
-
     /// This view's edges alone, without its tip.
     pub(crate) fn edges_only(&self) -> ViewMeasure {
         ViewMeasure {

@@ -24,7 +24,7 @@ mod start;
 mod track;
 
 pub use check::{ImageCheck, ViewCheck};
-pub(crate) use covariance::{bias_patterns, EdgeBias};
+pub(crate) use covariance::{bias_patterns, rim_bias_patterns, EdgeBias};
 pub use estimate::{Estimate, RejectedShape, Status, Timings, PHI_UNDEFINED_BELOW_DEG};
 pub use measure::ViewMeasure;
 #[cfg(test)]

@@ -79,25 +79,34 @@ struct Misses {
 
 impl Misses {
     /// Splits a recording's block of residuals as [`Pipeline`] laid it out: per
-    /// frame and view, the edges, then the tip if one was read.
+    /// frame and view, the edges, then the tip if one was read; after both views,
+    /// each view's rim edges (counted with the edges).
     fn of(block: &[f64], frames: &[Vec<ViewMeasure>]) -> Misses {
         let mut m = Misses {
             edges: Vec::new(),
             tips_px: Vec::new(),
         };
         let mut at = 0;
-        for v in frames.iter().flat_map(|f| f.iter().take(2)) {
-            let n = v.edges.len().min(block.len().saturating_sub(at));
-            m.edges.extend_from_slice(&block[at..at + n]);
-            at += n;
-            if v.tip.is_some() {
-                if let Some(r) = block.get(at) {
-                    let scale = v.tip_residual_scale();
-                    if scale > 0.0 {
-                        m.tips_px.push(r / scale);
+        let edges = |at: &mut usize, n: usize, edges: &mut Vec<f64>| {
+            let n = n.min(block.len().saturating_sub(*at));
+            edges.extend_from_slice(&block[*at..*at + n]);
+            *at += n;
+        };
+        for frame in frames {
+            for v in frame.iter().take(2) {
+                edges(&mut at, v.edges.len(), &mut m.edges);
+                if v.tip.is_some() {
+                    if let Some(r) = block.get(at) {
+                        let scale = v.tip_residual_scale();
+                        if scale > 0.0 {
+                            m.tips_px.push(r / scale);
+                        }
                     }
+                    at += 1;
                 }
-                at += 1;
+            }
+            for v in frame.iter().take(2) {
+                edges(&mut at, v.rim.len(), &mut m.edges);
             }
         }
         m

@@ -6,7 +6,9 @@ use super::report::{agreement, Registration};
 use super::{BentFrames, RegisterError, RestLength};
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions, StepControl};
 use crate::model::{Configuration, LoadModel, Robot};
-use crate::pipeline::{bias_patterns, EdgeBias, Pipeline, PipelineOptions, ViewMeasure};
+use crate::pipeline::{
+    bias_patterns, rim_bias_patterns, EdgeBias, Pipeline, PipelineOptions, ViewMeasure,
+};
 use crate::vision::image::StereoFrame;
 use crate::vision::rig::{Pose, Rig};
 use nalgebra::{DMatrix, DVector, Dyn};
@@ -50,8 +52,7 @@ fn measure(
     for f in frames {
         let (lv, rv) = (f.left.view(), f.right.view());
         match pipe.process_measured(lv, rv) {
-            (e, Some(mut m)) => {
-                m.iter_mut().for_each(ViewMeasure::drop_rim);
+            (e, Some(m)) => {
                 shapes.push(Configuration::from_degrees(
                     e.theta_deg.unwrap_or(0.0),
                     e.phi_deg.unwrap_or(0.0),
@@ -253,7 +254,7 @@ fn residuals(
 
 /// The covariance a bias common to one recording's edges in one view (inwards, or
 /// to one side) or to its ends would add, as the pipeline allows for one frame's
-/// (`EDGE_BIAS_PX`, `TIP_BIAS_PX`): a recording holds one shape under one light, so
+/// (`EDGE_BIAS_PX`, `TIP_BIAS_PX`, `RIM_BIAS_PX`): a recording holds one shape under one light, so
 /// its frames share the bias, and more frames do not average it away. Zero when the
 /// residuals are not laid out as the measurements say.
 fn recording_bias(
@@ -268,18 +269,35 @@ fn recording_bias(
     let recordings = std::iter::once(rest).chain(bends.iter().map(|b| &b.measured));
     let mut at = 0;
     for (recording, end) in recordings.zip(ends) {
-        let mut g = [[(); 3]; 2].map(|v| v.map(|_| DVector::zeros(np)));
+        // Per view: the edges' and end's three kinds, then the rim's three.
+        let mut g = [[(); 6]; 2].map(|v| v.map(|_| DVector::zeros(np)));
         for frame in &recording.views {
+            let mut add = |view: usize, kind: usize, p: &[(usize, f64)]| {
+                for (i, c) in p {
+                    let (Some(j), Some(w)) = (report.jacobian.get(*i), report.weights.get(*i))
+                    else {
+                        return false;
+                    };
+                    g[view][kind] += j * (w * c);
+                }
+                true
+            };
             for (view, m) in frame.iter().enumerate().take(2) {
                 let (patterns, next) = bias_patterns(m, 0.0, at, EdgeBias::Common);
                 at = next;
                 for (kind, p) in patterns.all().into_iter().enumerate() {
-                    for (i, c) in p {
-                        let (Some(j), Some(w)) = (report.jacobian.get(*i), report.weights.get(*i))
-                        else {
-                            return DMatrix::zeros(np, np);
-                        };
-                        g[view][kind] += j * (w * c);
+                    if !add(view, kind, p) {
+                        return DMatrix::zeros(np, np);
+                    }
+                }
+            }
+            // The rims' edges follow both views' edges and ends.
+            for (view, m) in frame.iter().enumerate().take(2) {
+                let (patterns, next) = rim_bias_patterns(m, at);
+                at = next;
+                for (kind, p) in patterns.iter().enumerate() {
+                    if !add(view, 3 + kind, p) {
+                        return DMatrix::zeros(np, np);
                     }
                 }
             }
