@@ -38,9 +38,11 @@ pub const TIP_FACE_BIAS_SHARE: f64 = 0.025;
 
 /// Bias of the end face's rim allowed for (px), inwards and as a shift of its
 /// outline in each image direction: at the true shape the rim edges of four
-/// looks of tuning seed 601 lie 0.15 px in or out (RMS of each view's mean) and
-/// their outline is shifted 0.16–0.18 px (RMS per direction), the face's shading
-/// and the blur of its rim; the rim's shift across is the end's disparity.
+/// looks of tuning seed 601 lie 0.12–0.15 px in or out (RMS of each view's mean)
+/// and their outline is shifted 0.15–0.18 px (RMS per direction), heavy-tailed:
+/// the face's shading and the blur of its rim; the rim's shift across is the
+/// end's disparity. At 0.15 / 0.2 / 0.25 px, 79+64 / 82+65 / 82+67 of seeds
+/// 601/607's 86+75 gross errors lie within 3 SD.
 pub const RIM_BIAS_PX: f64 = 0.2;
 
 /// The tip bias allowed for (px) where the end face is seen `face_depth_px` deep.

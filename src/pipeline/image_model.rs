@@ -105,9 +105,8 @@ impl TipGeometry {
 
 /// The end face's rim as one view sees it.
 pub struct RimOutline {
-    /// Projected centre of the face and axis direction there, as [`TipGeometry`].
+    /// Projected centre of the face, as [`TipGeometry`]'s.
     pub centre_px: Vector2<f64>,
-    pub along: Vector2<f64>,
     /// The projected rim, closed (the first point repeated at the end).
     pub points: Vec<Vector2<f64>>,
     /// What [`Polyline::signed_distance`] to `points` is multiplied by to be
@@ -264,8 +263,8 @@ impl Pipeline {
         pose: &Pose,
     ) -> Option<RimOutline> {
         let cam = self.rig.camera(view);
-        let g = self.tip_geometry(q, view, pose)?;
         let tipf = arc_frame(q, q.length_mm);
+        let centre_px = cam.project(&pose.apply(&tipf.point_mm))?;
         let r_mm = self.model.robot().outer_radius_mm;
         let mut points = Vec::with_capacity(RIM_OUTLINE_SAMPLES + 1);
         for k in 0..RIM_OUTLINE_SAMPLES {
@@ -276,16 +275,13 @@ impl Pipeline {
         }
         points.push(points[0]);
         let poly = Polyline::new(&points);
-        let widest = points.iter().max_by(|a, b| {
-            (*a - g.centre_px)
-                .norm()
-                .total_cmp(&(*b - g.centre_px).norm())
-        })?;
-        let far = g.centre_px + (widest - g.centre_px) * 2.0;
+        let widest = points
+            .iter()
+            .max_by(|a, b| (*a - centre_px).norm().total_cmp(&(*b - centre_px).norm()))?;
+        let far = centre_px + (widest - centre_px) * 2.0;
         let outward_sign = poly.signed_distance(&far, &mut 0).signum();
         Some(RimOutline {
-            centre_px: g.centre_px,
-            along: g.along,
+            centre_px,
             points,
             outward_sign,
         })

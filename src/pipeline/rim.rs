@@ -46,11 +46,13 @@ impl Pipeline {
             return None;
         }
         let poses = self.poses()?;
-        let mut out = measures.to_vec();
-        let mut any = false;
-        for (view, m) in View::BOTH.into_iter().zip(out.iter_mut()) {
+        let mut rims: [Vec<RimEdge>; 2] = Default::default();
+        for ((view, m), rim_edges) in View::BOTH.into_iter().zip(measures).zip(rims.iter_mut()) {
             let k = view.index();
-            let Some(rim) = self.rim_outline(q, view, &poses[k]) else {
+            let (Some(rim), Some(tip)) = (
+                self.rim_outline(q, view, &poses[k]),
+                self.tip_geometry(q, view, &poses[k]),
+            ) else {
                 continue;
             };
             let ring = &rim.points[..rim.points.len() - 1];
@@ -61,7 +63,7 @@ impl Pipeline {
                 .fold(0.0, f64::max);
             let ahead = ring
                 .iter()
-                .map(|p| (p - rim.centre_px).dot(&rim.along))
+                .map(|p| (p - rim.centre_px).dot(&tip.along))
                 .fold(0.0, f64::max);
             if !(ahead >= MIN_OPEN_SHARE * radius) {
                 continue;
@@ -69,7 +71,7 @@ impl Pipeline {
             let mut found = Vec::new();
             for j in 0..n {
                 let v = ring[j] - rim.centre_px;
-                if v.dot(&rim.along) < 0.0 {
+                if v.dot(&tip.along) < 0.0 {
                     continue;
                 }
                 let t = ring[(j + 1) % n] - ring[(j + n - 1) % n];
@@ -88,10 +90,16 @@ impl Pipeline {
                 }
             }
             if found.len() >= MIN_RIM_EDGES {
-                m.rim = found;
-                any = true;
+                *rim_edges = found;
             }
         }
-        any.then_some(out)
+        if rims.iter().all(Vec::is_empty) {
+            return None;
+        }
+        let mut out = measures.to_vec();
+        for (m, rim) in out.iter_mut().zip(rims) {
+            m.rim = rim;
+        }
+        Some(out)
     }
 }
