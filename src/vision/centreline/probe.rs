@@ -108,8 +108,8 @@ pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) ->
 /// Looks for one outline edge of the tube near `at_px`, where the tube lies on the
 /// far side from `outward` (unit): the significant gradient extremum of the tube's
 /// polarity nearest `at_px` across the outline, within `tol_px` of it, with the
-/// same edge model and threshold as [`probe_section`]. `None` where there is none
-/// or the profile leaves the image.
+/// same edge model and threshold as [`probe_section`]; its `offset_px` is along
+/// `outward`. `None` where there is none or the profile leaves the image.
 pub fn probe_edge(
     img: &GreyView,
     at_px: Vector2<f64>,
@@ -136,7 +136,7 @@ pub fn probe_edge(
     (offset.abs() <= tol_px).then(|| ProbedEdge {
         px: at_px + across * offset,
         gradient: g,
-        offset_px: offset,
+        offset_px: -offset,
     })
 }
 
@@ -229,6 +229,51 @@ mod tests {
             ..section
         };
         assert_eq!(probe_section(&img, &off, 2.0).found(), 0);
+    }
+
+    /// A bright disc of radius 12.3 px centred at (50.2, 40.4) on a dark ground,
+    /// each pixel the disc's share of a 4 × 4 grid of samples over it.
+    fn disc() -> (Vec<u8>, usize, usize) {
+        let (w, h) = (100, 80);
+        let (cx, cy, r) = (50.2, 40.4, 12.3);
+        let mut data = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut inside = 0;
+                for sy in 0..4 {
+                    for sx in 0..4 {
+                        let px = x as f64 - 0.375 + 0.25 * sx as f64;
+                        let py = y as f64 - 0.375 + 0.25 * sy as f64;
+                        inside += usize::from((px - cx).hypot(py - cy) <= r);
+                    }
+                }
+                data[y * w + x] = (40.0 + 160.0 * inside as f64 / 16.0) as u8;
+            }
+        }
+        (data, w, h)
+    }
+
+    #[test]
+    fn a_discs_outline_is_found_across_it_wherever_it_is_probed() {
+        let (data, w, h) = disc();
+        let img = GreyView::new(&data, w, h, Default::default(), Default::default());
+        let centre = Vector2::new(50.2, 40.4);
+        for deg in [0.0f64, 37.0, 90.0, 161.0, 250.0] {
+            let outward = Vector2::new(deg.to_radians().cos(), deg.to_radians().sin());
+            // Predicted 0.8 px outside the outline: found on it, across it.
+            let at = centre + outward * 13.1;
+            let e = probe_edge(&img, at, outward, 1.5).expect("an edge");
+            let r = (e.px - centre).norm();
+            // Within 0.15 px of the radius (measured: 12.21–12.28 px; a curved
+            // step's gradient peak and the shading correction read it a little
+            // small), and moved along `outward` only.
+            assert!((r - 12.3).abs() < 0.15, "{deg}°: radius {r}");
+            assert!(((e.px - at).dot(&outward) - e.offset_px).abs() < 1e-9);
+            // The tube lies inside: probed from inside out, the outline is not there.
+            assert!(probe_edge(&img, at, -outward, 1.5).is_none(), "{deg}°");
+        }
+        // Nothing where the ground is flat.
+        assert!(probe_edge(&img, Vector2::new(10.0, 10.0), Vector2::new(1.0, 0.0), 1.5).is_none());
     }
 
     /// A bright vertical bar from `x0` to `x1` (px) on a dark ground of 40.
