@@ -3,6 +3,7 @@
 //! front, as its near rim; the readings vote for a length; each view keeps the
 //! reading that agrees, or loses its tip. The module reads the images it needs.
 
+use super::check::ImageCheck;
 use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
 use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
@@ -48,6 +49,12 @@ const FACE_MIN_SHARE: f64 = 0.06;
 /// a face seen from its front too shallow for its rims to be told apart (below
 /// 3.5 px) has its near rim's readings vote for a length as far off as it is deep.
 const ALTERNATIVE_FROM_MM: f64 = 0.5;
+/// A fitted end counts as clean in both images below this misfit (tube widths,
+/// [`end_misfit_widths`]): none at the checks' resolution (their stations lie
+/// 2–3 px apart, so any run without edges or of limbs past the end reads ≥ 0.1).
+/// On tuning seeds 601/607 and light sweep 13 every shorter end that was right
+/// read 0; the two that were wrong 0.14 and 0.70.
+const CLEAN_END_WIDTHS: f64 = 0.05;
 /// A near-rim and a far-rim reading this close (mm) are one face's two rims.
 const BOTH_RIMS_MM: f64 = 1.0;
 
@@ -221,7 +228,10 @@ impl Pipeline {
         }
         let before: Vec<(Option<Vector2<f64>>, bool)> =
             measures.iter().map(|m| (m.tip, m.tip_near)).collect();
-        let choice = chosen_length_change(&readings);
+        let mut choice = chosen_length_change(&readings);
+        if let Some(own) = choice.own_dl_mm {
+            choice.dl_mm = self.judged_end(views, lines, q, &readings, measures, own);
+        }
         let target = choice.dl_mm;
         for view in View::BOTH {
             let k = view.index();
@@ -240,6 +250,54 @@ impl Pipeline {
             .zip(&before)
             .any(|(m, b)| m.tip != b.0 || m.tip_near != b.1);
         changed.then_some(choice)
+    }
+
+    /// Where the views' own ends disagree, which is the tube's: each fitted in
+    /// turn and judged by both images ([`end_misfit_widths`]). The shorter wins
+    /// only where both images show its end clean and the longer's not: clutter
+    /// continuing the tube in one view carries that view's end on, and the other
+    /// view then shows no edges up to the fit's end. Otherwise the longer stands:
+    /// a shaded stretch read as the end leaves the limbs running on past it, and a
+    /// dim end a run without edges before it.
+    #[allow(clippy::too_many_arguments)]
+    fn judged_end(
+        &self,
+        views: &[GreyView; 2],
+        lines: &[Centreline],
+        q: &Configuration,
+        readings: &[Vec<TipReading>; 2],
+        measures: &[ViewMeasure],
+        own_dl_mm: [f64; 2],
+    ) -> f64 {
+        let (long, short) = (
+            own_dl_mm[0].max(own_dl_mm[1]),
+            own_dl_mm[0].min(own_dl_mm[1]),
+        );
+        let misfit = |target: f64| {
+            let mut m = measures.to_vec();
+            for view in View::BOTH {
+                let k = view.index();
+                self.take_end(
+                    view,
+                    &views[k],
+                    &lines[k],
+                    q,
+                    &readings[k],
+                    target,
+                    &mut m[k],
+                );
+            }
+            self.refine(*q, &m)
+                .filter(|r| self.plausible(&r.configuration))
+                .and_then(|r| self.check_against_images(*views, &r.configuration, [false; 2]))
+                .map_or(f64::INFINITY, |c| end_misfit_widths(&c))
+        };
+        let short_misfit = misfit(short);
+        if short_misfit <= CLEAN_END_WIDTHS && short_misfit < misfit(long) {
+            short
+        } else {
+            long
+        }
     }
 
     /// The readings without those that both views' limbs run on past (a shaded
@@ -601,17 +659,32 @@ fn chosen_length_change(readings: &[Vec<TipReading>; 2]) -> EndChoice {
                 .map_or(f64::MIN, |h| h.dl_mm)
         };
         let (a, b) = (own(&readings[0]), own(&readings[1]));
+        let both = a > f64::MIN && b > f64::MIN;
         return EndChoice {
             dl_mm: a.max(b),
-            disagreement_mm: (a > f64::MIN && b > f64::MIN).then(|| (a - b).abs()),
+            disagreement_mm: both.then(|| (a - b).abs()),
             alternative: None,
+            own_dl_mm: both.then_some([a, b]),
         };
     }
     EndChoice {
         dl_mm: target,
         disagreement_mm: None,
         alternative,
+        own_dl_mm: None,
     }
+}
+
+/// How far (tube widths, both views summed) a fitted shape's end misses the
+/// tube's in the images: the run without edges reaching the fitted end (the fit
+/// runs on past the tube) and the limbs running on past it (the tube runs on).
+fn end_misfit_widths(check: &ImageCheck) -> f64 {
+    check
+        .views
+        .iter()
+        .zip(check.width_px)
+        .map(|(v, w)| v.end_gap_px / w.max(1.0) + v.limbs_past_end_widths.max(0.0))
+        .sum()
 }
 
 /// The best-supported length change other than the chosen one (farther than
@@ -630,6 +703,8 @@ struct EndChoice {
     dl_mm: f64,
     disagreement_mm: Option<f64>,
     alternative: Option<EndAlternative>,
+    /// Where the views disagree: each view's own end (length change, mm).
+    own_dl_mm: Option<[f64; 2]>,
 }
 
 #[cfg(test)]

@@ -1544,6 +1544,60 @@ fn an_end_cut_short_by_clutter_in_one_view_leaves_the_other_to_decide() {
     assert_measured_within_gross(rig, robot, &frames);
 }
 
+/// The light sweep 13 (seed 13, light from 329° at 41°), frames 66–67: in
+/// the left view a bright bar of clutter continues the tube past its end, and the
+/// left end, read on the bar, was the longer of the two views' ends, which stood:
+/// 8–10 mm too long (SD ≈ 4.5 mm). Each end is now fitted in turn and the shorter
+/// taken where both images show it clean and not the longer. Sweep 14 (light from
+/// 22° at 58°), frame 83, is the other way round: a bar continues the tube in the
+/// right view, whose end is read short of the tube's; the longer end stands there.
+/// Each within 1° and 1 mm (PNG here, JPEG in the sweeps).
+#[test]
+fn clutter_continuing_the_tube_in_one_view_does_not_carry_the_end_on() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, RigSpec};
+    let robot = Robot::paper(4);
+    let cases = [
+        (
+            13,
+            329.0,
+            41.0,
+            vec![
+                (
+                    66,
+                    Configuration::from_degrees(66.678915, 133.8, 154.014915),
+                ),
+                (
+                    67,
+                    Configuration::from_degrees(67.906864, 135.6, 153.904694),
+                ),
+            ],
+        ),
+        (
+            14,
+            22.0,
+            58.0,
+            vec![(
+                83,
+                Configuration::from_degrees(83.733391, 164.4, 152.484108),
+            )],
+        ),
+    ];
+    for (seed, azimuth, elevation, shapes) in cases {
+        let look = Appearance {
+            seed,
+            light_azimuth_deg: azimuth,
+            light_elevation_deg: elevation,
+            ..Appearance::default()
+        };
+        let rig = RigSpec::default().build();
+        let scratch = crate::scratch();
+        let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
+        let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+        assert_measured_within_gross(rig, robot.clone(), &frames);
+    }
+}
+
 /// The sweep 16: light from 128° at 42°, whose specular rim hugs one limb
 /// and pulls that side of the outline ≈ 0.3 px out in one view and 0.17 px in the
 /// other (the edges' misfit at the true shape); 40 frames of it, JPEG 90 as in the
