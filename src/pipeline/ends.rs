@@ -167,24 +167,28 @@ impl Pipeline {
                 choice = best.2;
             }
         }
-        let refinement = self.drop_outlier_tip(refined, &mut measures);
+        let (refinement, dropped_mm) = self.drop_outlier_tip(refined, &mut measures);
         Settled {
             refinement,
             measures,
-            end_disagreement_mm: choice.and_then(|c| c.disagreement_mm),
+            end_disagreement_mm: choice.and_then(|c| c.disagreement_mm).or(dropped_mm),
             end_alternative: choice.and_then(|c| c.alternative),
         }
     }
 
     /// A tip that touches clutter (a bright bar continuing the tube) is found too far
     /// out in that view: with both tips seen, drop one that disagrees with the fit by
-    /// far more than the other, and fit again.
+    /// far more than the other, and fit again. Returns the fit and, where a tip was
+    /// dropped, how far (mm of length) it lies from the new fit's end: the length
+    /// then rests on the other view's end, as certain as the choice between them.
     fn drop_outlier_tip(
         &self,
         refined: Option<Refinement>,
         measures: &mut [ViewMeasure],
-    ) -> Option<Refinement> {
-        let q = refined.as_ref()?.configuration;
+    ) -> (Option<Refinement>, Option<f64>) {
+        let Some(q) = refined.as_ref().map(|r| r.configuration) else {
+            return (refined, None);
+        };
         let r: Vec<Option<f64>> = View::BOTH
             .into_iter()
             .map(|view| {
@@ -197,11 +201,18 @@ impl Pipeline {
             let (worst, other) = if a.abs() > b.abs() { (0, b) } else { (1, a) };
             let bad = a.abs().max(b.abs());
             if bad > TIP_OUTLIER_PX && bad > TIP_OUTLIER_RATIO * other.abs() {
+                let view = View::BOTH[worst];
+                let (tip, near) = (measures[worst].tip, measures[worst].tip_near);
                 measures[worst].drop_tip();
-                return self.refine(q, measures).or(refined);
+                let again = self.refine(q, measures).or(refined);
+                let gap_mm = again.as_ref().zip(tip).and_then(|(r, t)| {
+                    self.implied_length_change(&r.configuration, view, &t, near)
+                        .map(f64::abs)
+                });
+                return (again, gap_mm);
             }
         }
-        refined
+        (refined, None)
     }
 
     /// Picks each view's end among the candidates found along the fitted axis. The
@@ -244,6 +255,20 @@ impl Pipeline {
                 target,
                 &mut measures[k],
             );
+        }
+        // A view whose end was dropped without another of its readings taken (it
+        // had none near the chosen length): the length rests on the other view's
+        // end, as certain as the choice between the two.
+        if choice.disagreement_mm.is_none() {
+            choice.disagreement_mm = View::BOTH
+                .into_iter()
+                .filter(|v| measures[v.index()].tip.is_none())
+                .filter_map(|view| {
+                    let (tip, near) = before[view.index()];
+                    self.implied_length_change(q, view, &tip?, near)
+                        .map(|dl| (dl - target).abs())
+                })
+                .reduce(f64::max);
         }
         let changed = measures
             .iter()
