@@ -9,7 +9,7 @@
 use super::measure::{edge_sqrt_weight, RimEdge, ViewMeasure};
 use super::Pipeline;
 use crate::model::Configuration;
-use crate::vision::centreline::{curved_edge_inset_px, probe_edge, GreyView};
+use crate::vision::centreline::{probe_edge, GreyView};
 use crate::vision::rig::View;
 use nalgebra::Vector2;
 
@@ -24,10 +24,6 @@ const MIN_OPEN_SHARE: f64 = 0.3;
 const RIM_TOL_PX: f64 = 1.5;
 /// A view's rim counts with at least this many edges found.
 const MIN_RIM_EDGES: usize = 4;
-/// Rim points within 10° (round the rim) of where its outline meets the side lines
-/// are left out: the outline there runs on straight, so the curved step's shift
-/// ([`curved_edge_inset_px`]) does not hold, and the side edges already give them.
-const SIDE_JOIN_COS: f64 = 0.17;
 
 impl Pipeline {
     /// `measures` with each view's rim edges at configuration `q`: the edges of the
@@ -75,13 +71,10 @@ impl Pipeline {
             let mut found = Vec::new();
             for j in 0..n {
                 let v = ring[j] - rim.centre_px;
-                // The cosine of the angle round the rim from the point furthest
-                // ahead (exact for an ellipse's parameter).
-                if v.dot(&tip.along) < SIDE_JOIN_COS * ahead {
+                if v.dot(&tip.along) < 0.0 {
                     continue;
                 }
-                let (prev, next) = (ring[(j + n - 1) % n], ring[(j + 1) % n]);
-                let t = next - prev;
+                let t = ring[(j + 1) % n] - ring[(j + n - 1) % n];
                 let Some(mut normal) = Vector2::new(-t.y, t.x).try_normalize(1e-9) else {
                     continue;
                 };
@@ -89,9 +82,8 @@ impl Pipeline {
                     normal = -normal;
                 }
                 if let Some(e) = probe_edge(&views[k], ring[j], normal, RIM_TOL_PX) {
-                    let inset = curved_edge_inset_px(curvature_per_px(prev, ring[j], next));
                     found.push(RimEdge {
-                        px: e.px + normal * inset,
+                        px: e.px,
                         outward: normal,
                         sqrt_weight: edge_sqrt_weight(e.gradient, m.g90),
                     });
@@ -110,14 +102,4 @@ impl Pipeline {
         }
         Some(out)
     }
-}
-
-/// Curvature (1/px) of the circle through three points; 0 where they are in line.
-fn curvature_per_px(a: Vector2<f64>, b: Vector2<f64>, c: Vector2<f64>) -> f64 {
-    let (ab, bc, ca) = (b - a, c - b, a - c);
-    let lengths = ab.norm() * bc.norm() * ca.norm();
-    if !(lengths > 1e-12) {
-        return 0.0;
-    }
-    2.0 * (ab.x * bc.y - ab.y * bc.x).abs() / lengths
 }

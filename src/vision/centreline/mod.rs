@@ -18,8 +18,8 @@ pub use end::{
 };
 pub use noise::{gradient_noise, min_edge_gradient};
 pub use probe::{
-    curved_edge_inset_px, probe_edge, probe_section, section_contrast, PredictedSection,
-    ProbedEdge, ProbedSection, SectionContrast,
+    probe_edge, probe_section, section_contrast, PredictedSection, ProbedEdge, ProbedSection,
+    SectionContrast,
 };
 pub use profile::{GreyView, Polarity, Reading, TubeEnd};
 pub use trace::trace;

@@ -2,7 +2,7 @@
 //! a shape puts them? The fit's checks against the images and the tracker read the
 //! image this way, from a prediction rather than a search.
 
-use super::edge::{tube_edge_above, SHADING_SIGMA_PX};
+use super::edge::tube_edge_above;
 use super::profile::{derivative, GreyView, PROFILE_STEP_PX};
 use nalgebra::Vector2;
 
@@ -138,15 +138,6 @@ pub fn probe_edge(
         gradient: g,
         offset_px: -offset,
     })
-}
-
-/// How far (px) inside a convex outline of curvature `curvature_per_px` its edge is
-/// read by [`probe_edge`]: a blurred curved step's gradient peaks σ²κ/2 inside it,
-/// with σ the profile's smoothing and a typical optical blur together
-/// ([`SHADING_SIGMA_PX`]). The edge model is a straight step's, and an end face
-/// seen obliquely has a rim that curves to a radius of 1–2 px near the side lines.
-pub fn curved_edge_inset_px(curvature_per_px: f64) -> f64 {
-    0.5 * SHADING_SIGMA_PX * SHADING_SIGMA_PX * curvature_per_px
 }
 
 /// A cross-section's contrast in three parts: its middle and both shoulders, each
@@ -321,88 +312,5 @@ mod tests {
         let c = section_contrast(&img, &section).unwrap();
         assert!(c.parts[1] > 120.0, "{c:?}");
         assert!(c.parts[0].abs() < 1.0 && c.parts[2].abs() < 1.0, "{c:?}");
-    }
-
-    /// A bright bar 24 px wide along x ending in a half ellipse reaching `b` px
-    /// beyond x = 70.3 (the outline of an end face seen obliquely), each pixel
-    /// its share of a 4 × 4 grid, then blurred by a Gaussian of `sigma` px.
-    fn capped_bar(b: f64, sigma: f64) -> (Vec<u8>, usize, usize) {
-        let (w, h) = (120, 80);
-        let (cx, cy, r) = (70.3, 40.4, 12.0);
-        let inside = |x: f64, y: f64| {
-            let (dx, dy) = (x - cx, y - cy);
-            dy.abs() <= r && dx > -60.0 && (dx <= 0.0 || (dx / b).powi(2) + (dy / r).powi(2) <= 1.0)
-        };
-        let mut grey = vec![0.0; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let mut n = 0;
-                for sy in 0..4 {
-                    for sx in 0..4 {
-                        let px = x as f64 - 0.375 + 0.25 * sx as f64;
-                        let py = y as f64 - 0.375 + 0.25 * sy as f64;
-                        n += usize::from(inside(px, py));
-                    }
-                }
-                grey[y * w + x] = 40.0 + 160.0 * n as f64 / 16.0;
-            }
-        }
-        let reach = (4.0 * sigma).ceil() as i64;
-        let kernel: Vec<f64> = (-reach..=reach)
-            .map(|i| (-((i * i) as f64) / (2.0 * sigma * sigma)).exp())
-            .collect();
-        let total: f64 = kernel.iter().sum();
-        let blur = |src: &[f64], step: (i64, i64)| -> Vec<f64> {
-            let mut out = vec![0.0; w * h];
-            for y in 0..h as i64 {
-                for x in 0..w as i64 {
-                    let mut acc = 0.0;
-                    for (k, kv) in kernel.iter().enumerate() {
-                        let o = k as i64 - reach;
-                        let xx = (x + o * step.0).clamp(0, w as i64 - 1);
-                        let yy = (y + o * step.1).clamp(0, h as i64 - 1);
-                        acc += kv * src[(yy * w as i64 + xx) as usize];
-                    }
-                    out[(y * w as i64 + x) as usize] = acc / total;
-                }
-            }
-            out
-        };
-        let blurred = blur(&blur(&grey, (1, 0)), (0, 1));
-        (blurred.iter().map(|v| v.round() as u8).collect(), w, h)
-    }
-
-    #[test]
-    fn a_curved_outline_is_read_inside_by_its_curved_steps_inset() {
-        for (b, sigma) in [(3.6, 0.8), (3.6, 1.1), (6.0, 0.8)] {
-            let (data, w, h) = capped_bar(b, sigma);
-            let img = GreyView::new(&data, w, h, Default::default(), Default::default());
-            let mut worst_raw = 0.0f64;
-            // Round the ellipse from its apex (0°) to 15° short of the side lines.
-            for deg in [0.0f64, 20.0, 40.0, 60.0, 70.0, 75.0] {
-                let t = deg.to_radians();
-                let on = Vector2::new(70.3 + b * t.cos(), 40.4 + 12.0 * t.sin());
-                let outward = Vector2::new(t.cos() / b, t.sin() / 12.0).normalize();
-                let curvature =
-                    b * 12.0 / ((b * t.sin()).powi(2) + (12.0 * t.cos()).powi(2)).powf(1.5);
-                let e = probe_edge(&img, on + outward * 0.5, outward, 1.5).expect("an edge");
-                let raw = (e.px - on).dot(&outward);
-                worst_raw = worst_raw.max(raw.abs());
-                // Found inside by the inset within 0.1 px (measured ≤ 0.09: at
-                // σ 1.1 the flat apex reads 0.08 px out, as a straight edge does).
-                let corrected = raw + curved_edge_inset_px(curvature);
-                assert!(
-                    corrected.abs() < 0.1,
-                    "b {b} σ {sigma} at {deg}°: {raw} px + its inset"
-                );
-            }
-            // Without it, the sharpest part of the outline is read well inside.
-            if b < 4.0 {
-                assert!(
-                    worst_raw > 0.15,
-                    "b {b} σ {sigma}: at most {worst_raw} px inside"
-                );
-            }
-        }
     }
 }
