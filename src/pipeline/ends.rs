@@ -244,18 +244,7 @@ impl Pipeline {
             choice.dl_mm = self.judged_end(views, lines, q, &readings, measures, own);
         }
         let target = choice.dl_mm;
-        for view in View::BOTH {
-            let k = view.index();
-            self.take_end(
-                view,
-                &views[k],
-                &lines[k],
-                q,
-                &readings[k],
-                target,
-                &mut measures[k],
-            );
-        }
+        self.take_ends(views, lines, q, &readings, target, measures);
         // A view whose end was dropped without another of its readings taken (it
         // had none near the chosen length): the length rests on the other view's
         // end, as certain as the choice between the two.
@@ -277,6 +266,30 @@ impl Pipeline {
         changed.then_some(choice)
     }
 
+    /// [`Self::take_end`] in both views for the length change `target`.
+    fn take_ends(
+        &self,
+        views: &[GreyView; 2],
+        lines: &[Centreline],
+        q: &Configuration,
+        readings: &[Vec<TipReading>; 2],
+        target: f64,
+        measures: &mut [ViewMeasure],
+    ) {
+        for view in View::BOTH {
+            let k = view.index();
+            self.take_end(
+                view,
+                &views[k],
+                &lines[k],
+                q,
+                &readings[k],
+                target,
+                &mut measures[k],
+            );
+        }
+    }
+
     /// Where the views' own ends disagree, which is the tube's: each fitted in
     /// turn and judged by both images ([`end_misfit_widths`]). The shorter wins
     /// only where both images show its end clean and the longer's not: clutter
@@ -284,7 +297,6 @@ impl Pipeline {
     /// view then shows no edges up to the fit's end. Otherwise the longer stands:
     /// a shaded stretch read as the end leaves the limbs running on past it, and a
     /// dim end a run without edges before it.
-    #[allow(clippy::too_many_arguments)]
     fn judged_end(
         &self,
         views: &[GreyView; 2],
@@ -300,18 +312,7 @@ impl Pipeline {
         );
         let misfit = |target: f64| {
             let mut m = measures.to_vec();
-            for view in View::BOTH {
-                let k = view.index();
-                self.take_end(
-                    view,
-                    &views[k],
-                    &lines[k],
-                    q,
-                    &readings[k],
-                    target,
-                    &mut m[k],
-                );
-            }
+            self.take_ends(views, lines, q, readings, target, &mut m);
             self.refine(*q, &m)
                 .filter(|r| self.plausible(&r.configuration))
                 .and_then(|r| self.check_against_images(*views, &r.configuration, [false; 2]))
