@@ -592,16 +592,19 @@ fn more_sensitive<'a>(img: &GreyView<'a>) -> Option<GreyView<'a>> {
 /// The ways to read a view whose edges found no tube or no end, in the order they
 /// are tried: at the threshold its noise allows (where lower), then, at the lower
 /// of the two, also by its bands; then the same with profiles averaged over a
-/// longer stretch of the axis (their noise, and the threshold, √3 lower).
+/// longer stretch of the axis (their noise, and the threshold, √3 lower); last,
+/// both banded views traced across stretches where the tube does not show.
 fn dimmer_views<'a>(img: &GreyView<'a>) -> impl Iterator<Item = GreyView<'a>> {
     let sensitive = more_sensitive(img);
     let banded = sensitive.unwrap_or(*img).banded();
     let longer = img.along_longer();
     let long_sensitive = more_sensitive(&longer);
     let long_banded = long_sensitive.unwrap_or(longer).banded();
+    let bridged = [banded.bridging(), long_banded.bridging()];
     sensitive
         .into_iter()
         .chain([banded])
         .chain(long_sensitive)
         .chain([long_banded])
+        .chain(bridged)
 }

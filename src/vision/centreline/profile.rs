@@ -47,6 +47,9 @@ pub struct GreyView<'a> {
     /// A station whose edges both fall short of the threshold still counts when the
     /// band between them stands clear of its flanks ([`Self::banded`]).
     pub band_pairs: bool,
+    /// A trace that loses the tube looks on along its heading for where it shows
+    /// again ([`Self::bridging`]).
+    pub bridge_gaps: bool,
     /// Parallel lines each profile averages ([`PROFILE_LINES`], or
     /// [`LONG_PROFILE_LINES`] in a view read [`Self::along_longer`]).
     profile_lines: usize,
@@ -88,6 +91,7 @@ impl<'a> GreyView<'a> {
             tube_end,
             min_edge_gradient: super::edge::MIN_EDGE_GRADIENT,
             band_pairs: false,
+            bridge_gaps: false,
             profile_lines: PROFILE_LINES,
         }
     }
@@ -109,6 +113,16 @@ impl<'a> GreyView<'a> {
     pub fn banded(&self) -> Self {
         GreyView {
             band_pairs: true,
+            ..*self
+        }
+    }
+
+    /// The same image traced across stretches where the tube does not show: a
+    /// tube before a background of its own grey (a gradient it crosses, a blotch)
+    /// vanishes there and shows again past it.
+    pub fn bridging(&self) -> Self {
+        GreyView {
+            bridge_gaps: true,
             ..*self
         }
     }

@@ -57,6 +57,12 @@ const BAND_EDGE_SAMPLES: usize = 3;
 /// Stations without edges skipped in a row (the mount's face below the base, a
 /// highlight or a crossing clutter edge along the body) before the trace ends.
 const MAX_MISSES: usize = 2;
+/// In a view read across gaps ([`GreyView::bridging`]): how far past the last
+/// station (tube widths) the tube is looked for, how many stations in a row must
+/// show it, and how many gaps one trace crosses.
+const BRIDGE_WIDTHS: f64 = 4.0;
+const BRIDGE_CONFIRM: usize = 3;
+const MAX_BRIDGES: usize = 2;
 
 /// An edge found in a profile: position (samples) and gradient (grey/px).
 type Found = (f64, f64);
@@ -144,6 +150,7 @@ pub fn trace(
         contrasts: Vec::new(),
         singles_run: 0,
     };
+    let mut bridges = 0;
     for _ in 0..max_stations {
         let across = Vector2::new(-s.along.y, s.along.x);
         // Edges sit at ±w/2; ±0.85 w leaves room for the prediction to be off by a third of the width.
@@ -175,10 +182,17 @@ pub fn trace(
             Station::Reversed if s.points.len() >= 3 => break,
             Station::Reversed | Station::Miss => {
                 s.misses += 1;
-                if s.misses > MAX_MISSES {
-                    break;
-                }
                 s.pos += s.along * step_px;
+                if s.misses > MAX_MISSES {
+                    match s.bridge(img, step_px) {
+                        Some(resume) if bridges < MAX_BRIDGES => {
+                            bridges += 1;
+                            s.pos = resume;
+                            s.misses = 0;
+                        }
+                        _ => break,
+                    }
+                }
             }
         }
     }
@@ -186,6 +200,43 @@ pub fn trace(
 }
 
 impl TraceState {
+    /// Where the tube shows again past a stretch where it does not (only in a view
+    /// that [`GreyView::bridging`] reads): within [`BRIDGE_WIDTHS`] along the
+    /// heading, the first place from which [`BRIDGE_CONFIRM`] stations in a row show
+    /// both edges, each where the running width and the heading put them. `None`
+    /// before the tube is under way, or where nothing resumes it.
+    fn bridge(&self, img: &GreyView, step_px: f64) -> Option<Vector2<f64>> {
+        if !img.bridge_gaps || self.points.len() < 3 {
+            return None;
+        }
+        let across = Vector2::new(-self.along.y, self.along.x);
+        let half = self.width * 0.85;
+        let pair_at = |pos: Vector2<f64>| -> Option<Vector2<f64>> {
+            let samples = img.profile(pos, self.along, across, half)?;
+            let p = Profile {
+                mid: (samples.len() / 2) as f64,
+                half_w: self.width / 2.0 / PROFILE_STEP_PX,
+                samples,
+                half,
+            };
+            match self.classify(&p, img.min_edge_gradient, img.band_pairs) {
+                Station::Pair { a, b, .. } => {
+                    Some(pos + across * (-p.half + (a + b) / 2.0 * PROFILE_STEP_PX))
+                }
+                _ => None,
+            }
+        };
+        let reach = (BRIDGE_WIDTHS * self.width / step_px).ceil() as usize;
+        (0..reach).find_map(|k| {
+            let first = self.pos + self.along * (k as f64 * step_px);
+            let mut at = pair_at(first)?;
+            for _ in 1..BRIDGE_CONFIRM {
+                at = pair_at(at + self.along * step_px)?;
+            }
+            Some(first)
+        })
+    }
+
     /// Reads one profile: a pair of edges where both are predicted (rising edge
     /// before the centre, falling after it for a bright tube; each the significant
     /// extremum nearest its place, so that a shading ramp inside a side-lit tube is
@@ -717,6 +768,40 @@ mod tests {
         let free = trace_down(&data, TubeEnd::Free);
         assert!(free.points.iter().all(|p| p.y < 80.0));
         assert!(free.tip.is_none_or(|t| t.y > 85.0), "{:?}", free.tip);
+    }
+
+    /// 60 × 140 px: a tube x 24–35 (160) down to y 119 on a background of 100,
+    /// but of the background's own grey over y 40–69 (a gradient it crosses).
+    fn tube_with_a_gap() -> Vec<u8> {
+        (0..60 * 140)
+            .map(|i| match (i % 60, i / 60) {
+                (24..=35, 40..=69) => 100,
+                (24..=35, 0..=119) => 160,
+                _ => 100,
+            })
+            .collect()
+    }
+
+    /// Where the tube does not show for 30 px (2.5 widths), a trace ends there and
+    /// finds no end; read across gaps it goes on past the gap and ends at the tube's
+    /// end (y 119.5). Past the end, within the bridge's reach, nothing resumes it.
+    #[test]
+    fn a_trace_read_across_gaps_crosses_where_the_tube_does_not_show() {
+        let data = tube_with_a_gap();
+        let view = GreyView::new(&data, 60, 140, Polarity::Bright, TubeEnd::Free);
+        let plain = trace_view(&view);
+        assert!(plain.points.iter().all(|p| p.y < 45.0), "{:?}", plain.points);
+        assert!(plain.tip.is_none_or(|t| t.y < 75.0), "{:?}", plain.tip);
+        let bridged = trace_view(&view.bridging());
+        let last = bridged.points.last().unwrap();
+        assert!(last.y > 100.0 && last.y < 120.0, "last station {last:?}");
+        assert!(
+            bridged.points.iter().all(|p| (p.x - 30.0).abs() < 0.5),
+            "{:?}",
+            bridged.points
+        );
+        let tip = bridged.tip.unwrap();
+        assert!((tip.y - 119.5).abs() < 1.0, "tip {tip:?}");
     }
 
     /// 60 × `h` px: a vertical tube x 24–35 of `tube` grey down to y 99 on a
