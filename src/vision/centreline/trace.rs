@@ -153,17 +153,9 @@ pub fn trace(
     let mut bridges = 0;
     for _ in 0..max_stations {
         let across = Vector2::new(-s.along.y, s.along.x);
-        // Edges sit at ±w/2; ±0.85 w leaves room for the prediction to be off by a third of the width.
-        let half = s.width * 0.85;
-        let Some(samples) = img.profile(s.pos, s.along, across, half) else {
+        let Some(p) = s.profile_at(img, s.pos, across) else {
             s.left_image = true;
             break;
-        };
-        let p = Profile {
-            mid: (samples.len() / 2) as f64,
-            half_w: s.width / 2.0 / PROFILE_STEP_PX,
-            samples,
-            half,
         };
         match s.classify(&p, img.min_edge_gradient, img.band_pairs) {
             Station::Single { at, gradient, side } => {
@@ -200,6 +192,25 @@ pub fn trace(
 }
 
 impl TraceState {
+    /// The profile across the heading at `pos`. Edges sit at ±w/2; ±0.85 w leaves
+    /// room for the prediction to be off by a third of the width. `None` where it
+    /// leaves the image.
+    fn profile_at(
+        &self,
+        img: &GreyView,
+        pos: Vector2<f64>,
+        across: Vector2<f64>,
+    ) -> Option<Profile> {
+        let half = self.width * 0.85;
+        let samples = img.profile(pos, self.along, across, half)?;
+        Some(Profile {
+            mid: (samples.len() / 2) as f64,
+            half_w: self.width / 2.0 / PROFILE_STEP_PX,
+            samples,
+            half,
+        })
+    }
+
     /// Where the tube shows again past a stretch where it does not (only in a view
     /// that [`GreyView::bridging`] reads): within [`BRIDGE_WIDTHS`] along the
     /// heading, the first place from which [`BRIDGE_CONFIRM`] stations in a row show
@@ -210,15 +221,8 @@ impl TraceState {
             return None;
         }
         let across = Vector2::new(-self.along.y, self.along.x);
-        let half = self.width * 0.85;
         let pair_at = |pos: Vector2<f64>| -> Option<Vector2<f64>> {
-            let samples = img.profile(pos, self.along, across, half)?;
-            let p = Profile {
-                mid: (samples.len() / 2) as f64,
-                half_w: self.width / 2.0 / PROFILE_STEP_PX,
-                samples,
-                half,
-            };
+            let p = self.profile_at(img, pos, across)?;
             match self.classify(&p, img.min_edge_gradient, img.band_pairs) {
                 Station::Pair { a, b, .. } => {
                     Some(pos + across * (-p.half + (a + b) / 2.0 * PROFILE_STEP_PX))
@@ -790,7 +794,11 @@ mod tests {
         let data = tube_with_a_gap();
         let view = GreyView::new(&data, 60, 140, Polarity::Bright, TubeEnd::Free);
         let plain = trace_view(&view);
-        assert!(plain.points.iter().all(|p| p.y < 45.0), "{:?}", plain.points);
+        assert!(
+            plain.points.iter().all(|p| p.y < 45.0),
+            "{:?}",
+            plain.points
+        );
         assert!(plain.tip.is_none_or(|t| t.y < 75.0), "{:?}", plain.tip);
         let bridged = trace_view(&view.bridging());
         let last = bridged.points.last().unwrap();
