@@ -176,14 +176,14 @@ pub fn trace(
                 s.misses += 1;
                 s.pos += s.along * step_px;
                 if s.misses > MAX_MISSES {
-                    match s.bridge(img, step_px) {
-                        Some(resume) if bridges < MAX_BRIDGES => {
-                            bridges += 1;
-                            s.pos = resume;
-                            s.misses = 0;
-                        }
-                        _ => break,
-                    }
+                    // The bridge's search is looked at only while gaps remain.
+                    let resume = (bridges < MAX_BRIDGES)
+                        .then(|| s.bridge(img, step_px))
+                        .flatten();
+                    let Some(resume) = resume else { break };
+                    bridges += 1;
+                    s.pos = resume;
+                    s.misses = 0;
                 }
             }
         }
