@@ -70,15 +70,25 @@ pub fn register_base(
     options: PipelineOptions,
 ) -> Result<Registration, RegisterError> {
     let mut pass = solve::register_once(rig, robot, rest, bent, rest_length, options)?;
+    let mut best: Option<solve::Pass> = None;
     for _ in 1..MAX_PASSES {
         let mut refined = rig.clone();
         refined.left_from_base = Some(pass.registration.left_from_base);
         let next = solve::register_once(&refined, robot, rest, bent, rest_length, options)?;
-        let settled = next.all_fitted;
-        pass = next;
-        if settled {
+        let last = std::mem::replace(&mut pass, next);
+        if pass.all_fitted {
+            best = None;
             break;
         }
+        if best.as_ref().is_none_or(|b| b.rank() <= last.rank()) {
+            best = Some(last);
+        }
+    }
+    // Unsettled (a recording keeps losing its tube through every frame tried): the
+    // pass that fitted the most frames, which started from the frame that fits the
+    // recordings best, rather than wherever the passes stopped.
+    if let Some(b) = best.filter(|b| b.rank() > pass.rank()) {
+        pass = b;
     }
     let reg = pass.registration;
     if !reg.point_along_axis_measured {

@@ -318,6 +318,19 @@ fn recording_bias(
 pub(super) struct Pass {
     pub registration: Registration,
     pub all_fitted: bool,
+    /// Frames of all recordings the pipeline fitted through the starting frame.
+    pub fitted_frames: usize,
+}
+
+impl Pass {
+    /// How well the pass's starting frame fits the recordings: whether an end
+    /// placed the base along the axis, then how many frames were fitted.
+    pub fn rank(&self) -> (bool, usize) {
+        (
+            self.registration.point_along_axis_measured,
+            self.fitted_frames,
+        )
+    }
 }
 
 pub(super) fn register_once(
@@ -400,5 +413,7 @@ pub(super) fn register_once(
         registration,
         all_fitted: !rest_m.shapes.is_empty()
             && bends.iter().all(|b| !b.measured.shapes.is_empty()),
+        fitted_frames: rest_m.shapes.len()
+            + bends.iter().map(|b| b.measured.shapes.len()).sum::<usize>(),
     })
 }
