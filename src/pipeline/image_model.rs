@@ -230,8 +230,9 @@ impl Pipeline {
                 out.push(lines[which].signed_distance(&e.px, &mut hints[which]) * e.sqrt_weight);
             }
             if let Some(t) = m.tip {
-                // Along the axis only: across it the edges already constrain the arc, and
-                // the measured tip's lateral position is as uncertain as the axis direction.
+                // Along the axis only, from the end's outline where the tip lies across
+                // it: across the axis the edges already constrain the arc, and the
+                // measured tip's lateral position is as uncertain as the axis direction.
                 let Some(r) = self.tip_residual_pose(&q, view, &pose, &t, m.tip_near) else {
                     return false;
                 };
@@ -350,7 +351,9 @@ impl Pipeline {
 
     /// Measured minus predicted end along the projected tip direction (px): the far
     /// rim (where the outline ends, whether the face is seen face-on, edge-on or from
-    /// behind) or, for `near`, the near rim of a face seen from the front.
+    /// behind; at the measured point's place across the axis, see
+    /// [`Self::far_outline_offset_px`]) or, for `near`, the near rim's vertex of a
+    /// face seen from the front.
     fn tip_residual_pose(
         &self,
         q: &Configuration,
@@ -360,8 +363,64 @@ impl Pipeline {
         near: bool,
     ) -> Option<f64> {
         let g = self.tip_geometry(q, view, pose)?;
-        let predicted = g.outline_end(near, self.model.robot().tip_cap_mm.is_some());
+        let capped = self.model.robot().tip_cap_mm.is_some();
+        if !near && !capped {
+            if let Some(d) = self.far_outline_offset_px(q, view, pose, &g, measured) {
+                return Some(d);
+            }
+        }
+        let predicted = g.outline_end(near, capped);
         Some((measured - predicted).dot(&g.along))
+    }
+
+    /// How far (px) `measured` lies past the outline's end along the axis, the end
+    /// taken at the measured point's place across the axis: the far half of the rim
+    /// is the outline's end, and a tip found off the axis (the search runs along the
+    /// fitted axis, which seen end-on can point well away from the true one) is a
+    /// point of that curved end, not an end short of its vertex. Side-on, the half
+    /// rim is a short arc across the axis and this is the offset from it along the
+    /// axis, as for a vertex. `None` where the rim cannot be projected.
+    fn far_outline_offset_px(
+        &self,
+        q: &Configuration,
+        view: View,
+        pose: &Pose,
+        g: &TipGeometry,
+        measured: &Vector2<f64>,
+    ) -> Option<f64> {
+        let rim = self.rim_outline(q, view, pose)?;
+        let across = Vector2::new(-g.along.y, g.along.x);
+        // Rim points in (along, across) from the face's centre.
+        let local = |p: &Vector2<f64>| {
+            let d = p - rim.centre_px;
+            (d.dot(&g.along), d.dot(&across))
+        };
+        let ring: Vec<(f64, f64)> = rim.points.iter().map(local).collect();
+        let (m_along, m_across) = local(measured);
+        // The end's reach along the axis at the measured point's place across it:
+        // the farthest the far half reaches there (the upper envelope of its
+        // segments), or at its nearest side beyond them.
+        let mut reach: Option<f64> = None;
+        let mut nearest = (f64::MAX, 0.0);
+        for w in ring.windows(2) {
+            let ((a0, c0), (a1, c1)) = (w[0], w[1]);
+            if a0 < 0.0 && a1 < 0.0 {
+                continue;
+            }
+            for (a, c) in [(a0, c0), (a1, c1)] {
+                let off = (c - m_across).abs();
+                if a >= 0.0 && off < nearest.0 {
+                    nearest = (off, a);
+                }
+            }
+            let (lo, hi) = if c0 <= c1 { (c0, c1) } else { (c1, c0) };
+            if m_across >= lo && m_across <= hi && hi > lo {
+                let a = a0 + (a1 - a0) * (m_across - c0) / (c1 - c0);
+                reach = Some(reach.map_or(a, |r: f64| r.max(a)));
+            }
+        }
+        let reach = reach.unwrap_or(nearest.1).max(0.0);
+        Some(m_along - reach)
     }
 }
 

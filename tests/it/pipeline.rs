@@ -1697,3 +1697,41 @@ fn bends_towards_the_cameras_are_measured_through_their_end_faces_rims() {
         "{with_rims} of 18 frames fitted both views' rims"
     );
 }
+
+/// Ends seen nearly end-on (bends of 84–90° turned along a camera's line of
+/// sight; tuning seed 607's looks 16 and 2, frames 4 and 66): the end outline is
+/// the rim's far half, a near circle there, and the search along the fitted axis,
+/// whose projection is ill-defined end-on, meets it off the vertex. Read as a point
+/// of that curved end (not an end short of the vertex) the length comes out within
+/// 1° and 1 mm; read along the axis alone, 6.4 and 15.4 mm short.
+#[test]
+fn an_end_seen_end_on_is_a_point_of_its_curved_outline() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, RigSpec};
+    let robot = Robot::paper(4);
+    let cases = [
+        (
+            r#"{"seed": 14635198750675531193, "light_azimuth_deg": 182.54349672508053, "light_elevation_deg": 28.597595991382473, "brightness": 0.7805624948313924, "contrast": 0.5827419918956084, "noise_sigma": 1.6877225964380975, "blur_sigma_px": 0.8317763604977515, "background": "gradient", "background_level": 70.0, "catheter_level": 215.0, "flat_shading": false, "catheter": true, "cap_length_mm": 0.0, "cap_level": null, "mount_level": null}"#,
+            r#"{"image_width": 640, "image_height": 480, "focal_px": 953.0814342785854, "baseline_mm": 60.698752447680675, "distance_mm": 464.5681034039477, "aim_z_mm": 85.0, "view_azimuth_deg": -37.44894022834469, "dist_left": [-0.21, 0.12, 0.0006, -0.0004, -0.03], "dist_right": [-0.19, 0.1, -0.0005, 0.0003, -0.02], "separation_deg": null, "distance_right_mm": null}"#,
+            (
+                4,
+                Configuration::from_degrees(84.261411, 25.505894, 152.182219),
+            ),
+        ),
+        (
+            r#"{"seed": 7213103258398887345, "light_azimuth_deg": 357.4536794006738, "light_elevation_deg": 55.0676119305885, "brightness": 1.1862262280562854, "contrast": 0.933472963945473, "noise_sigma": 1.0228867128676904, "blur_sigma_px": 0.8204151497057435, "background": "gradient", "background_level": 70.0, "catheter_level": 215.0, "flat_shading": false, "catheter": true, "cap_length_mm": 0.0, "cap_level": null, "mount_level": null}"#,
+            r#"{"image_width": 640, "image_height": 480, "focal_px": 849.5184185287989, "baseline_mm": 56.324640485675545, "distance_mm": 460.7337103521348, "aim_z_mm": 85.0, "view_azimuth_deg": 2.0272576199913317, "dist_left": [-0.21, 0.12, 0.0006, -0.0004, -0.03], "dist_right": [-0.19, 0.1, -0.0005, 0.0003, -0.02], "separation_deg": null, "distance_right_mm": null}"#,
+            (
+                66,
+                Configuration::from_degrees(89.741166, 261.591846, 152.187367),
+            ),
+        ),
+    ];
+    for (look, rig, (frame, q)) in cases {
+        let look: Appearance = serde_json::from_str(look).unwrap();
+        let rig = serde_json::from_str::<RigSpec>(rig).unwrap().build();
+        let scratch = crate::scratch();
+        let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(frame, q)]);
+        assert_measured_within_gross(rig, robot.clone(), &[(&pairs[frame], q)]);
+    }
+}
