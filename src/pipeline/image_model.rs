@@ -351,9 +351,8 @@ impl Pipeline {
 
     /// Measured minus predicted end along the projected tip direction (px): the far
     /// rim (where the outline ends, whether the face is seen face-on, edge-on or from
-    /// behind; at the measured point's place across the axis, see
-    /// [`Self::far_outline_offset_px`]) or, for `near`, the near rim's vertex of a
-    /// face seen from the front.
+    /// behind) or, for `near`, the near rim of a face seen from the front; each at
+    /// the measured point's place across the axis ([`Self::outline_offset_px`]).
     fn tip_residual_pose(
         &self,
         q: &Configuration,
@@ -364,8 +363,8 @@ impl Pipeline {
     ) -> Option<f64> {
         let g = self.tip_geometry(q, view, pose)?;
         let capped = self.model.robot().tip_cap_mm.is_some();
-        if !near && !capped {
-            if let Some(d) = self.far_outline_offset_px(q, view, pose, &g, measured) {
+        if !capped {
+            if let Some(d) = self.outline_offset_px(q, view, pose, &g, measured, near) {
                 return Some(d);
             }
         }
@@ -374,32 +373,36 @@ impl Pipeline {
     }
 
     /// How far (px) `measured` lies past the outline's end along the axis, the end
-    /// taken at the measured point's place across the axis: the far half of the rim
-    /// is the outline's end, and a tip found off the axis (the search runs along the
-    /// fitted axis, which seen end-on can point well away from the true one) is a
-    /// point of that curved end, not an end short of its vertex. Side-on, the half
-    /// rim is a short arc across the axis and this is the offset from it along the
-    /// axis, as for a vertex. `None` where the rim cannot be projected.
-    fn far_outline_offset_px(
+    /// taken at the measured point's place across the axis: the rim's far half is
+    /// the outline's end (for `near`, its near half, where a dim face seen from the
+    /// front cuts into the body), and a tip found off the axis (the search runs along
+    /// the fitted axis, which seen end-on can point well away from the true one) is a
+    /// point of that curved end, not an end short of its vertex. Side-on the half rim
+    /// is a short arc across the axis and this is the offset from its vertex. `None`
+    /// where the rim cannot be projected.
+    fn outline_offset_px(
         &self,
         q: &Configuration,
         view: View,
         pose: &Pose,
         g: &TipGeometry,
         measured: &Vector2<f64>,
+        near: bool,
     ) -> Option<f64> {
         let rim = self.rim_outline(q, view, pose)?;
         let across = Vector2::new(-g.along.y, g.along.x);
-        // Rim points in (along, across) from the face's centre.
+        // Rim points in (along, across) from the face's centre, the near half's
+        // along negated: either half's reach is then the farthest it extends.
+        let side = if near { -1.0 } else { 1.0 };
         let local = |p: &Vector2<f64>| {
             let d = p - rim.centre_px;
-            (d.dot(&g.along), d.dot(&across))
+            (side * d.dot(&g.along), d.dot(&across))
         };
         let ring: Vec<(f64, f64)> = rim.points.iter().map(local).collect();
         let (m_along, m_across) = local(measured);
-        // The end's reach along the axis at the measured point's place across it:
-        // the farthest the far half reaches there (the upper envelope of its
-        // segments), or at its nearest side beyond them.
+        // The half's reach at the measured point's place across the axis: the
+        // farthest its segments reach there (their upper envelope), or at its
+        // nearest side beyond them.
         let mut reach: Option<f64> = None;
         let mut nearest = (f64::MAX, 0.0);
         for w in ring.windows(2) {
@@ -420,7 +423,7 @@ impl Pipeline {
             }
         }
         let reach = reach.unwrap_or(nearest.1).max(0.0);
-        Some(m_along - reach)
+        Some(side * (m_along - reach))
     }
 }
 
