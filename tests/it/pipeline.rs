@@ -397,6 +397,11 @@ fn copy_recording(src: &std::path::Path, dst: &std::path::Path, files: &[&str]) 
 /// options into `look/` of a fresh directory (its siblings hold the registration's
 /// recordings); the directory lives as long as the returned guard.
 fn render_look(look: &[&str]) -> (tempfile::TempDir, std::path::PathBuf) {
+    render_look_for(look, 0.2)
+}
+
+/// [`render_look`] over `duration_s` of the sweep (200 frames a second).
+fn render_look_for(look: &[&str], duration_s: f64) -> (tempfile::TempDir, std::path::PathBuf) {
     let tmp = crate::scratch();
     let dir = tmp.path().join("look");
     let o = bin()
@@ -406,7 +411,7 @@ fn render_look(look: &[&str]) -> (tempfile::TempDir, std::path::PathBuf) {
             "--trajectory",
             "sweep",
             "--duration-s",
-            "0.2",
+            &duration_s.to_string(),
             "--rate-hz",
             "200",
         ])
@@ -611,10 +616,12 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
 /// A dim look (eval seed 607's look 7, which is a tuning seed): a plain background,
 /// contrast 0.53, noise σ 4, blur 1.1 px, light from above. The tube stands ≈ 12 grey
 /// above the background and its edges peak near the edge threshold, which the noise
-/// keeps at 5: by its edges alone 14 of these 40 frames are measured. Read by its
-/// bands where the edges find no tube or no end, all 40 are (θ 0.43°, Lc 0.60 mm
-/// mean; 8 gross errors, 7 within 3 SD). Asserted: at least 36 measured, means
-/// within a third above those, the 2-SD coverage at least 80 %.
+/// keeps at 5: by its edges alone about a third of the frames are measured. Read by
+/// its bands where the edges find no tube or no end, 195 of these 200 are (θ 0.45°,
+/// Lc 0.51 mm mean, 2-SD coverage θ 92 %, Lc 84 %; session 19's code). Asserted: at
+/// least 180 measured, means within a third above those, the 2-SD coverage at least
+/// 80 %. 200 frames, not 40: over 40 one frame is 2.5 points of coverage, and the
+/// figure's binomial SD (≈ 5.5 points) put the bar one SD below its expectation.
 #[test]
 fn a_dim_tube_the_noise_hides_the_edges_of_is_measured_by_its_band() {
     let look = [
@@ -645,11 +652,11 @@ fn a_dim_tube_the_noise_hides_the_edges_of_is_measured_by_its_band() {
         "--view-azimuth-deg",
         "27",
     ];
-    let (_tmp, dir) = render_look(&look);
-    let e = measure_look(&dir);
-    assert!(e.ok >= 36, "{} of 40 measured", e.ok);
-    assert!(e.theta_mean <= 0.58, "θ mean {:.3}°", e.theta_mean);
-    assert!(e.length_mean <= 0.8, "Lc mean {:.3} mm", e.length_mean);
+    let (_tmp, dir) = render_look_for(&look, 1.0);
+    let e = measure_rendered(&dir, 200);
+    assert!(e.ok >= 180, "{} of 200 measured", e.ok);
+    assert!(e.theta_mean <= 0.6, "θ mean {:.3}°", e.theta_mean);
+    assert!(e.length_mean <= 0.68, "Lc mean {:.3} mm", e.length_mean);
     assert!(
         e.theta_covered >= 0.8 && e.length_covered >= 0.8,
         "within 2 SD: θ {:.2}, Lc {:.2}",
