@@ -6,7 +6,7 @@
 use super::measure::ViewMeasure;
 use super::refine::Refinement;
 use super::Pipeline;
-use crate::model::{arc_point, Configuration};
+use crate::model::{arc_frame, arc_point, Configuration};
 use crate::vision::rig::View;
 use nalgebra::Vector3;
 
@@ -18,6 +18,14 @@ const MIRROR_CLEAR: f64 = 1.15;
 /// ... and only when the two tips lie this far apart (mm): closer, both answers
 /// are about the same shape.
 const MIRROR_APART_MM: f64 = 3.0;
+/// A tip is seen end-on where its tangent and a view's ray are this near parallel
+/// (|cos|): within ≈ 30°.
+const END_ON_COS: f64 = 0.87;
+/// The fit is started again this many of the length's SDs away, along the length's
+/// direction of uncertainty.
+const SIGHT_SDS: [f64; 4] = [-6.0, -3.0, 3.0, 6.0];
+/// As [`MIRROR_CLEAR`], for an answer along the line of sight.
+const SIGHT_CLEAR: f64 = 1.15;
 
 /// The fit after the mirror check.
 pub(super) struct Checked {
@@ -65,6 +73,99 @@ impl Pipeline {
                 ambiguous: m.rms_px < fit.rms_px * MIRROR_CLEAR,
             },
             None => unchanged,
+        }
+    }
+
+    /// A tip seen end-on slides along the line of sight with hardly a change in
+    /// either image: a shorter, less bent arc whose end lies nearer the cameras can
+    /// fit nearly as well as the fitted one, and the linearised covariance sees only
+    /// the curvature at the fit's own minimum. Where the fitted tip's tangent lies
+    /// within [`END_ON_COS`] of a view's ray, the fit is started again
+    /// [`SIGHT_SDS`] of the length's SD away along the length's direction of
+    /// uncertainty. A distinct answer that fits clearly better is taken; one about
+    /// as good ([`SIGHT_CLEAR`]) leaves the better of the two, as uncertain as the
+    /// choice between them.
+    pub(super) fn check_line_of_sight(
+        &self,
+        checked: Checked,
+        measures: &[ViewMeasure],
+    ) -> Checked {
+        let Some(fit) = checked.refinement.filter(|_| !checked.ambiguous) else {
+            return checked;
+        };
+        let q = fit.configuration;
+        let tip = arc_frame(&q, q.length_mm);
+        let mut end_on = false;
+        for view in View::BOTH {
+            let Ok(pose) = self.rig.cam_from_base(view) else {
+                return checked;
+            };
+            let centre = -(pose.rotation.matrix().transpose() * pose.translation.vector);
+            let ray = (tip.point_mm - centre).normalize();
+            end_on |= tip.tangent.dot(&ray).abs() >= END_ON_COS;
+        }
+        if !end_on {
+            return checked;
+        }
+        // Along the length's own direction of uncertainty: Lc moved by SIGHT_SDS of
+        // its SD, θ and ϕ by what the covariance says goes with that.
+        let cov = fit.covariance();
+        let var_l = cov[(2, 2)];
+        if !(var_l > 0.0) || !var_l.is_finite() {
+            return checked;
+        }
+        let along = cov.column(2) / var_l.sqrt();
+        let mut best: Option<super::refine::Refinement> = None;
+        for k in SIGHT_SDS {
+            let step = along * k;
+            let start = Configuration {
+                theta_rad: q.theta_rad + step[0],
+                phi_rad: q.phi_rad + step[1],
+                length_mm: q.length_mm + step[2],
+            };
+            if start.theta_rad <= 0.0 || !self.plausible(&start) {
+                continue;
+            }
+            let Some(r) = self.refine(start, measures).filter(|r| {
+                self.plausible(&r.configuration)
+                    && (arc_point(&r.configuration, r.configuration.length_mm) - tip.point_mm)
+                        .norm()
+                        > MIRROR_APART_MM
+            }) else {
+                continue;
+            };
+            if best.as_ref().is_none_or(|b| r.rms_px < b.rms_px) {
+                best = Some(r);
+            }
+        }
+        let Some(other) = best.filter(|m| m.rms_px < fit.rms_px * SIGHT_CLEAR) else {
+            return Checked {
+                refinement: Some(fit),
+                ambiguous: false,
+            };
+        };
+        // A clearly better answer was missed: it is the answer. Two about as good:
+        // the better, as uncertain as the choice between them (an even two-point
+        // mixture: a quarter of their difference squared).
+        let (mut kept, lost) = if other.rms_px < fit.rms_px {
+            (other, fit)
+        } else {
+            (fit, other)
+        };
+        if kept.rms_px > lost.rms_px / SIGHT_CLEAR {
+            let a = &kept.configuration;
+            let b = &lost.configuration;
+            let d = Vector3::new(
+                b.theta_rad - a.theta_rad,
+                (b.phi_rad - a.phi_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI,
+                b.length_mm - a.length_mm,
+            );
+            kept.systematic += d * d.transpose() * 0.25;
+        }
+        Checked {
+            refinement: Some(kept),
+            ambiguous: false,
         }
     }
 

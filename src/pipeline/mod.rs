@@ -317,7 +317,8 @@ impl Pipeline {
                 }
             }
         }
-        let mut checked = self.check_mirror(refinement, &measures);
+        let mirror = self.check_mirror(refinement, &measures);
+        let mut checked = self.check_line_of_sight(mirror, &measures);
         // The length rests on one view's end while the other view's own end lay
         // elsewhere: it is only as certain as the choice between the two.
         let tips = measures.iter().filter(|m| m.tip.is_some()).count();

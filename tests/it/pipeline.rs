@@ -1742,3 +1742,59 @@ fn an_end_seen_end_on_is_a_point_of_its_curved_outline() {
         assert_measured_within_gross(rig, robot.clone(), &[(&pairs[frame], q)]);
     }
 }
+
+/// Ends seen end-on whose length slides along the cameras' line of sight (eval seed
+/// 10051, looked at and now tuning data: look 0 frame 69, θ 83.7°, and look 15 frame
+/// 56, θ 82.2°): a shorter, less bent arc whose end lies nearer the cameras fits
+/// both images about as well as the true one. The fit found it (17.4 and 10.6 mm
+/// short) and reported Lc SDs of 2.5 and 1.4 mm, 6.9 and 7.5 SD off. Started again
+/// along the length's direction of uncertainty, the other answer is found and the
+/// SD allows for the choice: each frame within 3 reported SDs in θ and Lc.
+#[test]
+fn a_length_that_slides_along_the_line_of_sight_is_reported_as_uncertain_as_that() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::twin::{Appearance, RigSpec};
+    let robot = Robot::paper(4);
+    let cases = [
+        (
+            r#"{"seed": 5638273531352688358, "light_azimuth_deg": 217.38784332145565, "light_elevation_deg": 55.034487509436126, "brightness": 0.7641958715676926, "contrast": 0.6553209916218818, "noise_sigma": 2.682504322021685, "blur_sigma_px": 1.0790817555668228, "background": "plain", "background_level": 70.0, "catheter_level": 215.0, "flat_shading": false, "catheter": true, "cap_length_mm": 0.0, "cap_level": null, "mount_level": null}"#,
+            r#"{"image_width": 640, "image_height": 480, "focal_px": 798.5803350469042, "baseline_mm": 80.11957737722902, "distance_mm": 474.2569623231488, "aim_z_mm": 85.0, "view_azimuth_deg": -34.89076435452921, "dist_left": [-0.21, 0.12, 0.0006, -0.0004, -0.03], "dist_right": [-0.19, 0.1, -0.0005, 0.0003, -0.02], "separation_deg": null, "distance_right_mm": null}"#,
+            (
+                69,
+                Configuration::from_degrees(83.666204, 229.752365, 152.946573),
+            ),
+        ),
+        (
+            r#"{"seed": 9094965207976438750, "light_azimuth_deg": 212.7032433025988, "light_elevation_deg": 70.83682361066721, "brightness": 0.7951540924837114, "contrast": 0.549230798221973, "noise_sigma": 2.113059716070462, "blur_sigma_px": 1.176221632969499, "background": "plain", "background_level": 70.0, "catheter_level": 215.0, "flat_shading": false, "catheter": true, "cap_length_mm": 0.0, "cap_level": null, "mount_level": null}"#,
+            r#"{"image_width": 640, "image_height": 480, "focal_px": 861.2276646593059, "baseline_mm": 61.80807450399527, "distance_mm": 359.1416001905573, "aim_z_mm": 85.0, "view_azimuth_deg": 36.868525761755734, "dist_left": [-0.21, 0.12, 0.0006, -0.0004, -0.03], "dist_right": [-0.19, 0.1, -0.0005, 0.0003, -0.02], "separation_deg": null, "distance_right_mm": null}"#,
+            (
+                56,
+                Configuration::from_degrees(82.168521, 124.106688, 152.651657),
+            ),
+        ),
+    ];
+    for (look, rig, (frame, q)) in cases {
+        let look: Appearance = serde_json::from_str(look).unwrap();
+        let rig = serde_json::from_str::<RigSpec>(rig).unwrap().build();
+        let scratch = crate::scratch();
+        let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(frame, q)]);
+        let pipe = Pipeline::new(
+            rig,
+            LoadModel::new(robot.clone()),
+            PipelineOptions::default(),
+        )
+        .unwrap();
+        let f = &pairs[frame];
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "frame {frame}");
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        let (sl, sth) = (e.length_sd_mm.unwrap(), e.theta_sd_deg.unwrap());
+        eprintln!("frame {frame}: Lc {dl:+.2} mm (SD {sl:.2}), θ {dth:+.2}° (SD {sth:.2})");
+        assert!(
+            dl.abs() <= 3.0 * sl && dth.abs() <= 3.0 * sth,
+            "frame {frame}: Lc {dl:+.2} mm at SD {sl:.2}, θ {dth:+.2}° at SD {sth:.2}"
+        );
+    }
+}
