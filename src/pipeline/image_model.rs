@@ -20,6 +20,17 @@ const RIM_SAMPLES: usize = 8;
 /// Points round the end face's rim for its projected outline (the rim edges'
 /// residuals): at 32 the polygon lies within 0.005 radii of the ellipse.
 pub const RIM_OUTLINE_SAMPLES: usize = 32;
+
+/// (sin, cos) of the [`RIM_OUTLINE_SAMPLES`] angles round the rim, computed once.
+fn rim_outline_unit() -> &'static [(f64, f64); RIM_OUTLINE_SAMPLES] {
+    static UNIT: std::sync::OnceLock<[(f64, f64); RIM_OUTLINE_SAMPLES]> =
+        std::sync::OnceLock::new();
+    UNIT.get_or_init(|| {
+        std::array::from_fn(|k| {
+            (std::f64::consts::TAU * k as f64 / RIM_OUTLINE_SAMPLES as f64).sin_cos()
+        })
+    })
+}
 /// (sin, cos) of the rim samples' angles, k · 45°: the rim points and their
 /// harmonics both read them.
 const RIM_UNIT: [(f64, f64); RIM_SAMPLES] = {
@@ -263,18 +274,8 @@ impl Pipeline {
         view: View,
         pose: &Pose,
     ) -> Option<RimOutline> {
-        let cam = self.rig.camera(view);
-        let tipf = arc_frame(q, q.length_mm);
-        let centre_px = cam.project(&pose.apply(&tipf.point_mm))?;
-        let r_mm = self.model.robot().outer_radius_mm;
-        let mut points = Vec::with_capacity(RIM_OUTLINE_SAMPLES + 1);
-        for k in 0..RIM_OUTLINE_SAMPLES {
-            let (sn, cs) =
-                (std::f64::consts::TAU * k as f64 / RIM_OUTLINE_SAMPLES as f64).sin_cos();
-            let rim = tipf.point_mm + (tipf.normal * cs + tipf.binormal * sn) * r_mm;
-            points.push(cam.project(&pose.apply(&rim))?);
-        }
-        points.push(points[0]);
+        let (centre_px, ring) = self.rim_ring(q, view, pose)?;
+        let points = ring.to_vec();
         let poly = Polyline::new(&points);
         let widest = points
             .iter()
@@ -286,6 +287,28 @@ impl Pipeline {
             points,
             outward_sign,
         })
+    }
+
+    /// The projected centre of the end face of `q` in `view` seen through `pose`,
+    /// and its rim at [`RIM_OUTLINE_SAMPLES`] points, closed (the first repeated at
+    /// the end).
+    fn rim_ring(
+        &self,
+        q: &Configuration,
+        view: View,
+        pose: &Pose,
+    ) -> Option<(Vector2<f64>, [Vector2<f64>; RIM_OUTLINE_SAMPLES + 1])> {
+        let cam = self.rig.camera(view);
+        let tipf = arc_frame(q, q.length_mm);
+        let centre_px = cam.project(&pose.apply(&tipf.point_mm))?;
+        let r_mm = self.model.robot().outer_radius_mm;
+        let mut ring = [Vector2::zeros(); RIM_OUTLINE_SAMPLES + 1];
+        for (k, (sn, cs)) in rim_outline_unit().iter().enumerate() {
+            let rim = tipf.point_mm + (tipf.normal * *cs + tipf.binormal * *sn) * r_mm;
+            ring[k] = cam.project(&pose.apply(&rim))?;
+        }
+        ring[RIM_OUTLINE_SAMPLES] = ring[0];
+        Some((centre_px, ring))
     }
 
     /// [`Self::tip_residual_pose`] through the rig's own pose of `view`.
@@ -389,16 +412,16 @@ impl Pipeline {
         measured: &Vector2<f64>,
         near: bool,
     ) -> Option<f64> {
-        let rim = self.rim_outline(q, view, pose)?;
+        let (centre_px, points) = self.rim_ring(q, view, pose)?;
         let across = Vector2::new(-g.along.y, g.along.x);
         // Rim points in (along, across) from the face's centre, the near half's
         // along negated: either half's reach is then the farthest it extends.
         let side = if near { -1.0 } else { 1.0 };
         let local = |p: &Vector2<f64>| {
-            let d = p - rim.centre_px;
+            let d = p - centre_px;
             (side * d.dot(&g.along), d.dot(&across))
         };
-        let ring: Vec<(f64, f64)> = rim.points.iter().map(local).collect();
+        let ring = points.map(|p| local(&p));
         let (m_along, m_across) = local(measured);
         // The half's reach at the measured point's place across the axis: the
         // farthest its segments reach there (their upper envelope), or at its
