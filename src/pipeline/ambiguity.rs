@@ -100,7 +100,7 @@ impl Pipeline {
             let Ok(pose) = self.rig.cam_from_base(view) else {
                 return checked;
             };
-            let centre = -(pose.rotation.matrix().transpose() * pose.translation.vector);
+            let centre = pose.inverse().translation.vector;
             let ray = (tip.point_mm - centre).normalize();
             end_on |= tip.tangent.dot(&ray).abs() >= END_ON_COS;
         }

@@ -114,6 +114,16 @@ impl TipGeometry {
     }
 }
 
+/// The projected end face as the tip's residual reads it: no allocation, at every
+/// evaluation of the fit.
+struct RimRing {
+    /// Projected centre of the face.
+    centre_px: Vector2<f64>,
+    /// The projected rim at [`RIM_OUTLINE_SAMPLES`] points, closed (the first
+    /// repeated at the end).
+    points: [Vector2<f64>; RIM_OUTLINE_SAMPLES + 1],
+}
+
 /// The end face's rim as one view sees it.
 pub struct RimOutline {
     /// Projected centre of the face, as [`TipGeometry`]'s.
@@ -274,8 +284,8 @@ impl Pipeline {
         view: View,
         pose: &Pose,
     ) -> Option<RimOutline> {
-        let (centre_px, ring) = self.rim_ring(q, view, pose)?;
-        let points = ring.to_vec();
+        let RimRing { centre_px, points } = self.rim_ring(q, view, pose)?;
+        let points = points.to_vec();
         let poly = Polyline::new(&points);
         let widest = points
             .iter()
@@ -289,15 +299,8 @@ impl Pipeline {
         })
     }
 
-    /// The projected centre of the end face of `q` in `view` seen through `pose`,
-    /// and its rim at [`RIM_OUTLINE_SAMPLES`] points, closed (the first repeated at
-    /// the end).
-    fn rim_ring(
-        &self,
-        q: &Configuration,
-        view: View,
-        pose: &Pose,
-    ) -> Option<(Vector2<f64>, [Vector2<f64>; RIM_OUTLINE_SAMPLES + 1])> {
+    /// The projected end face of `q` in `view` seen through `pose`.
+    fn rim_ring(&self, q: &Configuration, view: View, pose: &Pose) -> Option<RimRing> {
         let cam = self.rig.camera(view);
         let tipf = arc_frame(q, q.length_mm);
         let centre_px = cam.project(&pose.apply(&tipf.point_mm))?;
@@ -308,7 +311,10 @@ impl Pipeline {
             ring[k] = cam.project(&pose.apply(&rim))?;
         }
         ring[RIM_OUTLINE_SAMPLES] = ring[0];
-        Some((centre_px, ring))
+        Some(RimRing {
+            centre_px,
+            points: ring,
+        })
     }
 
     /// [`Self::tip_residual_pose`] through the rig's own pose of `view`.
@@ -412,7 +418,7 @@ impl Pipeline {
         measured: &Vector2<f64>,
         near: bool,
     ) -> Option<f64> {
-        let (centre_px, points) = self.rim_ring(q, view, pose)?;
+        let RimRing { centre_px, points } = self.rim_ring(q, view, pose)?;
         let across = Vector2::new(-g.along.y, g.along.x);
         // Rim points in (along, across) from the face's centre, the near half's
         // along negated: either half's reach is then the farthest it extends.

@@ -1705,6 +1705,24 @@ fn bends_towards_the_cameras_are_measured_through_their_end_faces_rims() {
     );
 }
 
+/// One frame of an eval look (its appearance and rig as `eval --json` prints them),
+/// rendered with that frame's own noise (the frames before it are rendered empty).
+fn render_eval_frame(
+    look: &str,
+    rig: &str,
+    robot: &tendonscope::model::Robot,
+    frame: usize,
+    q: tendonscope::model::Configuration,
+) -> (tendonscope::vision::Rig, tendonscope::vision::StereoFrame) {
+    let look: tendonscope::twin::Appearance = serde_json::from_str(look).unwrap();
+    let rig = serde_json::from_str::<tendonscope::twin::RigSpec>(rig)
+        .unwrap()
+        .build();
+    let scratch = crate::scratch();
+    let mut pairs = crate::render_at_frames(scratch.path(), &rig, robot, &look, &[(frame, q)]);
+    (rig, pairs.swap_remove(frame))
+}
+
 /// Ends seen nearly end-on (bends of 84–90° turned along a camera's line of
 /// sight; tuning seed 607's looks 16 and 2, frames 4 and 66): the end outline is
 /// the rim's far half, a near circle there, and the search along the fitted axis,
@@ -1714,7 +1732,6 @@ fn bends_towards_the_cameras_are_measured_through_their_end_faces_rims() {
 #[test]
 fn an_end_seen_end_on_is_a_point_of_its_curved_outline() {
     use tendonscope::model::{Configuration, Robot};
-    use tendonscope::twin::{Appearance, RigSpec};
     let robot = Robot::paper(4);
     let cases = [
         (
@@ -1735,11 +1752,8 @@ fn an_end_seen_end_on_is_a_point_of_its_curved_outline() {
         ),
     ];
     for (look, rig, (frame, q)) in cases {
-        let look: Appearance = serde_json::from_str(look).unwrap();
-        let rig = serde_json::from_str::<RigSpec>(rig).unwrap().build();
-        let scratch = crate::scratch();
-        let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(frame, q)]);
-        assert_measured_within_gross(rig, robot.clone(), &[(&pairs[frame], q)]);
+        let (rig, pair) = render_eval_frame(look, rig, &robot, frame, q);
+        assert_measured_within_gross(rig, robot.clone(), &[(&pair, q)]);
     }
 }
 
@@ -1754,7 +1768,6 @@ fn an_end_seen_end_on_is_a_point_of_its_curved_outline() {
 fn a_length_that_slides_along_the_line_of_sight_is_reported_as_uncertain_as_that() {
     use tendonscope::model::{Configuration, LoadModel, Robot};
     use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
-    use tendonscope::twin::{Appearance, RigSpec};
     let robot = Robot::paper(4);
     let cases = [
         (
@@ -1775,17 +1788,13 @@ fn a_length_that_slides_along_the_line_of_sight_is_reported_as_uncertain_as_that
         ),
     ];
     for (look, rig, (frame, q)) in cases {
-        let look: Appearance = serde_json::from_str(look).unwrap();
-        let rig = serde_json::from_str::<RigSpec>(rig).unwrap().build();
-        let scratch = crate::scratch();
-        let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(frame, q)]);
+        let (rig, f) = render_eval_frame(look, rig, &robot, frame, q);
         let pipe = Pipeline::new(
             rig,
             LoadModel::new(robot.clone()),
             PipelineOptions::default(),
         )
         .unwrap();
-        let f = &pairs[frame];
         let e = pipe.process(f.left.view(), f.right.view());
         assert_eq!(e.status, Status::Ok, "frame {frame}");
         let dl = e.length_mm.unwrap() - q.length_mm;
