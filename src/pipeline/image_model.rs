@@ -3,7 +3,7 @@
 
 use super::measure::ViewMeasure;
 use super::Pipeline;
-use crate::model::{arc_frame, arc_frames, arc_point, Configuration};
+use crate::model::{arc_frame, arc_frames, arc_point, ArcFrame, Configuration};
 use crate::vision::rig::{Pose, PoseExt, View};
 use nalgebra::{Vector2, Vector3};
 
@@ -112,6 +112,14 @@ impl TipGeometry {
             self.beyond_px
         }
     }
+}
+
+/// The tip's frame and where its centre and axis appear in one view: what the tip's
+/// residual and the rim are computed from, projected once.
+struct TipAxis {
+    frame: ArcFrame,
+    centre_px: Vector2<f64>,
+    along: Vector2<f64>,
 }
 
 /// The projected end face as the tip's residual reads it: no allocation, at every
@@ -301,9 +309,15 @@ impl Pipeline {
 
     /// The projected end face of `q` in `view` seen through `pose`.
     fn rim_ring(&self, q: &Configuration, view: View, pose: &Pose) -> Option<RimRing> {
+        let tip = self.tip_axis(q, view, pose)?;
+        self.rim_ring_at(&tip, view, pose)
+    }
+
+    /// [`Self::rim_ring`] round the tip frame and centre already projected.
+    fn rim_ring_at(&self, tip: &TipAxis, view: View, pose: &Pose) -> Option<RimRing> {
         let cam = self.rig.camera(view);
-        let tipf = arc_frame(q, q.length_mm);
-        let centre_px = cam.project(&pose.apply(&tipf.point_mm))?;
+        let tipf = &tip.frame;
+        let centre_px = tip.centre_px;
         let r_mm = self.model.robot().outer_radius_mm;
         let mut ring = [Vector2::zeros(); RIM_OUTLINE_SAMPLES + 1];
         for (k, (sn, cs)) in rim_outline_unit().iter().enumerate() {
@@ -336,15 +350,36 @@ impl Pipeline {
         view: View,
         pose: &Pose,
     ) -> Option<TipGeometry> {
+        let tip = self.tip_axis(q, view, pose)?;
+        self.tip_geometry_at(&tip, view, pose)
+    }
+
+    /// The tip's frame, its projected centre and the projected axis direction there
+    /// (from the model's last sample before the end): all the curved end's residual
+    /// needs of [`TipGeometry`].
+    fn tip_axis(&self, q: &Configuration, view: View, pose: &Pose) -> Option<TipAxis> {
         let cam = self.rig.camera(view);
-        let tipf = arc_frame(q, q.length_mm);
-        let tip_cam = pose.apply(&tipf.point_mm);
-        let tip_px = cam.project(&tip_cam)?;
+        let frame = arc_frame(q, q.length_mm);
+        let centre_px = cam.project(&pose.apply(&frame.point_mm))?;
         let before = cam.project(&pose.apply(&arc_point(
             q,
             q.length_mm * (1.0 - 1.0 / MODEL_SAMPLES as f64),
         )))?;
-        let dir = (tip_px - before).try_normalize(1e-12)?;
+        let along = (centre_px - before).try_normalize(1e-12)?;
+        Some(TipAxis {
+            frame,
+            centre_px,
+            along,
+        })
+    }
+
+    /// [`Self::tip_geometry`] from the tip's axis already projected.
+    fn tip_geometry_at(&self, tip: &TipAxis, view: View, pose: &Pose) -> Option<TipGeometry> {
+        let cam = self.rig.camera(view);
+        let tipf = &tip.frame;
+        let tip_cam = pose.apply(&tipf.point_mm);
+        let tip_px = tip.centre_px;
+        let dir = tip.along;
         let r_mm = self.model.robot().outer_radius_mm;
         let mut reach = [0.0; RIM_SAMPLES];
         let mut all_projected = true;
@@ -390,13 +425,14 @@ impl Pipeline {
         measured: &Vector2<f64>,
         near: bool,
     ) -> Option<f64> {
-        let g = self.tip_geometry(q, view, pose)?;
+        let tip = self.tip_axis(q, view, pose)?;
         let capped = self.model.robot().tip_cap_mm.is_some();
         if !capped {
-            if let Some(d) = self.outline_offset_px(q, view, pose, &g, measured, near) {
+            if let Some(d) = self.outline_offset_px(&tip, view, pose, measured, near) {
                 return Some(d);
             }
         }
+        let g = self.tip_geometry_at(&tip, view, pose)?;
         let predicted = g.outline_end(near, capped);
         Some((measured - predicted).dot(&g.along))
     }
@@ -411,14 +447,14 @@ impl Pipeline {
     /// where the rim cannot be projected.
     fn outline_offset_px(
         &self,
-        q: &Configuration,
+        tip: &TipAxis,
         view: View,
         pose: &Pose,
-        g: &TipGeometry,
         measured: &Vector2<f64>,
         near: bool,
     ) -> Option<f64> {
-        let RimRing { centre_px, points } = self.rim_ring(q, view, pose)?;
+        let RimRing { centre_px, points } = self.rim_ring_at(tip, view, pose)?;
+        let g = tip;
         let across = Vector2::new(-g.along.y, g.along.x);
         // Rim points in (along, across) from the face's centre, the near half's
         // along negated: either half's reach is then the farthest it extends.
