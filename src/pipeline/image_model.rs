@@ -597,10 +597,7 @@ impl Polyline {
         let n = self.segments.len();
         // Squared distance to segment `j` and the offset from its nearest point.
         let seg = |j: usize| -> Option<(f64, Vector2<f64>)> {
-            let s = &self.segments[j];
-            if s.l2 == 0.0 {
-                return None;
-            }
+            let s = self.segments.get(j).filter(|s| s.l2 != 0.0)?;
             let t = ((p - s.a).dot(&s.d) / s.l2).clamp(0.0, 1.0);
             let v = p - (s.a + s.d * t);
             Some((v.norm_squared(), v))

@@ -223,10 +223,13 @@ impl GreyView<'_> {
             );
             let (a, b) = (x - (xi << FRACTION_BITS), y - (yi << FRACTION_BITS));
             let i = yi as usize * self.w + xi as usize;
-            let g = |k: usize| self.data.get(k).map_or(0, |v| *v as i64);
-            let upper = g(i) * (ONE - a) + g(i + 1) * a;
-            let lower = g(i + self.w) * (ONE - a) + g(i + self.w + 1) * a;
-            *acc += (upper * (ONE - b) + lower * b) as f64 * scale;
+            // The 2×2 neighbourhood as one slice: one bounds check a sample.
+            if let Some(win) = self.data.get(i..i + self.w + 2) {
+                let g = |k: usize| win.get(k).map_or(0, |v| *v as i64);
+                let upper = g(0) * (ONE - a) + g(1) * a;
+                let lower = g(self.w) * (ONE - a) + g(self.w + 1) * a;
+                *acc += (upper * (ONE - b) + lower * b) as f64 * scale;
+            }
             x += dx;
             y += dy;
         }
@@ -239,12 +242,20 @@ const FRACTION_BITS: u32 = 24;
 /// [1 4 6 4 1]/16 binomial smoothing (σ ≈ 1 sample = 0.5 px).
 pub(crate) fn smooth(v: &[f64]) -> Vec<f64> {
     let n = v.len();
-    (0..n)
-        .map(|i| {
-            let g = |d: isize| v[(i as isize + d).clamp(0, n as isize - 1) as usize];
-            (g(-2) + 4.0 * g(-1) + 6.0 * g(0) + 4.0 * g(1) + g(2)) / 16.0
-        })
-        .collect()
+    let tap = |a: f64, b: f64, c: f64, d: f64, e: f64| (a + 4.0 * b + 6.0 * c + 4.0 * d + e) / 16.0;
+    // Ends replicated; the interior through windows (no index to clamp).
+    let edge = |i: usize| {
+        let g = |d: isize| v[(i as isize + d).clamp(0, n as isize - 1) as usize];
+        tap(g(-2), g(-1), g(0), g(1), g(2))
+    };
+    if n < 5 {
+        return (0..n).map(edge).collect();
+    }
+    let mut out = Vec::with_capacity(n);
+    out.extend((0..2).map(edge));
+    out.extend(v.windows(5).map(|w| tap(w[0], w[1], w[2], w[3], w[4])));
+    out.extend((n - 2..n).map(edge));
+    out
 }
 
 /// Index of the extreme of the derivative in `lo..hi`, refined by a parabola; returns
