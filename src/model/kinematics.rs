@@ -38,6 +38,16 @@ pub struct ArcFrame {
     pub binormal: Vector3<f64>,
 }
 
+impl ArcFrame {
+    /// The frame at the base of a straight tube bent towards x.
+    const BASE: ArcFrame = ArcFrame {
+        point_mm: Vector3::new(0.0, 0.0, 0.0),
+        tangent: Vector3::new(0.0, 0.0, 1.0),
+        normal: Vector3::new(1.0, 0.0, 0.0),
+        binormal: Vector3::new(0.0, 1.0, 0.0),
+    };
+}
+
 /// The centreline point at arc length `s_mm` (0 = base, `Lc` = tip).
 pub fn arc_point(q: &Configuration, s_mm: f64) -> Vector3<f64> {
     let (sp, cp) = q.phi_rad.sin_cos();
@@ -51,6 +61,17 @@ pub fn arc_point(q: &Configuration, s_mm: f64) -> Vector3<f64> {
 /// to the tip: [`arc_frame`] at each, the bending plane's direction computed once
 /// and each angle's sine and cosine once (the image model's every evaluation).
 pub fn arc_frames(q: &Configuration, samples: usize) -> Vec<ArcFrame> {
+    arc_frames_iter(q, samples).collect()
+}
+
+/// [`arc_frames`] for a number of samples fixed at compile time, on the stack (`N`
+/// frames: `N − 1` samples).
+pub fn arc_frames_array<const N: usize>(q: &Configuration) -> [ArcFrame; N] {
+    let mut frames = arc_frames_iter(q, N.saturating_sub(1));
+    std::array::from_fn(|_| frames.next().unwrap_or(ArcFrame::BASE))
+}
+
+fn arc_frames_iter(q: &Configuration, samples: usize) -> impl Iterator<Item = ArcFrame> + '_ {
     let (sp, cp) = q.phi_rad.sin_cos();
     let d = Vector3::new(cp, sp, 0.0);
     let z = Vector3::z();
@@ -59,7 +80,7 @@ pub fn arc_frames(q: &Configuration, samples: usize) -> Vec<ArcFrame> {
     let (s_step, c_step) = (q.theta_rad / samples.max(1) as f64).sin_cos();
     let (mut sa, mut ca) = (0.0f64, 1.0f64);
     (0..=samples)
-        .map(|i| {
+        .map(move |i| {
             let s_mm = q.length_mm * i as f64 / samples as f64;
             let a = q.theta_rad * s_mm / q.length_mm;
             if i > 0 {
@@ -79,7 +100,6 @@ pub fn arc_frames(q: &Configuration, samples: usize) -> Vec<ArcFrame> {
                 binormal: Vector3::new(-sp, cp, 0.0),
             }
         })
-        .collect()
 }
 
 /// Point and moving frame at arc length `s_mm`.

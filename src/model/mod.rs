@@ -16,7 +16,7 @@ mod robot;
 mod slack;
 
 pub use design::{design_gamma, design_table, DesignRow};
-pub use kinematics::{arc_frame, arc_frames, arc_point, tip_pose, ArcFrame};
+pub use kinematics::{arc_frame, arc_frames, arc_frames_array, arc_point, tip_pose, ArcFrame};
 pub use limits::{LimitError, Limits, LimitsFile, TendonLimits};
 pub use load::{Configuration, LoadModel, TensionReport};
 pub use robot::{Robot, RobotError, TendonMaterial};

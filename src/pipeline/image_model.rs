@@ -3,7 +3,7 @@
 
 use super::measure::ViewMeasure;
 use super::Pipeline;
-use crate::model::{arc_frame, arc_frames, arc_point, ArcFrame, Configuration};
+use crate::model::{arc_frame, arc_frames_array, arc_point, ArcFrame, Configuration};
 use crate::vision::rig::{Pose, PoseExt, View};
 use nalgebra::{Vector2, Vector3};
 
@@ -209,7 +209,7 @@ impl Pipeline {
         if !(q.length_mm > 1.0) {
             return false;
         }
-        let frames = arc_frames(&q, MODEL_SAMPLES);
+        let frames: [ArcFrame; MODEL_SAMPLES + 1] = arc_frames_array(&q);
         let r_mm = self.model.robot().outer_radius_mm;
         for (view, m) in View::BOTH.into_iter().zip(measures) {
             let pose = poses[view.index()];
@@ -220,10 +220,7 @@ impl Pipeline {
             let k = frames.len() / 2;
             let mut mid = [Vector2::zeros(); 3];
             // Silhouette lines: axis ± r across the viewing ray, projected.
-            let mut sil: [Vec<Vector2<f64>>; 2] = [
-                Vec::with_capacity(frames.len()),
-                Vec::with_capacity(frames.len()),
-            ];
+            let mut sil = [[Vector2::zeros(); MODEL_SAMPLES + 1]; 2];
             for (i, f) in frames.iter().enumerate() {
                 let p = &f.point_mm;
                 if i + 1 >= k && i <= k + 1 {
@@ -245,14 +242,15 @@ impl Pipeline {
                 ) else {
                     return false;
                 };
-                sil[0].push(ea);
-                sil[1].push(eb);
+                sil[0][i] = ea;
+                sil[1][i] = eb;
             }
             // Which projected silhouette lies on which side of the projected axis.
             let along = mid[2] - mid[0];
             let s0 = along.x * (sil[0][k].y - mid[1].y) - along.y * (sil[0][k].x - mid[1].x);
             let (neg, pos) = if s0 < 0.0 { (0, 1) } else { (1, 0) };
-            let lines = [Polyline::new(&sil[neg]), Polyline::new(&sil[pos])];
+            let lines: [Polyline<[Segment; MODEL_SAMPLES]>; 2] =
+                [Polyline::on_stack(&sil[neg]), Polyline::on_stack(&sil[pos])];
             let mut hints = [0usize; 2];
             for e in &m.edges {
                 let which = if e.side < 0.0 { 0 } else { 1 };
@@ -555,17 +553,37 @@ fn rim_extremes(reach: &[f64; RIM_SAMPLES]) -> (f64, f64) {
 
 /// A polyline with its segments' directions and squared lengths computed once:
 /// every edge of a view is measured against the same two silhouettes.
-pub struct Polyline {
-    segments: Vec<Segment>,
+/// The segments are held in `S`: a `Vec`, or an array on the stack where the
+/// count is fixed (the silhouettes, at every evaluation of the fit).
+pub struct Polyline<S = Vec<Segment>> {
+    segments: S,
 }
 
 /// One segment: its start, its direction (end − start) and that direction's
 /// squared length (0 for a degenerate segment, which is skipped).
 #[derive(Clone, Copy)]
-struct Segment {
+pub struct Segment {
     a: Vector2<f64>,
     d: Vector2<f64>,
     l2: f64,
+}
+
+impl Segment {
+    const EMPTY: Segment = Segment {
+        a: Vector2::new(0.0, 0.0),
+        d: Vector2::new(0.0, 0.0),
+        l2: 0.0,
+    };
+
+    fn between(a: Vector2<f64>, b: Vector2<f64>) -> Self {
+        let d = b - a;
+        let l2 = d.norm_squared();
+        Segment {
+            a,
+            d,
+            l2: if l2 < 1e-18 { 0.0 } else { l2 },
+        }
+    }
 }
 
 impl Polyline {
@@ -573,18 +591,24 @@ impl Polyline {
         Polyline {
             segments: points
                 .windows(2)
-                .map(|w| {
-                    let d = w[1] - w[0];
-                    let l2 = d.norm_squared();
-                    Segment {
-                        a: w[0],
-                        d,
-                        l2: if l2 < 1e-18 { 0.0 } else { l2 },
-                    }
-                })
+                .map(|w| Segment::between(w[0], w[1]))
                 .collect(),
         }
     }
+}
+
+impl<const N: usize> Polyline<[Segment; N]> {
+    /// The polyline through `N + 1` points, on the stack.
+    pub fn on_stack(points: &[Vector2<f64>]) -> Self {
+        let mut segments = [Segment::EMPTY; N];
+        for (s, w) in segments.iter_mut().zip(points.windows(2)) {
+            *s = Segment::between(w[0], w[1]);
+        }
+        Polyline { segments }
+    }
+}
+
+impl<S: AsRef<[Segment]>> Polyline<S> {
 
     /// Signed distance from `p` to the polyline (positive on its left), searching
     /// near `hint` (the segment of the previous, neighbouring point) and updating
@@ -594,10 +618,11 @@ impl Polyline {
     pub fn signed_distance(&self, p: &Vector2<f64>, hint: &mut usize) -> f64 {
         const BACK: usize = 1;
         const AHEAD: usize = 3;
-        let n = self.segments.len();
+        let segments = self.segments.as_ref();
+        let n = segments.len();
         // Squared distance to segment `j` and the offset from its nearest point.
         let seg = |j: usize| -> Option<(f64, Vector2<f64>)> {
-            let s = self.segments.get(j).filter(|s| s.l2 != 0.0)?;
+            let s = segments.get(j).filter(|s| s.l2 != 0.0)?;
             let t = ((p - s.a).dot(&s.d) / s.l2).clamp(0.0, 1.0);
             let v = p - (s.a + s.d * t);
             Some((v.norm_squared(), v))
@@ -637,7 +662,7 @@ impl Polyline {
             }
         }
         *hint = best.2.max(1);
-        let Some(s) = self.segments.get(best.2).filter(|_| best.0 < f64::MAX) else {
+        let Some(s) = segments.get(best.2).filter(|_| best.0 < f64::MAX) else {
             return 0.0;
         };
         let v = best.1;
