@@ -256,19 +256,27 @@ impl Pipeline {
                 continue;
             };
             let w = (sec.edges_px[0] - sec.edges_px[1]).norm();
-            let p = probe_section(img, &sec, EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w));
+            let tol = EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w);
+            let p = probe_section(img, &sec, tol);
             if p.outside {
                 last = None;
                 gap = 0.0;
                 continue;
             }
             stations += 1;
-            found += p.found();
+            // Where neither edge shows, both may show reversed: the tube passing
+            // before something brighter than itself (a blob of clutter, a lit
+            // patch). Only the pair counts: one reversed edge is any clutter's.
+            let present = match p.found() {
+                0 if probe_section(&img.reversed(), &sec, tol).found() == 2 => 2,
+                n => n,
+            };
+            found += present;
             let step = last.map_or(0.0, |l| (sec.centre_px - l).norm());
             last = Some(sec.centre_px);
             // A run counts for the body when tube follows it; the run reaching the
             // end is the end's (below).
-            if p.found() == 0 {
+            if present == 0 {
                 gap += step;
             } else {
                 longest = longest.max(gap);

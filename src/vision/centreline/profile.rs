@@ -81,6 +81,19 @@ impl<'a> GreyView<'a> {
         }
     }
 
+    /// The same image read for a tube of the other polarity: where the tube passes
+    /// before something brighter than itself (clutter, a lit patch), its edges there
+    /// are those of a dark tube on a bright ground.
+    pub fn reversed(&self) -> Self {
+        GreyView {
+            polarity: match self.polarity {
+                Polarity::Bright => Polarity::Dark,
+                Polarity::Dark => Polarity::Bright,
+            },
+            ..*self
+        }
+    }
+
     /// A view of `data` (`w × h`) with the fixed edge threshold.
     pub fn new(data: &'a [u8], w: usize, h: usize, polarity: Polarity, tube_end: TubeEnd) -> Self {
         GreyView {
