@@ -4,7 +4,7 @@
 
 use super::edge::tube_edge;
 use super::end::{find_end, EndSearch, TIP_REACH_WIDTHS};
-use super::profile::{derivative, parabola_offset, GreyView, PROFILE_STEP_PX};
+use super::profile::{derivative, parabola_offset, GreyView, TubeEnd, PROFILE_STEP_PX};
 use super::{BeyondStation, Centreline, Edge, TraceFailure};
 use nalgebra::Vector2;
 
@@ -120,6 +120,11 @@ struct TraceState {
     /// Tube minus background grey at every station (NaN at one-edge stations).
     contrasts: Vec<f64>,
     singles_run: usize,
+    /// Where the trailing run of stations read before a brighter ground (reversed
+    /// edges) begins, and the background before it: a run the tube does not come
+    /// out of may be clutter past the end, and is kept aside as one-edge stations
+    /// are ([`Self::finish`]).
+    reversed_from: Option<(usize, f64)>,
 }
 
 /// Traces from `start` (just below the base, px) along `dir` (unit) with the
@@ -149,6 +154,7 @@ pub fn trace(
         last_bg: f64::NAN,
         contrasts: Vec::new(),
         singles_run: 0,
+        reversed_from: None,
     };
     let mut bridges = 0;
     for _ in 0..max_stations {
@@ -157,7 +163,10 @@ pub fn trace(
             s.left_image = true;
             break;
         };
-        match s.classify(&p, img.min_edge_gradient, img.band_pairs) {
+        // A free end has nothing past it that a tube's width of darker ground
+        // between brighter would be, a cap does (see `Station::Reversed`).
+        let ground_may_reverse = img.tube_end == TubeEnd::Free;
+        match s.classify(&p, img.min_edge_gradient, img.band_pairs, ground_may_reverse) {
             Station::Single { at, gradient, side } => {
                 s.place_single(&p, across, at, gradient, side, step_px)
             }
@@ -223,7 +232,8 @@ impl TraceState {
         let across = Vector2::new(-self.along.y, self.along.x);
         let pair_at = |pos: Vector2<f64>| -> Option<Vector2<f64>> {
             let p = self.profile_at(img, pos, across)?;
-            match self.classify(&p, img.min_edge_gradient, img.band_pairs) {
+            let reverse = img.tube_end == TubeEnd::Free;
+            match self.classify(&p, img.min_edge_gradient, img.band_pairs, reverse) {
                 Station::Pair { a, b, .. } => {
                     Some(pos + across * (-p.half + (a + b) / 2.0 * PROFILE_STEP_PX))
                 }
@@ -246,7 +256,13 @@ impl TraceState {
     /// extremum nearest its place, so that a shading ramp inside a side-lit tube is
     /// not taken for its edge), else one edge where predicted, else nothing.
     /// `min_gradient` (grey/px) is the image's edge threshold.
-    fn classify(&self, p: &Profile, min_gradient: f64, band_pairs: bool) -> Station {
+    fn classify(
+        &self,
+        p: &Profile,
+        min_gradient: f64,
+        band_pairs: bool,
+        ground_may_reverse: bool,
+    ) -> Station {
         let d = derivative(&p.samples);
         let (mid, half_w, width) = (p.mid, p.half_w, self.width);
         // How far outside its predicted place an edge may be taken (samples).
@@ -269,6 +285,15 @@ impl TraceState {
         });
         if pair.is_some_and(|(a, b, ..)| pair_levels(&p.samples, a, b).reversed) {
             return Station::Reversed;
+        }
+        // No pair of the tube's polarity: the tube may pass before something
+        // brighter than itself (a blob of clutter, a lit patch), its edges reversed
+        // and its middle darker than both sides. Both edges must be at their
+        // predicted places, a tube's width apart, once the trace is under way.
+        if pair.is_none() && ground_may_reverse {
+            if let Some(station) = self.reversed_ground_pair(p, &d, reach, min_gradient) {
+                return station;
+            }
         }
         let lopsided = pair.is_some_and(|(a, b, _, ga, gb)| lopsided(p, width, (a, ga), (b, gb)));
         match pair.filter(|_| !lopsided) {
@@ -293,6 +318,38 @@ impl TraceState {
             None if band_pairs => self.dim_pair(p, &d, min_gradient),
             None => Station::Miss,
         }
+    }
+
+    /// Both edges reversed at their predicted places (see [`Self::classify`]).
+    fn reversed_ground_pair(
+        &self,
+        p: &Profile,
+        d: &[f64],
+        reach: f64,
+        min_gradient: f64,
+    ) -> Option<Station> {
+        if self.points.len() < 3 {
+            return None;
+        }
+        let (mid, half_w, width) = (p.mid, p.half_w, self.width);
+        let (a, ga) = tube_edge(d, mid - half_w, reach, false, min_gradient)?;
+        let (b, gb) = tube_edge(d, mid + half_w, reach, true, min_gradient)?;
+        let tol = PAIR_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
+        let w = (b - a) * PROFILE_STEP_PX;
+        let good = ga >= min_gradient
+            && gb >= min_gradient
+            && (a - (mid - half_w)).abs() <= tol
+            && (b - (mid + half_w)).abs() <= tol
+            && w >= WIDTH_RANGE.0 * width
+            && w <= WIDTH_RANGE.1 * width
+            && pair_levels(&p.samples, a, b).reversed;
+        good.then_some(Station::Pair {
+            a,
+            b,
+            width_px: w,
+            ga,
+            gb,
+        })
     }
 
     /// A pair below the edge threshold read by the band between its edges
@@ -406,8 +463,19 @@ impl TraceState {
         let c = -p.half + (a + b) / 2.0 * PROFILE_STEP_PX;
         let centre = self.pos + across * c;
         let levels = pair_levels(&p.samples, a, b);
+        if !levels.reversed {
+            self.reversed_from = None;
+        } else if self.reversed_from.is_none() {
+            self.reversed_from = Some((self.points.len(), self.last_bg));
+        }
         self.last_bg = levels.background;
-        self.contrasts.push(levels.contrast);
+        // Before a ground brighter than itself the tube stands out as much the
+        // other way: its contrast's size is what a fade or a fall is judged by.
+        self.contrasts.push(if levels.reversed {
+            -levels.contrast
+        } else {
+            levels.contrast
+        });
         self.points.push(centre);
         self.edges.push([
             Edge {
@@ -464,6 +532,12 @@ impl TraceState {
             .rposition(|e| !one_edge(e))
             .map_or(0, |i| i + 1);
         let mut beyond = self.split_off_stations(paired_end);
+        if let Some((k, bg)) = self.reversed_from.filter(|(k, _)| *k < self.points.len()) {
+            let mut run = self.split_off_stations(k);
+            run.append(&mut beyond);
+            beyond = run;
+            self.last_bg = bg;
+        }
         // A sudden fall of the contrast to a fraction of the tube's is not tube but
         // what ends it: an end face seen from its front, dim, whose outline still
         // gives a pair of edges. Those stations are kept aside as well: the end is
