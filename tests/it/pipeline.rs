@@ -544,10 +544,11 @@ fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
         "another look, true base: {} ok; θ {:.3}/{:.3}°, ϕ {:.3}°, Lc {:.3}/{:.3} mm, tension {:.3} N",
         e.ok, e.theta_mean, e.theta_max, e.phi_mean, e.length_mean, e.length_max, e.tension_mean
     );
-    // 39: frame 9 is `inconsistent` here too since the right view, without an end
-    // at the fixed edge threshold, is traced again at its noise's: it then ends
-    // short, is overruled by the left's, and shows no edges over the gap (session 7).
-    assert_eq!(e.ok, 39);
+    // All 40: frame 9, `inconsistent` until session 21 (the right view's end, read
+    // short at its noise's threshold and overruled, left a run without edges of the
+    // tube's polarity), is measured 0.55° / 0.33 mm off since the check counts a
+    // pair of reversed edges there as present.
+    assert_eq!(e.ok, 40);
     assert!(e.theta_mean < 0.55, "mean θ error {}", e.theta_mean);
     assert!(e.theta_max < 3.0, "max θ error {}", e.theta_max);
     assert!(e.phi_mean < 0.5, "mean ϕ error {}", e.phi_mean);
@@ -560,10 +561,9 @@ fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
     );
     assert_covered("another look", &e);
     register_look(&dir, &OTHER_LOOK);
-    // 39: frame 9 (0.25° / 0.13 mm off) is `inconsistent`, a false alarm of the image
-    // check: the right view's own end, 29 px short, was overruled by the left's and
-    // the right view shows no edges over those 29 px (docs/NOTES.md, session 5).
-    assert_look_meets_the_bars_measuring("another look, registered base", &dir, 39);
+    // All 40 (frame 9 was a false alarm of the image check until session 21; see
+    // above and docs/NOTES.md, session 5).
+    assert_look_meets_the_bars_measuring("another look, registered base", &dir, 40);
 }
 
 /// A second look and rig, on clutter: light from the front-left and low, a brighter
