@@ -79,27 +79,26 @@ fn arc_frames_iter(q: &Configuration, samples: usize) -> impl Iterator<Item = Ar
     // angle addition (40 steps leave an error of ~1e-14).
     let (s_step, c_step) = (q.theta_rad / samples.max(1) as f64).sin_cos();
     let (mut sa, mut ca) = (0.0f64, 1.0f64);
-    (0..=samples)
-        .map(move |i| {
-            let s_mm = q.length_mm * i as f64 / samples as f64;
-            let a = q.theta_rad * s_mm / q.length_mm;
-            if i > 0 {
-                (sa, ca) = (sa * c_step + ca * s_step, ca * c_step - sa * s_step);
-            }
-            // As sinc and versinc, from the sine and cosine at hand.
-            let (sinc_a, versinc_a) = if a.abs() < SERIES_BELOW {
-                (sinc(a), versinc(a))
-            } else {
-                (sa / a, (1.0 - ca) / a)
-            };
-            let radial = s_mm * versinc_a;
-            ArcFrame {
-                point_mm: Vector3::new(radial * cp, radial * sp, s_mm * sinc_a),
-                tangent: d * sa + z * ca,
-                normal: d * ca - z * sa,
-                binormal: Vector3::new(-sp, cp, 0.0),
-            }
-        })
+    (0..=samples).map(move |i| {
+        let s_mm = q.length_mm * i as f64 / samples as f64;
+        let a = q.theta_rad * s_mm / q.length_mm;
+        if i > 0 {
+            (sa, ca) = (sa * c_step + ca * s_step, ca * c_step - sa * s_step);
+        }
+        // As sinc and versinc, from the sine and cosine at hand.
+        let (sinc_a, versinc_a) = if a.abs() < SERIES_BELOW {
+            (sinc(a), versinc(a))
+        } else {
+            (sa / a, (1.0 - ca) / a)
+        };
+        let radial = s_mm * versinc_a;
+        ArcFrame {
+            point_mm: Vector3::new(radial * cp, radial * sp, s_mm * sinc_a),
+            tangent: d * sa + z * ca,
+            normal: d * ca - z * sa,
+            binormal: Vector3::new(-sp, cp, 0.0),
+        }
+    })
 }
 
 /// Point and moving frame at arc length `s_mm`.

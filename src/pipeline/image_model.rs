@@ -609,7 +609,6 @@ impl<const N: usize> Polyline<[Segment; N]> {
 }
 
 impl<S: AsRef<[Segment]>> Polyline<S> {
-
     /// Signed distance from `p` to the polyline (positive on its left), searching
     /// near `hint` (the segment of the previous, neighbouring point) and updating
     /// it; points come ordered along the curve, so the search stays local — and

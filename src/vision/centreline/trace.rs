@@ -166,7 +166,12 @@ pub fn trace(
         // A free end has nothing past it that a tube's width of darker ground
         // between brighter would be, a cap does (see `Station::Reversed`).
         let ground_may_reverse = img.tube_end == TubeEnd::Free;
-        match s.classify(&p, img.min_edge_gradient, img.band_pairs, ground_may_reverse) {
+        match s.classify(
+            &p,
+            img.min_edge_gradient,
+            img.band_pairs,
+            ground_may_reverse,
+        ) {
             Station::Single { at, gradient, side } => {
                 s.place_single(&p, across, at, gradient, side, step_px)
             }
