@@ -452,14 +452,14 @@ impl Pipeline {
         near: bool,
     ) -> Option<f64> {
         let RimRing { centre_px, points } = self.rim_ring_at(tip, view, pose)?;
-        let g = tip;
-        let across = Vector2::new(-g.along.y, g.along.x);
+        let along = tip.along;
+        let across = Vector2::new(-along.y, along.x);
         // Rim points in (along, across) from the face's centre, the near half's
         // along negated: either half's reach is then the farthest it extends.
         let side = if near { -1.0 } else { 1.0 };
         let local = |p: &Vector2<f64>| {
             let d = p - centre_px;
-            (side * d.dot(&g.along), d.dot(&across))
+            (side * d.dot(&along), d.dot(&across))
         };
         let ring = points.map(|p| local(&p));
         let (m_along, m_across) = local(measured);
