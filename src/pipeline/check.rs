@@ -139,6 +139,19 @@ impl ImageCheck {
                 .zip(&self.width_px)
                 .any(|(v, w)| v.contradicts(*w))
     }
+
+    /// The longest run without edges reaching the fitted end in either view, in mm
+    /// along the tube (scaled by the tube's width there, `diameter_mm`): the end
+    /// can lie anywhere along it, and the fit's SD knows nothing of it. On the
+    /// tuning seeds, `ok` frames with such a run of 6 px or more were gross errors
+    /// in 12 of 22 (3.3 % without one).
+    pub fn end_gap_mm(&self, diameter_mm: f64) -> f64 {
+        self.views
+            .iter()
+            .zip(&self.width_px)
+            .map(|(v, w)| v.end_gap_px / w.max(1.0) * diameter_mm)
+            .fold(0.0, f64::max)
+    }
 }
 
 /// Where past the fitted end cross-sections are taken: from and to (tube widths
@@ -495,5 +508,37 @@ impl Pipeline {
             along,
             edges_px: [a, b],
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn view_with_end_gap(end_gap_px: f64) -> ViewCheck {
+        ViewCheck {
+            support: 1.0,
+            longest_gap_px: 0.0,
+            end_gap_px,
+            beyond_pairs: 0,
+            limbs_past_end_widths: 0.0,
+            stations: BODY_STATIONS,
+            own_end_overruled: false,
+        }
+    }
+
+    #[test]
+    fn the_end_gap_in_mm_is_the_longer_views_run_in_tube_widths() {
+        // A 13 px run on a 26 px wide tube is half a width: 6 mm of a 12 mm tube;
+        // the other view's 9 px run on an 18 px tube is half a width too, a 4 px
+        // run on 20 px a fifth.
+        let c = |a: f64, wa: f64, b: f64, wb: f64| ImageCheck {
+            views: [view_with_end_gap(a), view_with_end_gap(b)],
+            width_px: [wa, wb],
+        };
+        assert!((c(13.0, 26.0, 4.0, 20.0).end_gap_mm(12.0) - 6.0).abs() < 1e-12);
+        assert!((c(4.0, 20.0, 13.0, 26.0).end_gap_mm(12.0) - 6.0).abs() < 1e-12);
+        assert!((c(0.0, 20.0, 4.0, 20.0).end_gap_mm(12.0) - 2.4).abs() < 1e-12);
+        assert_eq!(c(0.0, 20.0, 0.0, 0.0).end_gap_mm(12.0), 0.0);
     }
 }

@@ -365,6 +365,16 @@ impl Pipeline {
         }
         let refinement_q = refinement.configuration;
         let overruled = [0, 1].map(|k| lines[k].tip.is_some() && measures[k].tip.is_none());
+        let check = self.check_against_images(*views, &refinement_q, overruled);
+        // A run without edges before the fitted end: the end is as uncertain as the
+        // run is long.
+        let mut refinement = refinement;
+        if let Some(c) = check.filter(|c| c.consistent()) {
+            let gap_mm = c.end_gap_mm(2.0 * self.model.robot().outer_radius_mm);
+            if gap_mm > 0.0 {
+                refinement.widen_along_the_arc(gap_mm * gap_mm);
+            }
+        }
         let e = Estimate::measured(
             &self.model,
             MeasuredFrame {
@@ -379,7 +389,6 @@ impl Pipeline {
         if e.status != Status::Ok {
             return e.with_total(t0.elapsed());
         }
-        let check = self.check_against_images(*views, &refinement_q, overruled);
         let mut e = e.with_timings(&marks, t0.elapsed());
         e.image_check = check;
         if check.is_some_and(|c| !c.consistent()) {
