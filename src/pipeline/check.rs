@@ -140,16 +140,26 @@ impl ImageCheck {
                 .any(|(v, w)| v.contradicts(*w))
     }
 
-    /// The longest run without edges reaching the fitted end in either view, in mm
-    /// along the tube (scaled by the tube's width there, `diameter_mm`): the end
-    /// can lie anywhere along it, and the fit's SD knows nothing of it. On the
-    /// tuning seeds, `ok` frames with such a run of 6 px or more were gross errors
-    /// in 12 of 22 (3.3 % without one).
-    pub fn end_gap_mm(&self, diameter_mm: f64) -> f64 {
-        self.views
-            .iter()
-            .zip(&self.width_px)
-            .map(|(v, w)| v.end_gap_px / w.max(1.0) * diameter_mm)
+    /// How far (mm along the tube, from tube widths by `diameter_mm`) the end may
+    /// lie from the fitted one by what the images show there, which the fit's SD
+    /// knows nothing of: the longest run without edges reaching the fitted end in
+    /// either view (the end can lie anywhere along it), and the limbs' run past the
+    /// end in a view whose partner read no end of its own (`tip_seen`), so cannot
+    /// say the tube stops there. On the tuning seeds, `ok` frames with an end run
+    /// of 6 px or more were gross errors in 12 of 22, frames with such a limb run
+    /// in 6 of 9 (3.3 % of the others).
+    pub fn end_uncertainty_mm(&self, diameter_mm: f64, tip_seen: [bool; 2]) -> f64 {
+        (0..2)
+            .map(|k| {
+                let v = &self.views[k];
+                let limbs = if tip_seen[1 - k] || v.limbs_past_end_widths <= LIMBS_RUN_ON_WIDTHS {
+                    0.0
+                } else {
+                    v.limbs_past_end_widths
+                };
+                let gap = v.end_gap_px / self.width_px[k].max(1.0);
+                gap.max(limbs) * diameter_mm
+            })
             .fold(0.0, f64::max)
     }
 }
@@ -515,30 +525,44 @@ impl Pipeline {
 mod tests {
     use super::*;
 
-    fn view_with_end_gap(end_gap_px: f64) -> ViewCheck {
+    fn view(end_gap_px: f64, limbs_past_end_widths: f64) -> ViewCheck {
         ViewCheck {
             support: 1.0,
             longest_gap_px: 0.0,
             end_gap_px,
             beyond_pairs: 0,
-            limbs_past_end_widths: 0.0,
+            limbs_past_end_widths,
             stations: BODY_STATIONS,
             own_end_overruled: false,
         }
     }
 
     #[test]
-    fn the_end_gap_in_mm_is_the_longer_views_run_in_tube_widths() {
+    fn the_end_uncertainty_is_the_longer_views_end_gap_or_unanswered_limb_run() {
         // A 13 px run on a 26 px wide tube is half a width: 6 mm of a 12 mm tube;
-        // the other view's 9 px run on an 18 px tube is half a width too, a 4 px
-        // run on 20 px a fifth.
+        // the other view's 4 px run on 20 px a fifth, 2.4 mm.
         let c = |a: f64, wa: f64, b: f64, wb: f64| ImageCheck {
-            views: [view_with_end_gap(a), view_with_end_gap(b)],
+            views: [view(a, 0.0), view(b, 0.0)],
             width_px: [wa, wb],
         };
-        assert!((c(13.0, 26.0, 4.0, 20.0).end_gap_mm(12.0) - 6.0).abs() < 1e-12);
-        assert!((c(4.0, 20.0, 13.0, 26.0).end_gap_mm(12.0) - 6.0).abs() < 1e-12);
-        assert!((c(0.0, 20.0, 4.0, 20.0).end_gap_mm(12.0) - 2.4).abs() < 1e-12);
-        assert_eq!(c(0.0, 20.0, 0.0, 0.0).end_gap_mm(12.0), 0.0);
+        let both = [true, true];
+        assert!((c(13.0, 26.0, 4.0, 20.0).end_uncertainty_mm(12.0, both) - 6.0).abs() < 1e-12);
+        assert!((c(4.0, 20.0, 13.0, 26.0).end_uncertainty_mm(12.0, both) - 6.0).abs() < 1e-12);
+        assert!((c(0.0, 20.0, 4.0, 20.0).end_uncertainty_mm(12.0, both) - 2.4).abs() < 1e-12);
+        assert_eq!(c(0.0, 20.0, 0.0, 0.0).end_uncertainty_mm(12.0, both), 0.0);
+        // The left view's limbs run 0.5 widths past the end: 6 mm where the right
+        // view read no end, nothing where it did (its end says the tube stops), and
+        // nothing at or below the run-on threshold.
+        let limbs = |w: f64| ImageCheck {
+            views: [view(0.0, w), view(0.0, 0.05)],
+            width_px: [20.0, 20.0],
+        };
+        assert!((limbs(0.5).end_uncertainty_mm(12.0, [true, false]) - 6.0).abs() < 1e-12);
+        assert_eq!(limbs(0.5).end_uncertainty_mm(12.0, [true, true]), 0.0);
+        assert_eq!(limbs(0.5).end_uncertainty_mm(12.0, [false, true]), 0.0);
+        assert_eq!(
+            limbs(LIMBS_RUN_ON_WIDTHS).end_uncertainty_mm(12.0, [true, false]),
+            0.0
+        );
     }
 }

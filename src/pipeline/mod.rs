@@ -366,20 +366,21 @@ impl Pipeline {
         let refinement_q = refinement.configuration;
         let overruled = [0, 1].map(|k| lines[k].tip.is_some() && measures[k].tip.is_none());
         let check = self.check_against_images(*views, &refinement_q, overruled);
-        // A run without edges before the fitted end: the end is as uncertain as the
-        // run is long.
+        let tip_seen = [measures[0].tip.is_some(), measures[1].tip.is_some()];
+        // What the images show at the end (a run without edges before it, limbs
+        // running on past it): the end is as uncertain as that reaches.
         let mut refinement = refinement;
         if let Some(c) = check.filter(|c| c.consistent()) {
-            let gap_mm = c.end_gap_mm(2.0 * self.model.robot().outer_radius_mm);
-            if gap_mm > 0.0 {
-                refinement.widen_along_the_arc(gap_mm * gap_mm);
+            let end_mm = c.end_uncertainty_mm(2.0 * self.model.robot().outer_radius_mm, tip_seen);
+            if end_mm > 0.0 {
+                refinement.widen_along_the_arc(end_mm * end_mm);
             }
         }
         let e = Estimate::measured(
             &self.model,
             MeasuredFrame {
                 refinement,
-                tip_seen: [measures[0].tip.is_some(), measures[1].tip.is_some()],
+                tip_seen,
                 rim_edges: [measures[0].rim.len(), measures[1].rim.len()],
                 triangulated: tri.points.len(),
                 rms_3d_mm: tri.arc.map(|f| f.rms_mm),
