@@ -366,11 +366,12 @@ impl Pipeline {
         let refinement_q = refinement.configuration;
         let overruled = [0, 1].map(|k| lines[k].tip.is_some() && measures[k].tip.is_none());
         let check = self.check_against_images(*views, &refinement_q, overruled);
+        let contradicted = check.is_some_and(|c| !c.consistent());
         let tip_seen = [measures[0].tip.is_some(), measures[1].tip.is_some()];
         // What the images show at the end (a run without edges before it, limbs
         // running on past it): the end is as uncertain as that reaches.
         let mut refinement = refinement;
-        if let Some(c) = check.filter(|c| c.consistent()) {
+        if let Some(c) = check.filter(|_| !contradicted) {
             let end_mm = c.end_uncertainty_mm(2.0 * self.model.robot().outer_radius_mm, tip_seen);
             if end_mm > 0.0 {
                 refinement.widen_along_the_arc(end_mm * end_mm);
@@ -392,7 +393,7 @@ impl Pipeline {
         }
         let mut e = e.with_timings(&marks, t0.elapsed());
         e.image_check = check;
-        if check.is_some_and(|c| !c.consistent()) {
+        if contradicted {
             e.flagged(Status::Inconsistent)
         } else {
             e
