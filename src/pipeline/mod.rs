@@ -70,6 +70,25 @@ const ALTERNATIVE_END_SHARE: f64 = 0.5;
 const FOUND_BY_NOISE_MIN_WIDTHS: f64 = 6.0;
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
+/// Each side's shift is fitted only where the cameras see the base from directions
+/// at most this far apart: a stereo pair's 5–15°, not a rig that sees the tube from
+/// two sides (the other lab's 90°: with the shifts its colour twin read θ 0.78°
+/// mean against 0.37°), where each view's limbs face the light differently.
+pub const SIDE_SHIFT_MAX_SEPARATION_DEG: f64 = 30.0;
+
+/// The angle (°) at the base between the two cameras' centres; `None` without a
+/// base frame.
+fn views_separation_deg(rig: &Rig) -> Option<f64> {
+    let centre = |v: View| {
+        rig.cam_from_base(v)
+            .ok()
+            .map(|p| p.inverse().translation.vector)
+    };
+    let (a, b) = (centre(View::Left)?, centre(View::Right)?);
+    let cos = a.dot(&b) / (a.norm() * b.norm());
+    cos.is_finite()
+        .then(|| cos.clamp(-1.0, 1.0).acos().to_degrees())
+}
 
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PipelineOptions {
@@ -77,7 +96,9 @@ pub struct PipelineOptions {
     /// Refit each frame with each side's common shift taken out of its edges
     /// ([`shift`]): mends looks whose light pulls one side of the outline (a glossy
     /// tube lit from behind and aside), costs the depth of bends towards the
-    /// cameras elsewhere (docs/NOTES.md, session 15). Off by default.
+    /// cameras elsewhere (docs/NOTES.md, session 15). Off by default; only where
+    /// the cameras look from nearly the same direction
+    /// ([`SIDE_SHIFT_MAX_SEPARATION_DEG`]).
     pub side_shifts: bool,
 }
 
@@ -107,6 +128,10 @@ pub struct Pipeline {
     starts: [TraceStart; 2],
     /// Arc length (mm) where the trace starts: the body below is the mount's.
     start_s_mm: f64,
+    /// The cameras see the base from directions within
+    /// [`SIDE_SHIFT_MAX_SEPARATION_DEG`] of each other: the light then pulls each
+    /// side of the outline alike in both views, as [`shift`] assumes.
+    views_alike: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -146,12 +171,15 @@ impl Pipeline {
             })
         };
         let starts = [start(View::Left)?, start(View::Right)?];
+        let views_alike =
+            views_separation_deg(&rig).is_some_and(|d| d <= SIDE_SHIFT_MAX_SEPARATION_DEG);
         Ok(Pipeline {
             rig,
             model,
             options,
             starts,
             start_s_mm: below_mm,
+            views_alike,
         })
     }
 
@@ -398,6 +426,12 @@ impl Pipeline {
         } else {
             e
         }
+    }
+
+    /// Whether fits take out each side's common shift ([`shift`]): asked for, and
+    /// the cameras look from nearly the same direction.
+    pub(crate) fn fits_side_shifts(&self) -> bool {
+        self.options.side_shifts && self.views_alike
     }
 
     /// Both images have the rig's size.

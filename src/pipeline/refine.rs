@@ -89,7 +89,7 @@ impl Pipeline {
             self.residuals(x, measures, out)
         })
         .ok()?;
-        let shifted = self.options.side_shifts;
+        let shifted = self.fits_side_shifts();
         let report = if shifted {
             let noise_var = traced.scatter_variance(3);
             let groups = SideGroups::of(measures);

@@ -613,6 +613,40 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     assert_covered("second look, registered base", &e);
 }
 
+/// Each side's shift assumes both cameras see a side of the tube lit alike: on the
+/// other lab's rig, its cameras 90° apart, `--side-shifts` leaves every row as it
+/// is (without the gate the colour twin read θ 0.78° mean against 0.37°); on a
+/// stereo pair (paper-grid, cameras ≈ 9° apart) it refits them.
+#[test]
+fn side_shifts_are_fitted_only_where_the_cameras_look_from_nearly_one_direction() {
+    // The shape columns of each row: frame, time, status, θ, ϕ, Lc.
+    let shapes = |csv: &str| -> Vec<Vec<String>> {
+        rows(csv).into_iter().map(|r| r[..6].to_vec()).collect()
+    };
+    let lab = crate::green_lab().sweep.to_str().unwrap().to_string();
+    let robot = crate::capped_robot();
+    let colour = [
+        "--robot",
+        robot.to_str().unwrap(),
+        "--colour",
+        "230,230,225",
+    ];
+    let (plain, _) = run_process(&lab, &colour);
+    let (shifted, _) = run_process(&lab, &[&colour[..], &["--side-shifts"]].concat());
+    assert_eq!(shapes(&plain).len(), 40);
+    assert_eq!(shapes(&plain), shapes(&shifted), "90° rig");
+    let grid = crate::crate_path("fixtures/paper-grid");
+    let grid = grid.to_str().unwrap();
+    let (plain, _) = run_process(grid, &[]);
+    let (shifted, _) = run_process(grid, &["--side-shifts"]);
+    let changed = shapes(&plain)
+        .iter()
+        .zip(shapes(&shifted).iter())
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(changed >= 20, "{changed} of 25 paper-grid rows refitted");
+}
+
 /// A dim look (eval seed 607's look 7, which is a tuning seed): a plain background,
 /// contrast 0.53, noise σ 4, blur 1.1 px, light from above. The tube stands ≈ 12 grey
 /// above the background and its edges peak near the edge threshold, which the noise
