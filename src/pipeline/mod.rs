@@ -372,7 +372,7 @@ impl Pipeline {
             stereo,
             fit,
         };
-        let Some(refinement) = checked.refinement else {
+        let Some(mut refinement) = checked.refinement else {
             return Estimate::traced(Status::FitFailed, centrelines).with_total(t0.elapsed());
         };
         let rejected =
@@ -398,7 +398,6 @@ impl Pipeline {
         let tip_seen = [measures[0].tip.is_some(), measures[1].tip.is_some()];
         // What the images show at the end (a run without edges before it, limbs
         // running on past it): the end is as uncertain as that reaches.
-        let mut refinement = refinement;
         if let Some(c) = check.filter(|_| !contradicted) {
             let end_mm = c.end_uncertainty_mm(2.0 * self.model.robot().outer_radius_mm, tip_seen);
             if end_mm > 0.0 {
