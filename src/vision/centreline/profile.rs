@@ -222,26 +222,58 @@ impl GreyView<'_> {
     /// fixed point (2⁻²⁴ px, far below any edge's precision), so that the loop
     /// the trace spends most of its time in converts no float to an index.
     fn add_line(&self, out: &mut [f64], first: Vector2<f64>, step: Vector2<f64>) {
-        const ONE: i64 = 1 << FRACTION_BITS;
         let fixed = |v: f64| (v * ONE as f64).round() as i64;
-        let (mut x, mut y) = (fixed(first.x), fixed(first.y));
+        let (x, y) = (fixed(first.x), fixed(first.y));
         let (dx, dy) = (fixed(step.x), fixed(step.y));
         let (max_x, max_y) = (self.w as i64 - 2, self.h as i64 - 2);
-        let scale = 1.0 / (ONE * ONE) as f64;
+        // The points lie on a line: with both ends on pixels that have all four
+        // neighbours, so has every point between, and none needs clamping.
+        let steps = out.len().saturating_sub(1) as i64;
+        let clear = |v: i64, d: i64, max: i64| {
+            let end = v + d * steps;
+            v.min(end) >= 0 && (v.max(end) >> FRACTION_BITS) <= max
+        };
+        if clear(x, dx, max_x) && clear(y, dy, max_y) {
+            self.add_clear_line(out, (x, y), (dx, dy));
+        } else {
+            self.add_clamped_line(out, (x, y), (dx, dy));
+        }
+    }
+
+    /// [`Self::add_line`] where every point's pixel has all four neighbours.
+    fn add_clear_line(&self, out: &mut [f64], first: (i64, i64), step: (i64, i64)) {
+        let ((mut x, mut y), (dx, dy)) = (first, step);
         for acc in out.iter_mut() {
-            // Clamped: a point between two inside corners can round a hair outside.
+            let (a, b) = (x & FRACTION_MASK, y & FRACTION_MASK);
+            let i = (y >> FRACTION_BITS) as usize * self.w + (x >> FRACTION_BITS) as usize;
+            if let (Some(&[g00, g01]), Some(&[g10, g11])) = (
+                self.data.get(i..i + 2),
+                self.data.get(i + self.w..i + self.w + 2),
+            ) {
+                *acc += bilinear([g00, g01, g10, g11], a, b);
+            }
+            x += dx;
+            y += dy;
+        }
+    }
+
+    /// [`Self::add_line`] where a point may round a hair outside the pixels that
+    /// have all four neighbours: each is clamped back onto them.
+    fn add_clamped_line(&self, out: &mut [f64], first: (i64, i64), step: (i64, i64)) {
+        let ((mut x, mut y), (dx, dy)) = (first, step);
+        let (max_x, max_y) = (self.w as i64 - 2, self.h as i64 - 2);
+        for acc in out.iter_mut() {
             let (xi, yi) = (
                 (x >> FRACTION_BITS).clamp(0, max_x),
                 (y >> FRACTION_BITS).clamp(0, max_y),
             );
             let (a, b) = (x - (xi << FRACTION_BITS), y - (yi << FRACTION_BITS));
             let i = yi as usize * self.w + xi as usize;
-            // The 2×2 neighbourhood as one slice: one bounds check a sample.
-            if let Some(win) = self.data.get(i..i + self.w + 2) {
-                let g = |k: usize| win.get(k).map_or(0, |v| *v as i64);
-                let upper = g(0) * (ONE - a) + g(1) * a;
-                let lower = g(self.w) * (ONE - a) + g(self.w + 1) * a;
-                *acc += (upper * (ONE - b) + lower * b) as f64 * scale;
+            if let (Some(&[g00, g01]), Some(&[g10, g11])) = (
+                self.data.get(i..i + 2),
+                self.data.get(i + self.w..i + self.w + 2),
+            ) {
+                *acc += bilinear([g00, g01, g10, g11], a, b);
             }
             x += dx;
             y += dy;
@@ -249,8 +281,20 @@ impl GreyView<'_> {
     }
 }
 
+/// The bilinear blend of a 2×2 neighbourhood (row-major) at fixed-point offsets
+/// `a` across and `b` down it.
+fn bilinear(g: [u8; 4], a: i64, b: i64) -> f64 {
+    let g = g.map(i64::from);
+    let upper = g[0] * (ONE - a) + g[1] * a;
+    let lower = g[2] * (ONE - a) + g[3] * a;
+    (upper * (ONE - b) + lower * b) as f64 * (1.0 / (ONE * ONE) as f64)
+}
+
 /// Fractional bits of [`GreyView::add_line`]'s fixed-point positions.
 const FRACTION_BITS: u32 = 24;
+/// One pixel in those fixed-point positions, and the mask of its fraction.
+const ONE: i64 = 1 << FRACTION_BITS;
+const FRACTION_MASK: i64 = ONE - 1;
 
 /// [1 4 6 4 1]/16 binomial smoothing (σ ≈ 1 sample = 0.5 px).
 pub(crate) fn smooth(v: &[f64]) -> Vec<f64> {
@@ -320,6 +364,36 @@ pub(crate) fn derivative(p: &[f64]) -> Vec<f64> {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn a_line_clear_of_the_border_reads_as_the_clamped_line_does() {
+        let (w, h) = (64, 48);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let data: Vec<u8> = (0..w * h).map(|_| rng.gen::<u8>()).collect();
+        let img = GreyView::new(&data, w, h, Polarity::Bright, TubeEnd::Free);
+        let fixed = |v: f64| (v * ONE as f64).round() as i64;
+        for _ in 0..200 {
+            let first = (
+                fixed(rng.gen_range(5.0..55.0)),
+                fixed(rng.gen_range(5.0..40.0)),
+            );
+            let a = rng.gen_range(0.0..std::f64::consts::TAU);
+            let step = (fixed(0.5 * a.cos()), fixed(0.5 * a.sin()));
+            let (mut clear, mut clamped) = (vec![0.0; 9], vec![0.0; 9]);
+            img.add_clear_line(&mut clear, first, step);
+            img.add_clamped_line(&mut clamped, first, step);
+            assert_eq!(clear, clamped);
+        }
+        // A line on the last column, whose pixels have no right neighbour: clamped
+        // onto the column before, with the full fraction it reads the last column.
+        let mut out = vec![0.0; 5];
+        let x = (w - 1) as f64;
+        img.add_line(&mut out, Vector2::new(x, 3.0), Vector2::new(0.0, 1.0));
+        for (k, v) in out.iter().enumerate() {
+            let want = data[(3 + k) * w + w - 1] as f64;
+            assert!((v - want).abs() < 1e-4, "{v} vs {want} at {k}");
+        }
+    }
 
     #[test]
     fn a_fixed_point_profile_matches_bilinear_samples_in_floating_point() {
