@@ -53,7 +53,14 @@ impl Camera {
         let r2 = x * x + y * y;
         let r4 = r2 * r2;
         let r6 = r4 * r2;
-        let radial = (1.0 + k1 * r2 + k2 * r4 + k3 * r6) / (1.0 + k4 * r2 + k5 * r4 + k6 * r6);
+        let numerator = 1.0 + k1 * r2 + k2 * r4 + k3 * r6;
+        // Without the rational model's k4–k6 the denominator is 1 exactly: the
+        // division (the projection's slowest step) is skipped, the result the same.
+        let radial = if k4 == 0.0 && k5 == 0.0 && k6 == 0.0 {
+            numerator
+        } else {
+            numerator / (1.0 + k4 * r2 + k5 * r4 + k6 * r6)
+        };
         Vector2::new(
             x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
             y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,

@@ -143,6 +143,43 @@ fn renderer_projection_is_opencvs() {
     }
 }
 
+/// With every distortion model OpenCV reads (none, 4, 5 and 8 coefficients, the
+/// last with the rational k4–k6 our projection divides by only when present), the
+/// projection lands within 1e-9 px of `cv::projectPoints`.
+#[test]
+fn projection_is_opencvs_with_every_distortion_model() {
+    use tendonscope::vision::camera::Camera;
+    let k = nalgebra::Matrix3::new(810.0, 0.0, 322.0, 0.0, 805.0, 241.0, 0.0, 0.0, 1.0);
+    let all = [-0.21, 0.12, 6e-4, -4e-4, -0.03, 0.05, -0.02, 0.01];
+    let pts: Vec<Vector3<f64>> = (0..40)
+        .map(|i| {
+            let a = i as f64 * 0.41;
+            Vector3::new(
+                90.0 * a.sin(),
+                70.0 * (1.7 * a).cos(),
+                380.0 + 60.0 * a.cos(),
+            )
+        })
+        .collect();
+    for n in [0, 4, 5, 8] {
+        let cam = Camera::new(k, &all[..n]).unwrap();
+        let cv = project_points_cv(
+            &cam,
+            &nalgebra::Matrix3::identity(),
+            &Vector3::zeros(),
+            &pts,
+        )
+        .unwrap();
+        for (p, c) in pts.iter().zip(&cv) {
+            let ours = cam.project(p).unwrap();
+            assert!(
+                (ours - c).norm() < 1e-9,
+                "{n} coefficients: ours {ours} vs OpenCV {c}"
+            );
+        }
+    }
+}
+
 #[test]
 fn chessboard_corners_found_where_rendered() {
     let rig = RigSpec::default().build();
