@@ -622,7 +622,16 @@ impl<S: AsRef<[Segment]>> Polyline<S> {
         // Squared distance to segment `j` and the offset from its nearest point.
         let seg = |j: usize| -> Option<(f64, Vector2<f64>)> {
             let s = segments.get(j).filter(|s| s.l2 != 0.0)?;
-            let t = ((p - s.a).dot(&s.d) / s.l2).clamp(0.0, 1.0);
+            // The foot clamped to the segment, dividing only where it falls inside:
+            // elsewhere the clamp gives 0 or 1 whatever the quotient.
+            let along = (p - s.a).dot(&s.d);
+            let t = if along <= 0.0 {
+                0.0
+            } else if along >= s.l2 {
+                1.0
+            } else {
+                along / s.l2
+            };
             let v = p - (s.a + s.d * t);
             Some((v.norm_squared(), v))
         };
