@@ -323,7 +323,9 @@ impl Pipeline {
         let refined = self.refine(q0, &measures);
         let implausible =
             |r: Option<refine::Refinement>| r.is_none_or(|r| !self.plausible(&r.configuration));
-        let retry = (refined.is_some() && implausible(refined)).then(|| measures.clone());
+        // A fit from both ends that the body cannot take, or none at all: each
+        // end alone is tried if looking along the fit does not mend it.
+        let retry = implausible(refined).then(|| measures.clone());
         let mut settled = self.settle_ends(views, lines, refined, measures);
         if let Some(both) = retry.filter(|_| implausible(settled.refinement)) {
             if let Some((one_fit, one)) = self.plausible_with_one_end(q0, both) {
@@ -546,11 +548,11 @@ impl Pipeline {
         Some(measure::measure(&traced.lines))
     }
 
-    /// A fit the body cannot take, from both views' ends, that their look along the
-    /// fit did not mend: a trace that stopped where clutter as bright as the tube
-    /// crosses it (or ran on along the clutter) gives an end far from the other
-    /// view's, and the two pull the fit to a long curl (seen: Lc 195–315 mm for
-    /// 150–160 mm bends). Each view's end is left out in turn, the other deciding
+    /// A fit the body cannot take, from both views' ends, or none at all, that their
+    /// look along the fit did not mend: a trace that stopped where clutter as bright
+    /// as the tube crosses it (or ran on along the clutter) gives an end far from the
+    /// other view's, and the two pull the fit to a long curl (seen: Lc 195–315 mm for
+    /// 150–160 mm bends) or apart until it fails. Each view's end is left out in turn, the other deciding
     /// the length alone; the plausible fit that fits best, if any, is returned, for
     /// the ends along it to be looked at as for any fit.
     fn plausible_with_one_end(

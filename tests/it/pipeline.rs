@@ -1252,6 +1252,55 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
     assert_measured_within_gross(rig, robot, &last);
 }
 
+/// A low-contrast tube lit from the side before clutter (drawn by `eval --seed
+/// 10054`, look 4: contrast 0.58, blur 1.15 px, noise 2.8): in the right view a bright
+/// rod touches the tube's shaded limb just below the mount, and the trace ends
+/// there. The two views' ends then pull the fit apart until it fails outright (as
+/// frames the body cannot take did): each view's end is left out in turn and the
+/// fit from the other one's stands, its SD as wide as one view's end leaves it.
+#[test]
+fn a_fit_that_fails_from_both_ends_is_tried_from_each_end_alone() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 4330598884745369811,
+        light_azimuth_deg: 60.04486038636359,
+        light_elevation_deg: 25.473168455290065,
+        brightness: 0.9421016210041362,
+        contrast: 0.5808030635289173,
+        noise_sigma: 2.806588707839181,
+        blur_sigma_px: 1.1549749247273953,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 941.9003244472657,
+        baseline_mm: 89.1669887672741,
+        distance_mm: 450.36990274147524,
+        view_azimuth_deg: 39.25923028245097,
+        ..RigSpec::default()
+    }
+    .build();
+    let q = Configuration::from_degrees(40.092095, 144.291260, 156.621010);
+    let scratch = crate::scratch();
+    let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &[q; 5]);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    for f in &pairs {
+        let e = pipe.process(f.left.view(), f.right.view());
+        assert_eq!(e.status, Status::Ok, "{q:?}");
+        let dth = e.theta_deg.unwrap() - q.theta_deg();
+        let dl = e.length_mm.unwrap() - q.length_mm;
+        let (sd_th, sd_l) = (e.theta_sd_deg.unwrap(), e.length_sd_mm.unwrap());
+        eprintln!("θ {dth:+.2}° (SD {sd_th:.2}), Lc {dl:+.2} mm (SD {sd_l:.2})");
+        assert!(
+            dth.abs() <= 3.0 * sd_th && dl.abs() <= 3.0 * sd_l,
+            "θ {dth:+.2}° (SD {sd_th:.2}), Lc {dl:+.2} mm (SD {sd_l:.2})"
+        );
+    }
+}
+
 /// A dim, soft tube on a plain ground (drawn by `eval --seed 700`, look 13: contrast
 /// 0.50, blur 1.08 px, noise 2.3): its edges stay under the fixed threshold, so the
 /// search near the base found nothing and every frame was `no_catheter`, its rest
