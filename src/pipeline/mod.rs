@@ -552,9 +552,9 @@ impl Pipeline {
     /// look along the fit did not mend: a trace that stopped where clutter as bright
     /// as the tube crosses it (or ran on along the clutter) gives an end far from the
     /// other view's, and the two pull the fit to a long curl (seen: Lc 195–315 mm for
-    /// 150–160 mm bends) or apart until it fails. Each view's end is left out in turn, the other deciding
-    /// the length alone; the plausible fit that fits best, if any, is returned, for
-    /// the ends along it to be looked at as for any fit.
+    /// 150–160 mm bends) or apart until it fails. Each view's end is left out in
+    /// turn, the other deciding the length alone; the plausible fit that fits best,
+    /// if any, is returned, for the ends along it to be looked at as for any fit.
     fn plausible_with_one_end(
         &self,
         q0: Configuration,
