@@ -227,14 +227,14 @@ impl Pipeline {
         &self,
         left: GreyImage,
         right: GreyImage,
-        kept: Option<&mut Vec<ViewMeasure>>,
+        mut kept: Option<&mut Vec<ViewMeasure>>,
         prior: Option<&Configuration>,
     ) -> Estimate {
         let t0 = Instant::now();
         if !self.sizes_match(&left, &right) {
             return Estimate::without_shape(Status::SizeMismatch);
         }
-        let mut views = [self.grey_view(left), self.grey_view(right)];
+        let views = [self.grey_view(left), self.grey_view(right)];
         let step_px = if prior.is_some() {
             TRACKED_STEP_PX
         } else {
@@ -242,10 +242,17 @@ impl Pipeline {
         };
         match self.trace_pair(&views, step_px) {
             Ok(t) => {
-                for (v, r) in views.iter_mut().zip(t.readings) {
+                let mut read = views;
+                for (v, r) in read.iter_mut().zip(t.readings) {
                     *v = v.read_as(r);
                 }
-                let mut e = self.fit_traced(&views, &t.lines, t0, kept, prior);
+                let mut e = self.fit_traced(&read, &t.lines, t0, kept.as_deref_mut(), prior);
+                if matches!(e.status, Status::FitFailed | Status::Inconsistent) {
+                    let again = self.fit_bridged(&views, &t, step_px, t0, kept, prior);
+                    if let Some(again) = again {
+                        e = again;
+                    }
+                }
                 e.base_offset_px = Some(t.base_offset_px);
                 let off = t
                     .base_offset_px
@@ -269,6 +276,43 @@ impl Pipeline {
                 Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed())
             }
         }
+    }
+
+    /// A frame whose fit failed or that the images contradict, traced again across
+    /// the gaps where the tube does not show (clutter crossing it ends a trace
+    /// there). The fit from those traces stands if it passes every check and both
+    /// views see their ends: a bridge can also reach past the true end onto clutter
+    /// in line with it, and then the two views' ends disagree (on seed 10056 six
+    /// of nine frames recovered with one end seen were gross errors, none of the
+    /// six with both).
+    fn fit_bridged(
+        &self,
+        views: &[GreyView; 2],
+        first: &Traced,
+        step_px: f64,
+        t0: Instant,
+        kept: Option<&mut Vec<ViewMeasure>>,
+        prior: Option<&Configuration>,
+    ) -> Option<Estimate> {
+        let mut lines = first.lines.clone();
+        let mut read = *views;
+        let mut changed = false;
+        for k in 0..2 {
+            let view = views[k].read_as(first.readings[k]).bridging();
+            let Ok(a) = self.acquire(&view, &self.starts[k], step_px) else {
+                continue;
+            };
+            if a.line.points.len() > lines[k].points.len() {
+                lines[k] = a.line;
+                read[k] = view;
+                changed = true;
+            }
+        }
+        if !changed {
+            return None;
+        }
+        let e = self.fit_traced(&read, &lines, t0, kept, prior);
+        (e.status == Status::Ok && e.tip_seen == [true, true]).then_some(e)
     }
 
     /// The stages after the trace.

@@ -1301,6 +1301,42 @@ fn a_fit_that_fails_from_both_ends_is_tried_from_each_end_alone() {
     }
 }
 
+/// Bright rods of clutter across the tube (drawn by `eval --seed 10056`, look 16:
+/// cluttered, light from 152° at 54°): a view's trace ends where one crosses, and the
+/// fit from that end disagrees with the images. Traced again across the gap, both
+/// views' ends are seen and agree, and the frame is measured.
+#[test]
+fn a_frame_whose_fit_fails_is_traced_again_across_the_gaps() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 5556878633762266055,
+        light_azimuth_deg: 151.95030245485717,
+        light_elevation_deg: 53.55146293526876,
+        brightness: 0.9354060745465967,
+        contrast: 0.8167441864321796,
+        noise_sigma: 2.246534462787328,
+        blur_sigma_px: 0.5444829239646055,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 882.8988619897049,
+        baseline_mm: 61.98279662862761,
+        distance_mm: 407.99589319677267,
+        view_azimuth_deg: -10.782939340993796,
+        ..RigSpec::default()
+    }
+    .build();
+    // Frame 61 of that look's recording (each frame's noise is its own).
+    let q = Configuration::from_degrees(19.412777, 155.686163, 158.651674);
+    let scratch = crate::scratch();
+    let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &[q; 62]);
+    let frames: Vec<_> = pairs.iter().skip(61).map(|f| (f, q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
+}
+
 /// A dim, soft tube on a plain ground (drawn by `eval --seed 700`, look 13: contrast
 /// 0.50, blur 1.08 px, noise 2.3): its edges stay under the fixed threshold, so the
 /// search near the base found nothing and every frame was `no_catheter`, its rest
