@@ -248,7 +248,7 @@ impl Pipeline {
                 }
                 let mut e = self.fit_traced(&read, &t.lines, t0, kept.as_deref_mut(), prior);
                 if matches!(e.status, Status::FitFailed | Status::Inconsistent) {
-                    let again = self.fit_bridged(&views, &t, step_px, t0, kept, prior);
+                    let again = self.fit_bridged(&read, &t.lines, step_px, t0, kept, prior);
                     if let Some(again) = again {
                         e = again;
                     }
@@ -285,20 +285,21 @@ impl Pipeline {
     /// in line with it, and then the two views' ends disagree (on seed 10056 six
     /// of nine frames recovered with one end seen were gross errors, none of the
     /// six with both).
+    /// `views` are read as the first traces (`first`) found them.
     fn fit_bridged(
         &self,
         views: &[GreyView; 2],
-        first: &Traced,
+        first: &[Centreline],
         step_px: f64,
         t0: Instant,
         kept: Option<&mut Vec<ViewMeasure>>,
         prior: Option<&Configuration>,
     ) -> Option<Estimate> {
-        let mut lines = first.lines.clone();
+        let mut lines = first.to_vec();
         let mut read = *views;
         let mut changed = false;
         for k in 0..2 {
-            let view = views[k].read_as(first.readings[k]).bridging();
+            let view = views[k].bridging();
             let Ok(a) = self.acquire(&view, &self.starts[k], step_px) else {
                 continue;
             };
