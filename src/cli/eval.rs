@@ -29,6 +29,10 @@ pub struct Args {
     /// Measure with each side's common shift fitted (as `process --side-shifts`).
     #[arg(long)]
     side_shifts: bool,
+    /// Render every look with uniform shading (no light, no texture) but otherwise
+    /// the same looks and shapes: the error left is the geometry's, not the light's.
+    #[arg(long)]
+    flat_shading: bool,
 }
 
 fn line(name: &str, b: &BaseResult, in_view: usize) -> String {
@@ -81,10 +85,15 @@ fn overall(name: &str, a: &Accuracy, measured: usize, in_view: usize) {
 
 fn print(r: &EvalReport) {
     println!(
-        "eval: seed {}, {} looks × {} frames",
+        "eval: seed {}, {} looks × {} frames{}",
         r.seed,
         r.looks.len(),
-        r.frames_per_look
+        r.frames_per_look,
+        if r.looks.iter().any(|l| l.look.appearance.flat_shading) {
+            ", uniform shading"
+        } else {
+            ""
+        }
     );
     for l in &r.looks {
         let a = &l.look.appearance;
@@ -149,6 +158,7 @@ pub fn run_cli(a: Args) -> Result<ExitCode> {
             side_shifts: a.side_shifts,
             ..Default::default()
         },
+        flat_shading: a.flat_shading,
     };
     let bar = super::render::progress((a.looks * a.frames) as u64);
     let report = run(&robot, &opts, &|| bar.inc(1))?;

@@ -41,6 +41,10 @@ pub struct EvalOptions {
     pub keep: Option<PathBuf>,
     /// How every look is measured and registered.
     pub pipeline: PipelineOptions,
+    /// Render every look with uniform shading (`Appearance::flat_shading`): the same
+    /// looks, rigs and shapes as without it, so what error is left is the
+    /// geometry's and the ends', not the light's pull on the edges.
+    pub flat_shading: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -310,7 +314,8 @@ pub fn run(
     };
     let mut looks = Vec::with_capacity(opts.looks);
     for k in 0..opts.looks {
-        let look = Look::random(&mut rng);
+        let mut look = Look::random(&mut rng);
+        look.appearance.flat_shading |= opts.flat_shading;
         let shapes: Vec<Configuration> = std::iter::repeat_with(|| random_shape(&model, &mut rng))
             .flatten()
             .take(opts.frames)

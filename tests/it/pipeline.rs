@@ -858,6 +858,89 @@ fn eval_measures_kept_looks_as_process_does() {
     );
 }
 
+/// `eval --flat-shading` draws the same looks, rigs and shapes as without it and
+/// renders them with uniform shading: the catheter's grey across its width is then
+/// the same on both limbs, where the lit look's differ.
+#[test]
+fn eval_with_flat_shading_keeps_its_looks_and_drops_the_light() {
+    let tmp = crate::scratch();
+    let run = |name: &str, extra: &[&str]| {
+        let keep = tmp.path().join(name);
+        let o = bin()
+            .args([
+                "eval", "--looks", "1", "--frames", "2", "--seed", "5", "--json", "--keep",
+            ])
+            .arg(&keep)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (r["looks"][0]["look"].clone(), keep)
+    };
+    let (lit, lit_dir) = run("lit", &[]);
+    let (flat, flat_dir) = run("flat", &["--flat-shading"]);
+    assert_eq!(lit["appearance"]["flat_shading"], false);
+    assert_eq!(flat["appearance"]["flat_shading"], true);
+    let mut same = flat.clone();
+    same["appearance"]["flat_shading"] = lit["appearance"]["flat_shading"].clone();
+    assert_eq!(same, lit, "the flag changes the look beyond its shading");
+    for name in ["truth.csv", "rig.yaml"] {
+        let read =
+            |d: &std::path::Path| std::fs::read(d.join("look-00/measure").join(name)).unwrap();
+        assert_eq!(read(&lit_dir), read(&flat_dir), "{name}");
+    }
+    // The rest recording's straight tube: the grey of each limb's inner third, along
+    // the tube, against the other's. Lit, they differ by the light's shading.
+    let limbs = |d: &std::path::Path| -> f64 {
+        let rest = d.join("look-00/rest");
+        let rec = tendonscope::source::recording::Recording::open(&rest).unwrap();
+        let pair = tendonscope::source::recording::read_pairs(&rec, 1).remove(0);
+        let img = &pair.left;
+        let (w, h) = (img.width, img.height);
+        let bright = img.data.iter().copied().max().unwrap() as f64;
+        let bg = {
+            let mut v = img.data.clone();
+            v.sort_unstable();
+            v[v.len() / 2] as f64
+        };
+        // Per row, the run of tube pixels (above halfway from the ground to the
+        // brightest): its left and right thirds' mean grey.
+        let (mut left, mut right, mut n) = (0.0, 0.0, 0usize);
+        for y in h / 4..3 * h / 4 {
+            let row = &img.data[y * w..(y + 1) * w];
+            let inside: Vec<usize> = (0..w)
+                .filter(|&x| row[x] as f64 > 0.5 * (bg + bright))
+                .collect();
+            let (Some(&a), Some(&b)) = (inside.first(), inside.last()) else {
+                continue;
+            };
+            if b - a < 9 || inside.len() != b - a + 1 {
+                continue;
+            }
+            let third = (b - a + 1) / 3;
+            left +=
+                row[a + 1..a + third].iter().map(|v| *v as f64).sum::<f64>() / (third - 1) as f64;
+            right +=
+                row[b + 1 - third..b].iter().map(|v| *v as f64).sum::<f64>() / (third - 1) as f64;
+            n += 1;
+        }
+        assert!(n > 20, "tube rows found: {n}");
+        (left - right).abs() / n as f64
+    };
+    let (lit_diff, flat_diff) = (limbs(&lit_dir), limbs(&flat_dir));
+    // Uniform shading: the limbs agree within the sensor noise's share (a few grey
+    // levels over a third's mean); lit, at least twice as far apart.
+    assert!(
+        flat_diff < 3.0,
+        "uniform shading: limbs {flat_diff:.1} grey apart"
+    );
+    assert!(
+        lit_diff > 2.0 * flat_diff.max(1.0),
+        "lit {lit_diff:.1}, flat {flat_diff:.1}"
+    );
+}
+
 /// A rig whose base frame is 2 cm beside the catheter (a lab's world origin at the
 /// sheath exit, not on the axis): the catheter is still found in every frame (never
 /// `no_catheter`; before the search: all 25), each row says how far it lies from the
