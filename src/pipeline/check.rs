@@ -52,6 +52,13 @@ const LIMB_REACH_WIDTHS: f64 = 3.0;
 /// outline stays within the edge tolerance of the limbs for a little way); past a
 /// shaded stretch read as the end, they ran on 0.2–1.9 widths on the eval's looks.
 const LIMBS_RUN_ON_WIDTHS: f64 = 0.15;
+/// One view alone shows the tube going on past the fitted end when its limbs run on
+/// this far past the far rim (tube widths) and a station past it has both edges at
+/// their places: the other view's end was then read where the tube fades or where
+/// clutter crosses it. Over seven tuning seeds (13 681 `ok` frames, true base) such
+/// frames were 6, 5 of them gross errors (9–26 mm short, three outside 3 SD).
+const LIMBS_RUN_ON_ALONE_WIDTHS: f64 = 0.5;
+const BEYOND_PAIRS_ALONE: usize = 1;
 /// Steps along the continued arc reach this many radii at most.
 const MAX_BEYOND_RADII: f64 = 8.0;
 
@@ -107,6 +114,14 @@ pub struct ViewCheck {
 }
 
 impl ViewCheck {
+    /// The view shows the tube going on past the fitted end by itself
+    /// ([`LIMBS_RUN_ON_ALONE_WIDTHS`]), whatever the other view shows.
+    pub fn goes_on_alone(&self) -> bool {
+        self.stations > 0
+            && self.beyond_pairs >= BEYOND_PAIRS_ALONE
+            && self.limbs_past_end_widths >= LIMBS_RUN_ON_ALONE_WIDTHS
+    }
+
     /// The view contradicts the shape.
     pub fn contradicts(&self, width_px: f64) -> bool {
         self.stations >= BODY_STATIONS / 2
@@ -132,7 +147,9 @@ impl ImageCheck {
             .views
             .iter()
             .all(|v| v.stations > 0 && v.limbs_past_end_widths > LIMBS_RUN_ON_WIDTHS);
+        let one_view_goes_on = self.views.iter().any(ViewCheck::goes_on_alone);
         !limbs_run_on
+            && !one_view_goes_on
             && !self
                 .views
                 .iter()
@@ -564,5 +581,26 @@ mod tests {
             limbs(LIMBS_RUN_ON_WIDTHS).end_uncertainty_mm(12.0, [true, false]),
             0.0
         );
+    }
+
+    #[test]
+    fn one_view_whose_tube_goes_on_past_the_end_makes_the_fit_inconsistent() {
+        // Seed 10056's look 6, frame 16 (26 mm short): the right view's limbs run
+        // 0.50 widths past the fitted end with 2 stations of both edges there, the
+        // left view's 0.08 (its end read where the tube fades).
+        let check = |limbs: f64, pairs: usize| {
+            let mut right = view(0.0, limbs);
+            right.beyond_pairs = pairs;
+            ImageCheck {
+                views: [view(0.0, 0.08), right],
+                width_px: [20.0, 20.0],
+            }
+        };
+        assert!(!check(0.50, 2).consistent());
+        assert!(!check(LIMBS_RUN_ON_ALONE_WIDTHS, BEYOND_PAIRS_ALONE).consistent());
+        // Limbs alone, or a pair past the end alone, are not enough in one view.
+        assert!(check(0.50, 0).consistent());
+        assert!(check(0.45, 2).consistent());
+        assert!(check(0.0, 0).consistent());
     }
 }
