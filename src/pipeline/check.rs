@@ -80,7 +80,12 @@ const MAX_BEYOND_PAIRS: usize = 2;
 /// widths (and at least `MIN_GAP_PX`), or less than this share of its edges present.
 const MAX_GAP_WIDTHS: f64 = 1.5;
 const MIN_GAP_PX: f64 = 10.0;
-const MIN_SUPPORT: f64 = 0.35;
+/// A fit whose limbs are both where the images have them finds nearly all of them;
+/// one limb lost against its background (a brighter ground, a dark limb) leaves
+/// half. Below half, over seven tuning seeds (13 681 `ok` frames, true base), 10 of
+/// 12 frames were gross errors (θ 0.5–63° off, Lc up to 20 mm), the other two
+/// within 0.9 mm; at 0.35 they were all `ok`.
+const MIN_SUPPORT: f64 = 0.5;
 /// … or when the run without edges reaching its fitted end is longer than this many
 /// widths (at least `MIN_END_GAP_PX`).
 const MAX_END_GAP_WIDTHS: f64 = 0.5;
@@ -602,5 +607,24 @@ mod tests {
         assert!(check(0.50, 0).consistent());
         assert!(check(0.45, 2).consistent());
         assert!(check(0.0, 0).consistent());
+    }
+
+    #[test]
+    fn a_view_with_less_than_half_its_edges_at_their_places_contradicts_the_fit() {
+        // One limb lost all along (a limb against a ground as bright as itself) leaves
+        // half the edges: that is no contradiction; fewer is.
+        let with_support = |support: f64| ViewCheck {
+            support,
+            ..view(0.0, 0.0)
+        };
+        assert!(!with_support(1.0).contradicts(20.0));
+        assert!(!with_support(0.5).contradicts(20.0));
+        assert!(with_support(0.48).contradicts(20.0));
+        // Too few stations in the image to judge by.
+        let few = ViewCheck {
+            stations: BODY_STATIONS / 2 - 1,
+            ..with_support(0.2)
+        };
+        assert!(!few.contradicts(20.0));
     }
 }
