@@ -77,14 +77,14 @@ const MIN_BODY_CONTRAST: f64 = 2.0;
 /// their places, past the fitted end) continues the fitted one …
 const MAX_BEYOND_PAIRS: usize = 2;
 /// … or when its body has a run without either edge longer than this many tube
-/// widths (and at least `MIN_GAP_PX`), or less than this share of its edges present.
+/// widths (and at least `MIN_GAP_PX`) …
 const MAX_GAP_WIDTHS: f64 = 1.5;
 const MIN_GAP_PX: f64 = 10.0;
-/// A fit whose limbs are both where the images have them finds nearly all of them;
-/// one limb lost against its background (a brighter ground, a dark limb) leaves
-/// half. Below half, over seven tuning seeds (13 681 `ok` frames, true base), 10 of
-/// 12 frames were gross errors (θ 0.5–63° off, Lc up to 20 mm), the other two
-/// within 0.9 mm; at 0.35 they were all `ok`.
+/// … or less than this share of its predicted edges at their places. A fit whose
+/// limbs are where the images have them finds nearly all; one limb lost against its
+/// background (a brighter ground, a dark limb) leaves half. Below half, over seven
+/// tuning seeds (13 681 `ok` frames, true base), 10 of 12 frames were gross errors
+/// (θ 0.5–63° off, Lc up to 20 mm), the other two within 0.9 mm.
 const MIN_SUPPORT: f64 = 0.5;
 /// … or when the run without edges reaching its fitted end is longer than this many
 /// widths (at least `MIN_END_GAP_PX`).
