@@ -9,7 +9,7 @@ use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
 use crate::model::{arc_point, Configuration};
 use crate::vision::centreline::{
-    end_bulge_px, end_candidates, end_gradient, face_levels, Centreline, GreyView,
+    end_bulge_px, end_candidates, end_gradient, face_levels, face_steps, Centreline, GreyView,
 };
 use crate::vision::rig::{PoseExt, View};
 use nalgebra::Vector2;
@@ -387,6 +387,31 @@ impl Pipeline {
         let cands: Vec<Vector2<f64>> = cands.into_iter().chain(beyond).collect();
         let mut out = Vec::new();
         for (rank, c) in cands.iter().enumerate() {
+            // A face too shallow for its shape to tell the rims apart ([`seen_rims`])
+            // but of its own level between the body's and the background's: the
+            // model of the end places its near rim, whichever rim the candidate was.
+            let near_rim = gap_px
+                .zip(along)
+                .filter(|(g, _)| face_seen && SHAPE_BULGE_FRACTION * g < MIN_BULGE_PX)
+                .and_then(|(g, a)| {
+                    let f = face_steps(img, *c, a, w, g).filter(|f| f.shows_face())?;
+                    Some(c + a * f.near_rim_px)
+                });
+            if let Some(px) = near_rim {
+                if let Some(dl_mm) = self
+                    .implied_length_change(q, view, &px, true)
+                    .filter(possible)
+                {
+                    out.push(TipReading {
+                        px,
+                        near: true,
+                        dl_mm,
+                        rank,
+                        beyond: rank >= searched,
+                    });
+                }
+                continue;
+            }
             let rims = gap_px
                 .zip(along)
                 .filter(|_| face_seen)

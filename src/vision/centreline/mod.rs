@@ -3,10 +3,12 @@
 //! extrema moved to the outline and corrected for shading ([`edge`]), centre =
 //! midpoint of the two edges, so that a one-sided light shifts neither the centre
 //! nor the width the way a threshold would ([`trace`]). The tip is found as its own
-//! edge along the axis, the end face ([`end`]), not as a skeleton end.
+//! edge along the axis, the end face ([`end`]), not as a skeleton end; where the
+//! face shows a level of its own, its rims from a model of the end ([`face`]).
 
 mod edge;
 mod end;
+mod face;
 mod noise;
 mod probe;
 mod profile;
@@ -16,6 +18,7 @@ pub use edge::MIN_EDGE_GRADIENT;
 pub use end::{
     end_bulge_px, end_candidates, end_gradient, face_levels, find_end, EndSearch, FaceLevels,
 };
+pub use face::{face_steps, FaceSteps};
 pub use noise::{gradient_noise, min_edge_gradient};
 pub use probe::{
     probe_edge, probe_section, section_contrast, PredictedSection, ProbedEdge, ProbedSection,
