@@ -385,6 +385,19 @@ impl Pipeline {
             .tip_beyond
             .filter(|t| cands.iter().all(|c| (c - t).norm() > 0.5 * w));
         let cands: Vec<Vector2<f64>> = cands.into_iter().chain(beyond).collect();
+        // A reading of candidate `rank` as the rim `near` at `px`, where the length
+        // it implies is one the body can have.
+        let read = |px: Vector2<f64>, near: bool, rank: usize| {
+            self.implied_length_change(q, view, &px, near)
+                .filter(possible)
+                .map(|dl_mm| TipReading {
+                    px,
+                    near,
+                    dl_mm,
+                    rank,
+                    beyond: rank >= searched,
+                })
+        };
         let mut out = Vec::new();
         for (rank, c) in cands.iter().enumerate() {
             // A face too shallow for its shape to tell the rims apart ([`seen_rims`])
@@ -398,18 +411,7 @@ impl Pipeline {
                     Some(c + a * f.near_rim_px)
                 });
             if let Some(px) = near_rim {
-                if let Some(dl_mm) = self
-                    .implied_length_change(q, view, &px, true)
-                    .filter(possible)
-                {
-                    out.push(TipReading {
-                        px,
-                        near: true,
-                        dl_mm,
-                        rank,
-                        beyond: rank >= searched,
-                    });
-                }
+                out.extend(read(px, true, rank));
                 continue;
             }
             let rims = gap_px
@@ -421,18 +423,7 @@ impl Pipeline {
                 {
                     continue;
                 }
-                if let Some(dl_mm) = self
-                    .implied_length_change(q, view, c, near)
-                    .filter(possible)
-                {
-                    out.push(TipReading {
-                        px: *c,
-                        near,
-                        dl_mm,
-                        rank,
-                        beyond: rank >= searched,
-                    });
-                }
+                out.extend(read(*c, near, rank));
             }
         }
         out

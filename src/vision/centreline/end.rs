@@ -22,6 +22,9 @@ const TIP_MIN_GRADIENT: f64 = 1.5;
 const TIP_BACKGROUND_GREY: f64 = 5.0;
 /// Background must continue this far (px) beyond the end.
 const TIP_BACKGROUND_RUN_PX: f64 = 4.0;
+/// Lines off the axis (fraction of the tube's width) an axis profile averages:
+/// close to it, since the end outline is curved and lines far off it end early.
+pub(crate) const AXIS_LINES_WIDTHS: [f64; 3] = [-0.08, 0.0, 0.08];
 
 /// The end of the tube along the axis profile `p` (sample 0 is `back` px before the
 /// last centre): walking out from the last centre, the first place from which the
@@ -197,8 +200,7 @@ pub fn find_end(
     'samples: for k in 0..n {
         let t = -back + k as f64 * PROFILE_STEP_PX;
         let mut acc = 0.0;
-        // Close to the axis: the end outline is curved, lines far off it end early.
-        for o in [-0.08, 0.0, 0.08] {
+        for o in AXIS_LINES_WIDTHS {
             match img.sample(from + along * t + across * (o * width)) {
                 Some(v) => acc += v,
                 None => {
@@ -207,7 +209,7 @@ pub fn find_end(
                 }
             }
         }
-        prof.push(acc / 3.0);
+        prof.push(acc / AXIS_LINES_WIDTHS.len() as f64);
     }
     if cut && prof.len() * 2 < n {
         return EndSearch::OutOfImage;

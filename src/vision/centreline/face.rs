@@ -5,6 +5,7 @@
 //! the step onto it is the face's near rim; a reading that waits for the profile to
 //! return to the background takes that step for the far rim, one face depth short.
 
+use super::end::AXIS_LINES_WIDTHS;
 use super::profile::{smooth, GreyView, PROFILE_STEP_PX};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
@@ -17,9 +18,6 @@ const NEAR_RIM_STEP_PX: f64 = 0.1;
 /// Blurs (σ, px, of the smoothed profile) the steps are fitted with: optical blur,
 /// pixels and the profile's own smoothing together span about this range.
 const BLURS_PX: [f64; 3] = [0.9, 1.2, 1.5];
-/// Lines off the axis the profile averages (fraction of the tube's width), as the
-/// end search does: the rims are curved, lines far off the axis end early.
-const LINE_OFFSETS_WIDTHS: [f64; 3] = [-0.08, 0.0, 0.08];
 
 /// A face shows as a level of its own when its share of the body's contrast over
 /// the background lies in this range: outside it the profile is one step, which a
@@ -95,10 +93,10 @@ pub fn face_steps(
     let mut raw = Vec::with_capacity(n);
     for k in 0..n {
         let mut sum = 0.0;
-        for o in LINE_OFFSETS_WIDTHS {
+        for o in AXIS_LINES_WIDTHS {
             sum += img.sample(at + along * t_of(k) + across * (o * width))?;
         }
-        raw.push(sum / LINE_OFFSETS_WIDTHS.len() as f64);
+        raw.push(sum / AXIS_LINES_WIDTHS.len() as f64);
     }
     let p = smooth(&raw);
     let sum_p2: f64 = p.iter().map(|v| v * v).sum();
