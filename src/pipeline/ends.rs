@@ -400,12 +400,17 @@ impl Pipeline {
         };
         let mut out = Vec::new();
         for (rank, c) in cands.iter().enumerate() {
-            // A face too shallow for its shape to tell the rims apart ([`seen_rims`])
-            // but of its own level between the body's and the background's: the
-            // model of the end places its near rim, whichever rim the candidate was.
+            // A face whose shape does not tell its rims apart ([`seen_rims`]: too
+            // shallow, or neither convex nor concave enough) but of its own level
+            // between the body's and the background's: the model of the end places
+            // its near rim, whichever rim the candidate was.
+            let shallow = gap_px.is_some_and(|g| SHAPE_BULGE_FRACTION * g < MIN_BULGE_PX);
+            let undecided = gap_px
+                .zip(along)
+                .is_some_and(|(g, a)| seen_rims(img, c, a, w, g).is_none());
             let near_rim = gap_px
                 .zip(along)
-                .filter(|(g, _)| face_seen && SHAPE_BULGE_FRACTION * g < MIN_BULGE_PX)
+                .filter(|_| face_seen && (shallow || undecided))
                 .and_then(|(g, a)| {
                     let f = face_steps(img, *c, a, w, g).filter(|f| f.shows_face())?;
                     Some(c + a * f.near_rim_px)
