@@ -404,13 +404,14 @@ impl Pipeline {
             // shallow, or neither convex nor concave enough) but of its own level
             // between the body's and the background's: the model of the end places
             // its near rim, whichever rim the candidate was.
-            let shallow = gap_px.is_some_and(|g| SHAPE_BULGE_FRACTION * g < MIN_BULGE_PX);
-            let undecided = gap_px
+            let rims = gap_px
                 .zip(along)
-                .is_some_and(|(g, a)| seen_rims(img, c, a, w, g).is_none());
+                .filter(|_| face_seen)
+                .and_then(|(g, a)| seen_rims(img, c, a, w, g));
+            let shallow = gap_px.is_some_and(|g| SHAPE_BULGE_FRACTION * g < MIN_BULGE_PX);
             let near_rim = gap_px
                 .zip(along)
-                .filter(|_| face_seen && (shallow || undecided))
+                .filter(|_| face_seen && (shallow || rims.is_none()))
                 .and_then(|(g, a)| {
                     let f = face_steps(img, *c, a, w, g).filter(|f| f.shows_face())?;
                     Some(c + a * f.near_rim_px)
@@ -419,10 +420,6 @@ impl Pipeline {
                 out.extend(read(px, true, rank));
                 continue;
             }
-            let rims = gap_px
-                .zip(along)
-                .filter(|_| face_seen)
-                .and_then(|(g, a)| seen_rims(img, c, a, w, g));
             for near in [false, true] {
                 if (near && !face_seen) || rims.is_some_and(|r| if near { !r.near } else { !r.far })
                 {
