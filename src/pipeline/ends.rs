@@ -408,7 +408,7 @@ impl Pipeline {
                 .zip(along)
                 .filter(|_| face_seen)
                 .and_then(|(g, a)| seen_rims(img, c, a, w, g));
-            let shallow = gap_px.is_some_and(|g| SHAPE_BULGE_FRACTION * g < MIN_BULGE_PX);
+            let shallow = gap_px.is_some_and(too_shallow_to_show_its_shape);
             let near_rim = gap_px
                 .zip(along)
                 .filter(|_| face_seen && (shallow || rims.is_none()))
@@ -566,6 +566,13 @@ struct Rims {
     far: bool,
 }
 
+/// A face whose rims lie `gap_px` apart bulges the end by less than
+/// [`MIN_BULGE_PX`] ([`SHAPE_BULGE_FRACTION`] of the gap): too little for its shape
+/// to tell which rim the end is.
+fn too_shallow_to_show_its_shape(gap_px: f64) -> bool {
+    SHAPE_BULGE_FRACTION * gap_px < MIN_BULGE_PX
+}
+
 /// The rims an end at `c` can be, from its shape ([`end_bulge_px`]): where the face's
 /// rims lie `gap_px` apart along the axis, the rim ellipse's vertex leads the lines
 /// 0.35 widths off the axis by [`SHAPE_BULGE_FRACTION`] of the gap —
@@ -581,7 +588,7 @@ fn seen_rims(
     gap_px: f64,
 ) -> Option<Rims> {
     let expected = SHAPE_BULGE_FRACTION * gap_px;
-    if expected < MIN_BULGE_PX {
+    if too_shallow_to_show_its_shape(gap_px) {
         return face_seen_past(img, c, along, width_px, gap_px).then_some(Rims {
             near: true,
             far: false,
