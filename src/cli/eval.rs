@@ -4,6 +4,7 @@ use anyhow::Result;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use tendonscope::eval::bench::{run, BaseResult, EvalOptions, EvalReport};
+use tendonscope::eval::sight::TipSight;
 use tendonscope::eval::Accuracy;
 use tendonscope::model::Robot;
 
@@ -38,7 +39,7 @@ pub struct Args {
 fn line(name: &str, b: &BaseResult, in_view: usize) -> String {
     let a = &b.accuracy;
     format!(
-        "  {name:<11} {}/{in_view} in view measured; θ {:.2}/{:.2}/{:.2}°, ϕ {:.2}°, Lc {:.2}/{:.2}/{:.2} mm, T {:.2} N; gross {} ({} within 3 SD); 2 SD θ {:.0} % Lc {:.0} %",
+        "  {name:<11} {}/{in_view} in view measured; θ {:.2}/{:.2}/{:.2}°, ϕ {:.2}°, Lc {:.2}/{:.2}/{:.2} mm, T {:.2} N; gross {} ({} within 3 SD, {} along the line of sight); 2 SD θ {:.0} % Lc {:.0} %",
         b.measured_in_view,
         a.theta_deg.mean,
         a.theta_deg.p95,
@@ -50,9 +51,27 @@ fn line(name: &str, b: &BaseResult, in_view: usize) -> String {
         a.tension_n.mean,
         a.gross,
         a.gross_covered_3sd,
+        b.tip_sight.gross_along_sight,
         100.0 * a.theta_covered_2sd,
         100.0 * a.length_covered_2sd
     )
+}
+
+/// Where the tips are off, along the line of sight (depth) or across it.
+fn sight_line(a: &Accuracy, s: &TipSight) {
+    println!(
+        "  tips off along the left camera's line of sight: median {:.2} / p95 {:.2} mm, across it {:.2} / {:.2} mm; {} of {} gross errors along it (≥ {:.0}× as far as across); depth resolution at the tips: median {:.2} px/mm (p95 {:.2}, max {:.2})",
+        s.along_sight_mm.median,
+        s.along_sight_mm.p95,
+        s.across_sight_mm.median,
+        s.across_sight_mm.p95,
+        s.gross_along_sight,
+        a.gross,
+        tendonscope::eval::sight::ALONG_SIGHT_RATIO,
+        s.right_px_per_mm.median,
+        s.right_px_per_mm.p95,
+        s.right_px_per_mm.max,
+    );
 }
 
 fn overall(name: &str, a: &Accuracy, measured: usize, in_view: usize) {
@@ -99,7 +118,7 @@ fn print(r: &EvalReport) {
         let a = &l.look.appearance;
         let g = &l.look.rig;
         println!(
-            "look {:2}: light {:.0}°/{:.0}°, brightness {:.2}, contrast {:.2}, noise {:.1}, blur {:.2} px, {:?}; f {:.0} px, baseline {:.0} mm at {:.0} mm, view {:+.0}°{}",
+            "look {:2}: light {:.0}°/{:.0}°, brightness {:.2}, contrast {:.2}, noise {:.1}, blur {:.2} px, {:?}; f {:.0} px, baseline {:.0} mm at {:.0} mm, view {:+.0}°, depth {:.2} px/mm at the tips{}",
             l.index,
             a.light_azimuth_deg,
             a.light_elevation_deg,
@@ -112,6 +131,7 @@ fn print(r: &EvalReport) {
             g.baseline_mm,
             g.distance_mm,
             g.view_azimuth_deg,
+            l.true_base.tip_sight.right_px_per_mm.median,
             l.registered_base_offset_mm
                 .zip(l.registered_base_sd_mm)
                 .map(|(d, sd)| format!(
@@ -135,12 +155,14 @@ fn print(r: &EvalReport) {
         r.measured_in_view_registered,
         r.in_view,
     );
+    sight_line(&r.overall_registered, &r.overall_tip_sight_registered);
     overall(
         "overall, true base",
         &r.overall_true_base,
         r.measured_in_view_true_base,
         r.in_view,
     );
+    sight_line(&r.overall_true_base, &r.overall_tip_sight_true_base);
 }
 
 pub fn run_cli(a: Args) -> Result<ExitCode> {

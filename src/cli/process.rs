@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use tendonscope::eval::sight::{frame_sights, TipSight};
 use tendonscope::eval::{accuracy, Distribution, Measurement};
 use tendonscope::export::overlay::overlay;
 use tendonscope::export::McapExport;
@@ -532,6 +533,18 @@ fn print_errors(
         100.0 * s.theta_covered_2sd,
         100.0 * s.length_covered_2sd
     );
+    let sight = TipSight::of(&frame_sights(pipe.rig(), truth, &measured));
+    if sight.frames > 0 {
+        println!(
+            "  tips off along the left camera's line of sight: median {:.2} / p95 {:.2} mm, across it {:.2} / {:.2} mm; {} of the gross errors along it; depth resolution at the tips {:.2} px/mm (median)",
+            sight.along_sight_mm.median,
+            sight.along_sight_mm.p95,
+            sight.across_sight_mm.median,
+            sight.across_sight_mm.p95,
+            sight.gross_along_sight,
+            sight.right_px_per_mm.median
+        );
+    }
 }
 
 /// The smoothed shape's errors against the truth beside the raw ones, over the

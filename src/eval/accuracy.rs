@@ -139,6 +139,11 @@ impl Accuracy {
     }
 }
 
+/// A frame `dtheta_deg` and `dlength_mm` off (absolute) is a gross error.
+pub(crate) fn is_gross(dtheta_deg: f64, dlength_mm: f64) -> bool {
+    dtheta_deg > GROSS_DEG || dlength_mm > GROSS_MM
+}
+
 /// The smallest angle between two directions (°).
 fn angle_between_deg(a: f64, b: f64) -> f64 {
     ((a - b + 540.0).rem_euclid(360.0) - 180.0).abs()
@@ -166,7 +171,7 @@ pub fn accuracy(
         let sd = |v: Option<f64>| v.unwrap_or(0.0);
         th_in += usize::from(dth <= 2.0 * sd(m.theta_sd_deg));
         lc_in += usize::from(dl <= 2.0 * sd(m.length_sd_mm));
-        if dth > GROSS_DEG || dl > GROSS_MM {
+        if is_gross(dth, dl) {
             gross += 1;
             let covered = (dth <= GROSS_DEG || dth <= 3.0 * sd(m.theta_sd_deg))
                 && (dl <= GROSS_MM || dl <= 3.0 * sd(m.length_sd_mm));

@@ -5,6 +5,7 @@
 
 use super::accuracy::{accuracy, Accuracy, Measurement};
 use super::looks::{random_shape, Look};
+use super::sight::{frame_sights, FrameSight, TipSight};
 use crate::model::{arc_point, Configuration, LoadModel, Robot, SlackRule};
 use crate::pipeline::{Pipeline, PipelineOptions};
 use crate::register::{register_base, BentFrames, RestLength};
@@ -67,8 +68,12 @@ pub struct BaseResult {
     pub measured_in_view: usize,
     /// Every frame's status, counted.
     pub statuses: BTreeMap<&'static str, usize>,
+    /// The measured tips' errors along and across the left camera's line of sight.
+    pub tip_sight: TipSight,
     #[serde(skip)]
     pub measurements: Vec<Measurement>,
+    #[serde(skip)]
+    pub sights: Vec<Option<FrameSight>>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -99,6 +104,8 @@ pub struct EvalReport {
     /// All looks' frames together.
     pub overall_true_base: Accuracy,
     pub overall_registered: Accuracy,
+    pub overall_tip_sight_true_base: TipSight,
+    pub overall_tip_sight_registered: TipSight,
     pub in_view: usize,
     pub measured_in_view_true_base: usize,
     pub measured_in_view_registered: usize,
@@ -164,11 +171,14 @@ fn measure(
         .zip(in_view)
         .filter(|(m, v)| m.ok && **v)
         .count();
+    let sights = frame_sights(rig, &truth, &measured);
     Ok(BaseResult {
         accuracy: accuracy(&model, &truth, &measured),
         measured_in_view,
         statuses,
+        tip_sight: TipSight::of(&sights),
         measurements: measured,
+        sights,
     })
 }
 
@@ -351,6 +361,16 @@ fn summarise(robot: &Robot, opts: &EvalOptions, looks: Vec<LookResult>) -> EvalR
     };
     let overall_true_base = pool(&|l| Some(&l.true_base));
     let overall_registered = pool(&|l| l.registered.as_ref());
+    let sights = |pick: &dyn Fn(&LookResult) -> Option<&BaseResult>| {
+        let all: Vec<Option<FrameSight>> = looks
+            .iter()
+            .filter_map(pick)
+            .flat_map(|b| b.sights.iter().copied())
+            .collect();
+        TipSight::of(&all)
+    };
+    let overall_tip_sight_true_base = sights(&|l| Some(&l.true_base));
+    let overall_tip_sight_registered = sights(&|l| l.registered.as_ref());
     EvalReport {
         seed: opts.seed,
         frames_per_look: opts.frames,
@@ -363,6 +383,8 @@ fn summarise(robot: &Robot, opts: &EvalOptions, looks: Vec<LookResult>) -> EvalR
             .sum(),
         overall_true_base,
         overall_registered,
+        overall_tip_sight_true_base,
+        overall_tip_sight_registered,
         looks,
     }
 }

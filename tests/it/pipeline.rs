@@ -843,6 +843,21 @@ fn eval_measures_kept_looks_as_process_does() {
     );
     let offset = look["registered_base_offset_mm"].as_f64().unwrap();
     assert!(offset < 1.0, "registered base {offset} mm off");
+    // The tips' split along the line of sight covers the same frames, and the rig's
+    // depth resolution there is a side-by-side pair's f·B/D² at the aim distance
+    // within the tips' spread in depth (±40 % of D² over ±100 mm at 350–500 mm).
+    let sight = &look["true_base"]["tip_sight"];
+    assert_eq!(sight["frames"].as_u64().unwrap(), ok);
+    let gross = look["true_base"]["accuracy"]["gross"].as_u64().unwrap();
+    assert!(sight["gross_along_sight"].as_u64().unwrap() <= gross);
+    let g = &look["look"]["rig"];
+    let f_b_d2 = g["focal_px"].as_f64().unwrap() * g["baseline_mm"].as_f64().unwrap()
+        / g["distance_mm"].as_f64().unwrap().powi(2);
+    let px_per_mm = sight["right_px_per_mm"]["median"].as_f64().unwrap();
+    assert!(
+        px_per_mm > 0.6 * f_b_d2 && px_per_mm < 1.6 * f_b_d2,
+        "{px_per_mm} px/mm against f·B/D² = {f_b_d2}"
+    );
     // process on the kept recording (its rig.yaml carries the renderer's base).
     let (csv, _) = run_process(keep.join("look-00/measure").to_str().unwrap(), &[]);
     let e = errors(&csv, &keep.join("look-00/measure"));

@@ -1,0 +1,193 @@
+//! Where a measured tip lies off the true one as the stereo pair sees it: along the
+//! left camera's line of sight (depth, which only the disparity measures) or across
+//! it (what each image shows directly). A rig's depth resolution at the tip is the
+//! image motion one millimetre along that line makes in the right view: on narrow
+//! rigs a fifth of a pixel, so a millimetre of length error can be a tip read
+//! 0.1 px off in each view. Gross errors mostly along the line of sight call for a
+//! wider baseline or a closer rig; those across it for a better reading of the image.
+
+use super::accuracy::{is_gross, Distribution, Measurement};
+use crate::model::{tip_pose, Configuration};
+use crate::vision::rig::{Rig, View};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+/// A tip error counts as along the line of sight where it is at least this many
+/// times as large along it as across it.
+pub const ALONG_SIGHT_RATIO: f64 = 2.0;
+
+/// One frame's fitted tip against the true one (mm), split along and across the
+/// left camera's ray to the true tip, and the rig's depth resolution there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSight {
+    /// Signed: positive where the fitted tip lies farther from the left camera.
+    pub along_mm: f64,
+    pub across_mm: f64,
+    /// Image motion in the right view (px) per millimetre along the left ray.
+    pub right_px_per_mm: f64,
+    /// The frame is a gross error (more than 1° or 1 mm off).
+    pub gross: bool,
+}
+
+/// [`FrameSight`] of two tip positions in the base frame; `None` where the rig has
+/// no base pose or the tip does not project into the right view.
+pub fn tip_offset(
+    rig: &Rig,
+    true_tip_mm: &Vector3<f64>,
+    fitted_tip_mm: &Vector3<f64>,
+) -> Option<(f64, f64, f64)> {
+    let left_centre = rig
+        .cam_from_base(View::Left)
+        .ok()?
+        .inverse()
+        .translation
+        .vector;
+    let ray = (true_tip_mm - left_centre).try_normalize(1e-9)?;
+    let e = fitted_tip_mm - true_tip_mm;
+    let along = e.dot(&ray);
+    let across = (e - ray * along).norm();
+    let here = rig.project_base(View::Right, true_tip_mm)?;
+    let deeper = rig.project_base(View::Right, &(true_tip_mm + ray))?;
+    Some((along, across, (deeper - here).norm()))
+}
+
+/// Every frame's [`FrameSight`]: `None` where the frame is not measured or has no
+/// truth.
+pub fn frame_sights(
+    rig: &Rig,
+    truth: &[Option<Configuration>],
+    results: &[Measurement],
+) -> Vec<Option<FrameSight>> {
+    truth
+        .iter()
+        .zip(results)
+        .map(|(t, m)| {
+            let t = t.as_ref()?;
+            if !m.ok {
+                return None;
+            }
+            let fitted =
+                Configuration::from_degrees(m.theta_deg?, m.phi_deg.unwrap_or(0.0), m.length_mm?);
+            let (along_mm, across_mm, right_px_per_mm) =
+                tip_offset(rig, &tip_pose(t).0, &tip_pose(&fitted).0)?;
+            Some(FrameSight {
+                along_mm,
+                across_mm,
+                right_px_per_mm,
+                gross: is_gross(
+                    (m.theta_deg? - t.theta_deg()).abs(),
+                    (m.length_mm? - t.length_mm).abs(),
+                ),
+            })
+        })
+        .collect()
+}
+
+/// The tip errors of a set of frames as the stereo pair sees them.
+#[derive(Debug, Default, Clone, Serialize)]
+pub struct TipSight {
+    /// Measured frames with a truth.
+    pub frames: usize,
+    /// |Error| of the tip along and across the left camera's line of sight (mm).
+    pub along_sight_mm: Distribution,
+    pub across_sight_mm: Distribution,
+    /// Gross errors whose tip is off mostly along the line of sight
+    /// ([`ALONG_SIGHT_RATIO`]).
+    pub gross_along_sight: usize,
+    /// The rig's depth resolution at the true tips: right-view px per mm along the
+    /// left ray.
+    pub right_px_per_mm: Distribution,
+}
+
+impl TipSight {
+    pub fn of(frames: &[Option<FrameSight>]) -> TipSight {
+        let f: Vec<&FrameSight> = frames.iter().flatten().collect();
+        let pick = |g: &dyn Fn(&FrameSight) -> f64| {
+            Distribution::of(&mut f.iter().map(|s| g(s)).collect::<Vec<_>>())
+        };
+        TipSight {
+            frames: f.len(),
+            along_sight_mm: pick(&|s| s.along_mm.abs()),
+            across_sight_mm: pick(&|s| s.across_mm),
+            right_px_per_mm: pick(&|s| s.right_px_per_mm),
+            gross_along_sight: f
+                .iter()
+                .filter(|s| s.gross && s.along_mm.abs() >= ALONG_SIGHT_RATIO * s.across_mm)
+                .count(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::twin::rigs::RigSpec;
+
+    fn parallel_rig() -> Rig {
+        RigSpec {
+            dist_left: [0.0; 5],
+            dist_right: [0.0; 5],
+            ..RigSpec::default()
+        }
+        .build()
+    }
+
+    #[test]
+    fn a_tip_moved_along_the_ray_is_off_along_the_line_of_sight_only() {
+        let rig = parallel_rig();
+        let tip = Vector3::new(10.0, 5.0, 120.0);
+        let centre = rig
+            .cam_from_base(View::Left)
+            .unwrap()
+            .inverse()
+            .translation
+            .vector;
+        let ray = (tip - centre).normalize();
+        let side = ray.cross(&Vector3::z()).normalize();
+        let (along, across, _) = tip_offset(&rig, &tip, &(tip + ray * 3.0 + side * 0.5)).unwrap();
+        assert!((along - 3.0).abs() < 1e-9, "{along}");
+        assert!((across - 0.5).abs() < 1e-9, "{across}");
+        let (along, _, _) = tip_offset(&rig, &tip, &(tip - ray * 2.0)).unwrap();
+        assert!((along + 2.0).abs() < 1e-9, "{along}");
+    }
+
+    #[test]
+    fn the_depth_resolution_is_the_disparity_per_millimetre_of_a_parallel_pair() {
+        // Cameras 60 mm apart at 400 mm, f = 800 px, aiming at the point: the
+        // disparity changes by f·B/Z² per mm of depth, 0.30 px/mm; the pair's toe-in
+        // (4.3° each) and the right camera's 0.1 % longer fy move it by under 1 %.
+        let rig = parallel_rig();
+        let (_, _, px_per_mm) = tip_offset(
+            &rig,
+            &Vector3::new(0.0, 0.0, 85.0),
+            &Vector3::new(0.0, 0.0, 85.0),
+        )
+        .unwrap();
+        let expected = 800.0 * 60.0 / (400.0f64 * 400.0);
+        assert!(
+            (px_per_mm / expected - 1.0).abs() < 0.015,
+            "{px_per_mm} px/mm, expected {expected}"
+        );
+    }
+
+    #[test]
+    fn gross_errors_along_the_line_of_sight_are_counted_apart() {
+        let s = |along_mm: f64, across_mm: f64, gross: bool| {
+            Some(FrameSight {
+                along_mm,
+                across_mm,
+                right_px_per_mm: 0.3,
+                gross,
+            })
+        };
+        let t = TipSight::of(&[
+            s(-2.5, 0.4, true),
+            s(1.2, 0.9, true),
+            s(3.0, 0.1, false),
+            None,
+        ]);
+        assert_eq!(t.frames, 3);
+        assert_eq!(t.gross_along_sight, 1);
+        assert!((t.along_sight_mm.max - 3.0).abs() < 1e-12);
+    }
+}
