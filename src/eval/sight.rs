@@ -16,26 +16,32 @@ use serde::Serialize;
 /// times as large along it as across it.
 pub const ALONG_SIGHT_RATIO: f64 = 2.0;
 
-/// One frame's fitted tip against the true one (mm), split along and across the
-/// left camera's ray to the true tip, and the rig's depth resolution there.
+/// A fitted tip against the true one (mm), split along and across the left
+/// camera's ray to the true tip, and the rig's depth resolution there.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameSight {
+pub struct TipOffset {
     /// Signed: positive where the fitted tip lies farther from the left camera.
     pub along_mm: f64,
     pub across_mm: f64,
     /// Image motion in the right view (px) per millimetre along the left ray.
     pub right_px_per_mm: f64,
-    /// The frame is a gross error (more than 1° or 1 mm off).
+}
+
+/// One measured frame's [`TipOffset`], and whether it is a gross error (more than
+/// 1° or 1 mm off).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameSight {
+    pub offset: TipOffset,
     pub gross: bool,
 }
 
-/// [`FrameSight`] of two tip positions in the base frame; `None` where the rig has
+/// [`TipOffset`] of two tip positions in the base frame; `None` where the rig has
 /// no base pose or the tip does not project into the right view.
 pub fn tip_offset(
     rig: &Rig,
     true_tip_mm: &Vector3<f64>,
     fitted_tip_mm: &Vector3<f64>,
-) -> Option<(f64, f64, f64)> {
+) -> Option<TipOffset> {
     let left_centre = rig
         .cam_from_base(View::Left)
         .ok()?
@@ -44,11 +50,14 @@ pub fn tip_offset(
         .vector;
     let ray = (true_tip_mm - left_centre).try_normalize(1e-9)?;
     let e = fitted_tip_mm - true_tip_mm;
-    let along = e.dot(&ray);
-    let across = (e - ray * along).norm();
+    let along_mm = e.dot(&ray);
     let here = rig.project_base(View::Right, true_tip_mm)?;
     let deeper = rig.project_base(View::Right, &(true_tip_mm + ray))?;
-    Some((along, across, (deeper - here).norm()))
+    Some(TipOffset {
+        along_mm,
+        across_mm: (e - ray * along_mm).norm(),
+        right_px_per_mm: (deeper - here).norm(),
+    })
 }
 
 /// Every frame's [`FrameSight`]: `None` where the frame is not measured or has no
@@ -68,12 +77,8 @@ pub fn frame_sights(
             }
             let fitted =
                 Configuration::from_degrees(m.theta_deg?, m.phi_deg.unwrap_or(0.0), m.length_mm?);
-            let (along_mm, across_mm, right_px_per_mm) =
-                tip_offset(rig, &tip_pose(t).0, &tip_pose(&fitted).0)?;
             Some(FrameSight {
-                along_mm,
-                across_mm,
-                right_px_per_mm,
+                offset: tip_offset(rig, &tip_pose(t).0, &tip_pose(&fitted).0)?,
                 gross: is_gross(
                     (m.theta_deg? - t.theta_deg()).abs(),
                     (m.length_mm? - t.length_mm).abs(),
@@ -102,17 +107,18 @@ pub struct TipSight {
 impl TipSight {
     pub fn of(frames: &[Option<FrameSight>]) -> TipSight {
         let f: Vec<&FrameSight> = frames.iter().flatten().collect();
-        let pick = |g: &dyn Fn(&FrameSight) -> f64| {
-            Distribution::of(&mut f.iter().map(|s| g(s)).collect::<Vec<_>>())
+        let pick = |g: &dyn Fn(&TipOffset) -> f64| {
+            Distribution::of(&mut f.iter().map(|s| g(&s.offset)).collect::<Vec<_>>())
         };
+        let along_sight = |o: &TipOffset| o.along_mm.abs() >= ALONG_SIGHT_RATIO * o.across_mm;
         TipSight {
             frames: f.len(),
-            along_sight_mm: pick(&|s| s.along_mm.abs()),
-            across_sight_mm: pick(&|s| s.across_mm),
-            right_px_per_mm: pick(&|s| s.right_px_per_mm),
+            along_sight_mm: pick(&|o| o.along_mm.abs()),
+            across_sight_mm: pick(&|o| o.across_mm),
+            right_px_per_mm: pick(&|o| o.right_px_per_mm),
             gross_along_sight: f
                 .iter()
-                .filter(|s| s.gross && s.along_mm.abs() >= ALONG_SIGHT_RATIO * s.across_mm)
+                .filter(|s| s.gross && along_sight(&s.offset))
                 .count(),
         }
     }
@@ -144,11 +150,11 @@ mod tests {
             .vector;
         let ray = (tip - centre).normalize();
         let side = ray.cross(&Vector3::z()).normalize();
-        let (along, across, _) = tip_offset(&rig, &tip, &(tip + ray * 3.0 + side * 0.5)).unwrap();
-        assert!((along - 3.0).abs() < 1e-9, "{along}");
-        assert!((across - 0.5).abs() < 1e-9, "{across}");
-        let (along, _, _) = tip_offset(&rig, &tip, &(tip - ray * 2.0)).unwrap();
-        assert!((along + 2.0).abs() < 1e-9, "{along}");
+        let o = tip_offset(&rig, &tip, &(tip + ray * 3.0 + side * 0.5)).unwrap();
+        assert!((o.along_mm - 3.0).abs() < 1e-9, "{o:?}");
+        assert!((o.across_mm - 0.5).abs() < 1e-9, "{o:?}");
+        let o = tip_offset(&rig, &tip, &(tip - ray * 2.0)).unwrap();
+        assert!((o.along_mm + 2.0).abs() < 1e-9, "{o:?}");
     }
 
     #[test]
@@ -157,12 +163,8 @@ mod tests {
         // disparity changes by f·B/Z² per mm of depth, 0.30 px/mm; the pair's toe-in
         // (4.3° each) and the right camera's 0.1 % longer fy move it by under 1 %.
         let rig = parallel_rig();
-        let (_, _, px_per_mm) = tip_offset(
-            &rig,
-            &Vector3::new(0.0, 0.0, 85.0),
-            &Vector3::new(0.0, 0.0, 85.0),
-        )
-        .unwrap();
+        let tip = Vector3::new(0.0, 0.0, 85.0);
+        let px_per_mm = tip_offset(&rig, &tip, &tip).unwrap().right_px_per_mm;
         let expected = 800.0 * 60.0 / (400.0f64 * 400.0);
         assert!(
             (px_per_mm / expected - 1.0).abs() < 0.015,
@@ -174,9 +176,11 @@ mod tests {
     fn gross_errors_along_the_line_of_sight_are_counted_apart() {
         let s = |along_mm: f64, across_mm: f64, gross: bool| {
             Some(FrameSight {
-                along_mm,
-                across_mm,
-                right_px_per_mm: 0.3,
+                offset: TipOffset {
+                    along_mm,
+                    across_mm,
+                    right_px_per_mm: 0.3,
+                },
                 gross,
             })
         };
