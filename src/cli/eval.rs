@@ -59,19 +59,7 @@ fn line(name: &str, b: &BaseResult, in_view: usize) -> String {
 
 /// Where the tips are off, along the line of sight (depth) or across it.
 fn sight_line(a: &Accuracy, s: &TipSight) {
-    println!(
-        "  tips off along the left camera's line of sight: median {:.2} / p95 {:.2} mm, across it {:.2} / {:.2} mm; {} of {} gross errors along it (≥ {:.0}× as far as across); depth resolution at the tips: median {:.2} px/mm (p95 {:.2}, max {:.2})",
-        s.along_sight_mm.median,
-        s.along_sight_mm.p95,
-        s.across_sight_mm.median,
-        s.across_sight_mm.p95,
-        s.gross_along_sight,
-        a.gross,
-        tendonscope::eval::sight::ALONG_SIGHT_RATIO,
-        s.right_px_per_mm.median,
-        s.right_px_per_mm.p95,
-        s.right_px_per_mm.max,
-    );
+    println!("  {}", s.describe(a.gross));
 }
 
 fn overall(name: &str, a: &Accuracy, measured: usize, in_view: usize) {

@@ -535,15 +535,7 @@ fn print_errors(
     );
     let sight = TipSight::of(&frame_sights(pipe.rig(), truth, &measured));
     if sight.frames > 0 {
-        println!(
-            "  tips off along the left camera's line of sight: median {:.2} / p95 {:.2} mm, across it {:.2} / {:.2} mm; {} of the gross errors along it; depth resolution at the tips {:.2} px/mm (median)",
-            sight.along_sight_mm.median,
-            sight.along_sight_mm.p95,
-            sight.across_sight_mm.median,
-            sight.across_sight_mm.p95,
-            sight.gross_along_sight,
-            sight.right_px_per_mm.median
-        );
+        println!("  {}", sight.describe(s.gross));
     }
 }
 

@@ -105,6 +105,22 @@ pub struct TipSight {
 }
 
 impl TipSight {
+    /// One line for a report: the distributions, how many of the `gross` errors lie
+    /// along the line of sight, and the rig's depth resolution.
+    pub fn describe(&self, gross: usize) -> String {
+        format!(
+            "tips off along the left camera's line of sight: median {:.2} / p95 {:.2} mm, across it {:.2} / {:.2} mm; {} of {gross} gross errors along it (≥ {ALONG_SIGHT_RATIO:.0}× as far as across); depth resolution at the tips: median {:.2} px/mm (p95 {:.2}, max {:.2})",
+            self.along_sight_mm.median,
+            self.along_sight_mm.p95,
+            self.across_sight_mm.median,
+            self.across_sight_mm.p95,
+            self.gross_along_sight,
+            self.right_px_per_mm.median,
+            self.right_px_per_mm.p95,
+            self.right_px_per_mm.max,
+        )
+    }
+
     pub fn of(frames: &[Option<FrameSight>]) -> TipSight {
         let f: Vec<&FrameSight> = frames.iter().flatten().collect();
         let pick = |g: &dyn Fn(&TipOffset) -> f64| {
