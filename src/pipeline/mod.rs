@@ -554,31 +554,37 @@ impl Pipeline {
     }
 
     /// A tube too dim for the fixed threshold is not found at all: it is looked for
-    /// again at the threshold the image's noise allows. That trace stands only if it
-    /// finds an end (as in [`Self::trace_pair`]'s second pass), where the base puts
-    /// the tube, and runs long enough to be one: at that threshold, in an empty
-    /// scene, the search finds clutter farther off and a few widths of shading below
-    /// the mount.
+    /// again at the threshold the image's noise allows. That trace stands where the
+    /// base puts the tube and if it runs long enough to be one: at that threshold,
+    /// in an empty scene, the search finds clutter farther off and a few widths of
+    /// shading below the mount. A trace that finds an end is preferred; failing
+    /// that, the first without one stands (clutter in line past the end can carry
+    /// a trace on to the border), and the other view's end sets the length.
     fn acquire_dim<'a>(
         &self,
         img: &GreyView<'a>,
         start: &TraceStart,
         step_px: f64,
     ) -> Result<(acquire::Acquired, GreyView<'a>), TraceFailure> {
-        let found = |view: GreyView<'a>| match self.acquire(&view, start, step_px) {
-            Ok(a)
-                if a.line.tip.is_some()
-                    && a.offset_px <= BASE_OFF_WIDTHS * start.width_px
-                    && a.line.points.len() as f64 * step_px
-                        >= FOUND_BY_NOISE_MIN_WIDTHS * start.width_px =>
+        let mut endless = None;
+        for view in dimmer_views(img) {
+            let Ok(a) = self.acquire(&view, start, step_px) else {
+                continue;
+            };
+            if a.offset_px > BASE_OFF_WIDTHS * start.width_px
+                || (a.line.points.len() as f64 * step_px)
+                    < FOUND_BY_NOISE_MIN_WIDTHS * start.width_px
             {
-                Some((a, view))
+                continue;
             }
-            _ => None,
-        };
-        dimmer_views(img)
-            .find_map(found)
-            .ok_or(TraceFailure::NoCatheter)
+            if a.line.tip.is_some() {
+                return Ok((a, view));
+            }
+            if endless.is_none() {
+                endless = Some((a, view));
+            }
+        }
+        endless.ok_or(TraceFailure::NoCatheter)
     }
 
     /// Traces both views (from the rig's base frame) and returns what the fit uses.

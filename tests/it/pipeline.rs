@@ -1475,6 +1475,45 @@ fn a_tube_too_dim_for_the_fixed_threshold_is_found_at_its_noise_threshold() {
     assert_measured_within_gross(rig, robot, &frames);
 }
 
+/// A dim tube on a cluttered ground (drawn by `eval --seed 10064`, look 0: contrast
+/// 0.64, brightness 0.79, blur 0.87 px): at rest a dark rod leaves the mount beside
+/// it in the left view, and in the right view another continues in line past its
+/// end to the image's border. Both views are found only at their noise's threshold,
+/// and the right view's trace there reaches no end; it stood only with one, so
+/// every rest frame but one was `no_catheter` and the look's registration failed.
+/// Taken without its end (the left view's sets the length), the frame is measured.
+#[test]
+fn a_dim_trace_carried_past_the_end_by_clutter_still_finds_the_tube() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 14894562298198999300,
+        light_azimuth_deg: 109.44073705307756,
+        light_elevation_deg: 58.92860941834315,
+        brightness: 0.7916067103531552,
+        contrast: 0.6398675603634896,
+        noise_sigma: 1.142683644864992,
+        blur_sigma_px: 0.8704325928305814,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 989.1358250886553,
+        baseline_mm: 71.88765335853287,
+        distance_mm: 429.96768398072845,
+        view_azimuth_deg: 0.475688364084931,
+        ..RigSpec::default()
+    }
+    .build();
+    // The rest recording's frame 0.
+    let q = Configuration::from_degrees(0.0, 0.0, robot.length_mm);
+    let scratch = crate::scratch();
+    let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &[q]);
+    let frames: Vec<_> = pairs.iter().map(|f| (f, q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
+}
+
 /// Tracking the sweep (each frame from the previous one's shape, half the stations)
 /// measures it as the full search does: every frame, no error over 1° or 1 mm, and
 /// means within 0.03° and 0.03 mm of the full search's (on the six light sweeps of
