@@ -142,12 +142,47 @@ where
     }
 }
 
+/// Residuals and their Jacobian at one point: `fresh(x, r, rows)` fills the
+/// residuals `r` and one row of derivatives per residual, false where the model
+/// cannot be evaluated.
+pub type FreshJacobian<'a, D> =
+    dyn FnMut(&OVector<f64, D>, &mut Vec<f64>, &mut Vec<OVector<f64, D>>) -> bool + 'a;
+
+/// Residuals at one point, false where the model cannot be evaluated.
+type Residuals<'a, D> = dyn FnMut(&OVector<f64, D>, &mut Vec<f64>) -> bool + 'a;
+
 /// Minimises Σ ρ(rᵢ(x)) from `x0`. `residuals(x, out)` fills `out` and returns false
-/// where the model cannot be evaluated.
+/// where the model cannot be evaluated. The Jacobian is by forward differences.
 pub fn solve<D: Dim>(
     x0: OVector<f64, D>,
     options: &LsqOptions,
     mut residuals: impl FnMut(&OVector<f64, D>, &mut Vec<f64>) -> bool,
+) -> Result<LsqReport<D>, LsqError>
+where
+    DefaultAllocator: Allocator<D> + Allocator<D, D> + Allocator<U1, D>,
+{
+    solve_core(x0, options, &mut residuals, None)
+}
+
+/// [`solve`] with the Jacobian from the model (`fresh`, at the steps the options'
+/// refresh schedules), where it gives one more cheaply than forward differences.
+pub fn solve_with_jacobian<D: Dim>(
+    x0: OVector<f64, D>,
+    options: &LsqOptions,
+    mut residuals: impl FnMut(&OVector<f64, D>, &mut Vec<f64>) -> bool,
+    mut fresh: impl FnMut(&OVector<f64, D>, &mut Vec<f64>, &mut Vec<OVector<f64, D>>) -> bool,
+) -> Result<LsqReport<D>, LsqError>
+where
+    DefaultAllocator: Allocator<D> + Allocator<D, D> + Allocator<U1, D>,
+{
+    solve_core(x0, options, &mut residuals, Some(&mut fresh))
+}
+
+fn solve_core<D: Dim>(
+    x0: OVector<f64, D>,
+    options: &LsqOptions,
+    residuals: &mut Residuals<'_, D>,
+    mut model_jacobian: Option<&mut FreshJacobian<'_, D>>,
 ) -> Result<LsqReport<D>, LsqError>
 where
     DefaultAllocator: Allocator<D> + Allocator<D, D> + Allocator<U1, D>,
@@ -166,9 +201,24 @@ where
     let mut lambda = options.damping.relative;
     for it in 0..options.max_iterations {
         iterations = it + 1;
-        if !residuals(&x, &mut r) {
-            return Err(LsqError::ModelFailed);
-        }
+        let fresh = match options.refresh {
+            JacobianRefresh::Always => true,
+            JacobianRefresh::Held { fresh_steps, every } => it < fresh_steps || it % every == 0,
+        } || jac.is_empty();
+        let from_model = match model_jacobian.as_mut() {
+            Some(f) if fresh => {
+                if !f(&x, &mut r, &mut jac) {
+                    return Err(LsqError::ModelFailed);
+                }
+                true
+            }
+            _ => {
+                if !residuals(&x, &mut r) {
+                    return Err(LsqError::ModelFailed);
+                }
+                false
+            }
+        };
         if r.len() < options.min_residuals {
             return Err(LsqError::TooFewResiduals {
                 got: r.len(),
@@ -176,11 +226,19 @@ where
             });
         }
         let w: Vec<f64> = r.iter().map(|v| huber_weight(*v)).collect();
-        let fresh = match options.refresh {
-            JacobianRefresh::Always => true,
-            JacobianRefresh::Held { fresh_steps, every } => it < fresh_steps || it % every == 0,
-        };
-        if fresh || jac.len() != r.len() {
+        if from_model {
+            if jac.len() != r.len() {
+                return Err(LsqError::ResidualCountChanged {
+                    before: r.len(),
+                    after: jac.len(),
+                });
+            }
+            for row in jac.iter_mut() {
+                for k in (0..p).filter(|k| held(*k)) {
+                    row[k] = 0.0;
+                }
+            }
+        } else if fresh || jac.len() != r.len() {
             jac = vec![OVector::<f64, D>::zeros_generic(dim, U1); r.len()];
             for k in (0..p).filter(|k| !held(*k)) {
                 let mut xp = x.clone();
@@ -315,6 +373,46 @@ mod tests {
             rep.x
         );
         assert!(rep.last_step_rms < 1e-6);
+    }
+
+    #[test]
+    fn a_model_jacobian_reaches_the_same_minimum_and_is_called_when_fresh() {
+        // The curve's derivatives in closed form, the Jacobian held after two fresh
+        // steps (fresh again every third): the same answer as forward differences,
+        // and the model's Jacobian asked for exactly at the scheduled steps.
+        let data = samples(0.3);
+        let opts = LsqOptions {
+            refresh: JacobianRefresh::Held {
+                fresh_steps: 2,
+                every: 3,
+            },
+            ..OPTIONS
+        };
+        let start = Vector3::new(1.7, -1.1, 0.4);
+        let by_differences = solve(start, &opts, model(&data)).unwrap();
+        let mut calls = 0;
+        let exact = solve_with_jacobian(start, &opts, model(&data), |x, out, rows| {
+            calls += 1;
+            out.clear();
+            rows.clear();
+            for (t, y) in &data {
+                let e = (x[1] * t).exp();
+                out.push(x[0] * e + x[2] - y);
+                rows.push(Vector3::new(e, x[0] * t * e, 1.0));
+            }
+            true
+        })
+        .unwrap();
+        assert!(
+            (exact.x - by_differences.x).amax() < 1e-6,
+            "{} against {}",
+            exact.x,
+            by_differences.x
+        );
+        let scheduled = (0..exact.iterations)
+            .filter(|it| *it < 2 || it % 3 == 0)
+            .count();
+        assert_eq!(calls, scheduled);
     }
 
     #[test]

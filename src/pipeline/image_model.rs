@@ -122,6 +122,34 @@ struct TipAxis {
     along: Vector2<f64>,
 }
 
+/// Both silhouette lines of an arc in one view, at every model sample: `lines[0]`
+/// on the negative side of the projected axis (`along × (edge − centre)` < 0),
+/// `lines[1]` on the positive, as the edges' `side` says.
+struct Silhouettes {
+    lines: [[Vector2<f64>; MODEL_SAMPLES + 1]; 2],
+    /// The line through `axis + u·r` is the positive one.
+    swapped: bool,
+}
+
+impl Silhouettes {
+    fn polylines(&self) -> [Polyline<[Segment; MODEL_SAMPLES]>; 2] {
+        [
+            Polyline::on_stack(&self.lines[0]),
+            Polyline::on_stack(&self.lines[1]),
+        ]
+    }
+
+    /// These lines in `other`'s order: a nearby shape's, for the rate each vertex
+    /// moves at, whichever way its middle sample happened to decide.
+    fn ordered_as(mut self, other: &Silhouettes) -> Silhouettes {
+        if self.swapped != other.swapped {
+            self.lines.swap(0, 1);
+            self.swapped = other.swapped;
+        }
+        self
+    }
+}
+
 /// The projected end face as the tip's residual reads it: no allocation, at every
 /// evaluation of the fit.
 struct RimRing {
@@ -210,47 +238,12 @@ impl Pipeline {
             return false;
         }
         let frames: [ArcFrame; MODEL_SAMPLES + 1] = arc_frames_array(&q);
-        let r_mm = self.model.robot().outer_radius_mm;
         for (view, m) in View::BOTH.into_iter().zip(measures) {
             let pose = poses[view.index()];
-            let cam = self.rig.camera(view);
-            let centre_base = pose.inverse().translation.vector;
-            // The axis is projected only around the middle sample, where it tells
-            // which silhouette lies on which side of it.
-            let k = frames.len() / 2;
-            let mut mid = [Vector2::zeros(); 3];
-            // Silhouette lines: axis ± r across the viewing ray, projected.
-            let mut sil = [[Vector2::zeros(); MODEL_SAMPLES + 1]; 2];
-            for (i, f) in frames.iter().enumerate() {
-                let p = &f.point_mm;
-                if i + 1 >= k && i <= k + 1 {
-                    let Some(px) = cam.project(&pose.apply(p)) else {
-                        return false;
-                    };
-                    mid[i + 1 - k] = px;
-                }
-                let t = f.tangent;
-                let u = t.cross(&(p - centre_base));
-                let un = u.norm();
-                if un < 1e-12 {
-                    return false;
-                }
-                let u = u / un;
-                let (Some(ea), Some(eb)) = (
-                    cam.project(&pose.apply(&(p + u * r_mm))),
-                    cam.project(&pose.apply(&(p - u * r_mm))),
-                ) else {
-                    return false;
-                };
-                sil[0][i] = ea;
-                sil[1][i] = eb;
-            }
-            // Which projected silhouette lies on which side of the projected axis.
-            let along = mid[2] - mid[0];
-            let s0 = along.x * (sil[0][k].y - mid[1].y) - along.y * (sil[0][k].x - mid[1].x);
-            let (neg, pos) = if s0 < 0.0 { (0, 1) } else { (1, 0) };
-            let lines: [Polyline<[Segment; MODEL_SAMPLES]>; 2] =
-                [Polyline::on_stack(&sil[neg]), Polyline::on_stack(&sil[pos])];
+            let Some(sil) = self.silhouettes(&frames, view, &pose) else {
+                return false;
+            };
+            let lines = sil.polylines();
             let mut hints = [0usize; 2];
             for e in &m.edges {
                 let which = if e.side < 0.0 { 0 } else { 1 };
@@ -281,6 +274,173 @@ impl Pipeline {
             }
         }
         true
+    }
+
+    /// [`Self::residuals`] at `x` and their derivatives by its three parameters
+    /// (`jac`, one row per residual): the edges' from how the silhouettes' vertices
+    /// move with each parameter (one forward step of `steps` each) through the foot
+    /// of each edge on its segment, so that the edges are searched for once, not
+    /// once per parameter; the tips' and rims' by forward differences (the rim's
+    /// points are placed round it from the bending plane, which turns freely near
+    /// straight: their rates there are the ring's turning, not its motion).
+    pub(super) fn residuals_jacobian(
+        &self,
+        x: &Vector3<f64>,
+        measures: &[ViewMeasure],
+        steps: &[f64; 3],
+        out: &mut Vec<f64>,
+        jac: &mut Vec<Vector3<f64>>,
+    ) -> bool {
+        let Some(poses) = self.poses() else {
+            return false;
+        };
+        self.residuals_jacobian_with(&poses, x, measures, steps, out, jac)
+    }
+
+    fn residuals_jacobian_with(
+        &self,
+        poses: &[Pose; 2],
+        x: &Vector3<f64>,
+        measures: &[ViewMeasure],
+        steps: &[f64; 3],
+        out: &mut Vec<f64>,
+        jac: &mut Vec<Vector3<f64>>,
+    ) -> bool {
+        out.clear();
+        jac.clear();
+        let q = from_params(x);
+        let moved: [Configuration; 3] = std::array::from_fn(|k| {
+            let mut xk = *x;
+            xk[k] += steps[k];
+            from_params(&xk)
+        });
+        if !(q.length_mm > 1.0) || moved.iter().any(|m| !(m.length_mm > 1.0)) {
+            return false;
+        }
+        let frames: [ArcFrame; MODEL_SAMPLES + 1] = arc_frames_array(&q);
+        let moved_frames: [[ArcFrame; MODEL_SAMPLES + 1]; 3] =
+            std::array::from_fn(|k| arc_frames_array(&moved[k]));
+        for (view, m) in View::BOTH.into_iter().zip(measures) {
+            let pose = poses[view.index()];
+            let Some(sil) = self.silhouettes(&frames, view, &pose) else {
+                return false;
+            };
+            let mut shifted = [[[Vector2::zeros(); MODEL_SAMPLES + 1]; 2]; 3];
+            for (k, f) in moved_frames.iter().enumerate() {
+                let Some(s) = self.silhouettes(f, view, &pose) else {
+                    return false;
+                };
+                let s = s.ordered_as(&sil);
+                for (rates, (now, base)) in
+                    shifted[k].iter_mut().zip(s.lines.iter().zip(&sil.lines))
+                {
+                    for (d, (a, b)) in rates.iter_mut().zip(now.iter().zip(base)) {
+                        *d = (a - b) / steps[k];
+                    }
+                }
+            }
+            let lines = sil.polylines();
+            let mut hints = [0usize; 2];
+            for e in &m.edges {
+                let which = if e.side < 0.0 { 0 } else { 1 };
+                let Some(foot) = lines[which].nearest(&e.px, &mut hints[which]) else {
+                    out.push(0.0);
+                    jac.push(Vector3::zeros());
+                    continue;
+                };
+                out.push(foot.signed_px * e.sqrt_weight);
+                let n = foot.normal();
+                let (i, t) = (foot.segment, foot.t);
+                jac.push(Vector3::from_fn(|k, _| {
+                    let rate = shifted[k][which][i] * (1.0 - t) + shifted[k][which][i + 1] * t;
+                    -n.dot(&rate) * e.sqrt_weight
+                }));
+            }
+            if let Some(t) = m.tip {
+                let Some(r) = self.tip_residual_pose(&q, view, &pose, &t, m.tip_near) else {
+                    return false;
+                };
+                let mut row = Vector3::zeros();
+                for (k, mq) in moved.iter().enumerate() {
+                    let Some(rk) = self.tip_residual_pose(mq, view, &pose, &t, m.tip_near) else {
+                        return false;
+                    };
+                    row[k] = (rk - r) / steps[k] * m.tip_residual_scale();
+                }
+                out.push(r * m.tip_residual_scale());
+                jac.push(row);
+            }
+        }
+        for (view, m) in View::BOTH.into_iter().zip(measures) {
+            if m.rim.is_empty() {
+                continue;
+            }
+            let pose = &poses[view.index()];
+            let Some(rim) = self.rim_outline(&q, view, pose) else {
+                return false;
+            };
+            let mut rims = Vec::with_capacity(3);
+            for mq in &moved {
+                let Some(r) = self.rim_outline(mq, view, pose) else {
+                    return false;
+                };
+                rims.push(r);
+            }
+            let poly = Polyline::new(&rim.points);
+            let polys: Vec<Polyline> = rims.iter().map(|r| Polyline::new(&r.points)).collect();
+            for e in &m.rim {
+                let d = rim.distance_px(&poly, &e.px);
+                out.push(d * e.sqrt_weight);
+                jac.push(Vector3::from_fn(|k, _| {
+                    (rims[k].distance_px(&polys[k], &e.px) - d) / steps[k] * e.sqrt_weight
+                }));
+            }
+        }
+        true
+    }
+
+    /// Both silhouette lines of the arc sampled at `frames` in `view`: the axis ± r
+    /// across the viewing ray, projected.
+    fn silhouettes(
+        &self,
+        frames: &[ArcFrame; MODEL_SAMPLES + 1],
+        view: View,
+        pose: &Pose,
+    ) -> Option<Silhouettes> {
+        let cam = self.rig.camera(view);
+        let r_mm = self.model.robot().outer_radius_mm;
+        let centre_base = pose.inverse().translation.vector;
+        // The axis is projected only around the middle sample, where it tells
+        // which silhouette lies on which side of it.
+        let k = frames.len() / 2;
+        let mut mid = [Vector2::zeros(); 3];
+        let mut sil = [[Vector2::zeros(); MODEL_SAMPLES + 1]; 2];
+        for (i, f) in frames.iter().enumerate() {
+            let p = &f.point_mm;
+            if i + 1 >= k && i <= k + 1 {
+                mid[i + 1 - k] = cam.project(&pose.apply(p))?;
+            }
+            let t = f.tangent;
+            let u = t.cross(&(p - centre_base));
+            let un = u.norm();
+            if un < 1e-12 {
+                return None;
+            }
+            let u = u / un;
+            sil[0][i] = cam.project(&pose.apply(&(p + u * r_mm)))?;
+            sil[1][i] = cam.project(&pose.apply(&(p - u * r_mm)))?;
+        }
+        // Which projected silhouette lies on which side of the projected axis.
+        let along = mid[2] - mid[0];
+        let s0 = along.x * (sil[0][k].y - mid[1].y) - along.y * (sil[0][k].x - mid[1].x);
+        let swapped = !(s0 < 0.0);
+        if swapped {
+            sil.swap(0, 1);
+        }
+        Some(Silhouettes {
+            lines: sil,
+            swapped,
+        })
     }
 
     /// The projected rim of the end face of `q` in `view` seen through `pose`.
@@ -615,12 +775,19 @@ impl<S: AsRef<[Segment]>> Polyline<S> {
     /// widens while the nearest segment is at its edge (after a gap in the points,
     /// a fixed window would measure them against a segment behind them).
     pub fn signed_distance(&self, p: &Vector2<f64>, hint: &mut usize) -> f64 {
+        self.nearest(p, hint).map_or(0.0, |f| f.signed_px)
+    }
+
+    /// Where [`Self::signed_distance`] measures from: the nearest segment, the
+    /// foot's place on it and the signed distance; `None` for a polyline of
+    /// degenerate segments only.
+    pub fn nearest(&self, p: &Vector2<f64>, hint: &mut usize) -> Option<Foot> {
         const BACK: usize = 1;
         const AHEAD: usize = 3;
         let segments = self.segments.as_ref();
         let n = segments.len();
         // Squared distance to segment `j` and the offset from its nearest point.
-        let seg = |j: usize| -> Option<(f64, Vector2<f64>)> {
+        let seg = |j: usize| -> Option<(f64, Vector2<f64>, f64)> {
             let s = segments.get(j).filter(|s| s.l2 != 0.0)?;
             // The foot clamped to the segment, dividing only where it falls inside:
             // elsewhere the clamp gives 0 or 1 whatever the quotient.
@@ -633,18 +800,18 @@ impl<S: AsRef<[Segment]>> Polyline<S> {
                 along / s.l2
             };
             let v = p - (s.a + s.d * t);
-            Some((v.norm_squared(), v))
+            Some((v.norm_squared(), v, t))
         };
         let (mut lo, mut hi) = if *hint == 0 {
             (0, n)
         } else {
             (hint.saturating_sub(BACK), (*hint + AHEAD).min(n))
         };
-        let mut best = (f64::MAX, Vector2::zeros(), *hint);
-        let consider = |j: usize, best: &mut (f64, Vector2<f64>, usize)| {
-            if let Some((d2, v)) = seg(j) {
+        let mut best = (f64::MAX, Vector2::zeros(), *hint, 0.0);
+        let consider = |j: usize, best: &mut (f64, Vector2<f64>, usize, f64)| {
+            if let Some((d2, v, t)) = seg(j) {
                 if d2 < best.0 {
-                    *best = (d2, v, j);
+                    *best = (d2, v, j, t);
                 }
             }
         };
@@ -670,15 +837,44 @@ impl<S: AsRef<[Segment]>> Polyline<S> {
             }
         }
         *hint = best.2.max(1);
-        let Some(s) = segments.get(best.2).filter(|_| best.0 < f64::MAX) else {
-            return 0.0;
-        };
+        let s = segments.get(best.2).filter(|_| best.0 < f64::MAX)?;
         let v = best.1;
         let dist = best.0.sqrt();
-        if s.d.x * v.y - s.d.y * v.x >= 0.0 {
-            dist
+        let left = s.d.x * v.y - s.d.y * v.x >= 0.0;
+        Some(Foot {
+            segment: best.2,
+            t: best.3,
+            signed_px: if left { dist } else { -dist },
+            offset: v,
+            direction: s.d,
+        })
+    }
+}
+
+/// The nearest point of a polyline to a point `p`, as [`Polyline::nearest`] finds it.
+#[derive(Debug, Clone, Copy)]
+pub struct Foot {
+    /// The segment, from vertex `segment` to `segment + 1`.
+    pub segment: usize,
+    /// The foot's place on it, 0 at its start, 1 at its end.
+    pub t: f64,
+    /// Signed distance (px), positive on the polyline's left.
+    pub signed_px: f64,
+    /// `p` − foot.
+    offset: Vector2<f64>,
+    /// The segment's end − start.
+    direction: Vector2<f64>,
+}
+
+impl Foot {
+    /// The unit direction in which `p` moving raises the signed distance: moving
+    /// the foot by δ changes it by −normal · δ.
+    pub fn normal(&self) -> Vector2<f64> {
+        let dist = self.signed_px.abs();
+        if dist > 1e-12 {
+            self.offset * (self.signed_px.signum() / dist)
         } else {
-            -dist
+            Vector2::new(-self.direction.y, self.direction.x) / self.direction.norm().max(1e-300)
         }
     }
 }
@@ -686,6 +882,93 @@ impl<S: AsRef<[Segment]>> Polyline<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fit's Jacobian from the silhouettes' and rim's vertex rates against
+    /// central differences of the residuals themselves, on both views' edges, tips
+    /// and rim edges read a little off a bent tube's outline.
+    #[test]
+    fn the_model_jacobian_matches_central_differences_of_the_residuals() {
+        use super::super::measure::{RimEdge, WeightedEdge};
+        use crate::model::{LoadModel, Robot};
+        use crate::twin::RigSpec;
+        let pipe = Pipeline::new(
+            RigSpec::default().build(),
+            LoadModel::new(Robot::paper(4)),
+            super::super::PipelineOptions::default(),
+        )
+        .unwrap();
+        let poses = pipe.poses().unwrap();
+        let truth = Configuration::from_degrees(40.0, 30.0, 157.0);
+        let frames: [ArcFrame; MODEL_SAMPLES + 1] = arc_frames_array(&truth);
+        let measures: Vec<ViewMeasure> = View::BOTH
+            .into_iter()
+            .map(|view| {
+                let pose = poses[view.index()];
+                let sil = pipe.silhouettes(&frames, view, &pose).unwrap();
+                let mut edges = Vec::new();
+                for i in (2..MODEL_SAMPLES - 2).step_by(3) {
+                    for (side, line) in sil.lines.iter().enumerate() {
+                        let off = 0.3 * (i as f64).sin();
+                        edges.push(WeightedEdge {
+                            px: line[i] + Vector2::new(off, -0.5 * off),
+                            side: if side == 0 { -1.0 } else { 1.0 },
+                            sqrt_weight: 0.8,
+                        });
+                    }
+                }
+                let g = pipe.tip_geometry(&truth, view, &pose).unwrap();
+                let rim = pipe.rim_outline(&truth, view, &pose).unwrap();
+                let rim_edges = (0..RIM_OUTLINE_SAMPLES)
+                    .step_by(5)
+                    .map(|j| RimEdge {
+                        px: rim.points[j] * 0.97 + rim.centre_px * 0.03 + Vector2::new(0.2, 0.1),
+                        outward: Vector2::x(),
+                        sqrt_weight: 0.7,
+                    })
+                    .collect();
+                ViewMeasure {
+                    edges,
+                    tip: Some(g.outline_end(false, false) + g.along * 0.4),
+                    tip_near: false,
+                    tip_sw: 1.0,
+                    g90: 40.0,
+                    rim: rim_edges,
+                }
+            })
+            .collect();
+        let x = to_params(&truth) + Vector3::new(0.004, -0.003, 0.4);
+        let (mut r, mut jac) = (Vec::new(), Vec::new());
+        assert!(pipe.residuals_jacobian_with(
+            &poses,
+            &x,
+            &measures,
+            &[1e-6, 1e-6, 1e-4],
+            &mut r,
+            &mut jac
+        ));
+        let mut plain = Vec::new();
+        assert!(pipe.residuals_with(&poses, &x, &measures, &mut plain));
+        assert_eq!(r, plain);
+        assert_eq!(jac.len(), r.len());
+        let h = [1e-5, 1e-5, 1e-3];
+        let (mut up, mut down) = (Vec::new(), Vec::new());
+        for k in 0..3 {
+            let step = Vector3::from_fn(|i, _| if i == k { h[k] } else { 0.0 });
+            assert!(pipe.residuals_with(&poses, &(x + step), &measures, &mut up));
+            assert!(pipe.residuals_with(&poses, &(x - step), &measures, &mut down));
+            let scale = jac.iter().map(|row| row[k].abs()).fold(0.0, f64::max);
+            for (i, row) in jac.iter().enumerate() {
+                let want = (up[i] - down[i]) / (2.0 * h[k]);
+                // Forward steps of 1e-6 rad / 1e-4 mm leave ~1e-4 of the largest rate.
+                assert!(
+                    (row[k] - want).abs() <= 2e-3 * scale,
+                    "residual {i} of {}, parameter {k}: {} against {want} (largest {scale})",
+                    r.len(),
+                    row[k]
+                );
+            }
+        }
+    }
 
     #[test]
     fn the_rim_extremes_from_eight_samples_match_a_dense_search() {

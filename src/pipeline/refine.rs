@@ -85,9 +85,12 @@ impl Pipeline {
     /// taken out ([`remove_side_shifts`]), which started from afar could explain a
     /// wrong shape's misfit away.
     pub(super) fn refine(&self, q0: Configuration, measures: &[ViewMeasure]) -> Option<Refinement> {
-        let traced = lsq::solve(to_params(&q0), &OPTIONS, |x, out| {
-            self.residuals(x, measures, out)
-        })
+        let traced = lsq::solve_with_jacobian(
+            to_params(&q0),
+            &OPTIONS,
+            |x, out| self.residuals(x, measures, out),
+            |x, out, jac| self.residuals_jacobian(x, measures, &STEPS, out, jac),
+        )
         .ok()?;
         let shifted = self.fits_side_shifts();
         let report = if shifted {
