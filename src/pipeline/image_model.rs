@@ -294,18 +294,6 @@ impl Pipeline {
         let Some(poses) = self.poses() else {
             return false;
         };
-        self.residuals_jacobian_with(&poses, x, measures, steps, out, jac)
-    }
-
-    fn residuals_jacobian_with(
-        &self,
-        poses: &[Pose; 2],
-        x: &Vector3<f64>,
-        measures: &[ViewMeasure],
-        steps: &[f64; 3],
-        out: &mut Vec<f64>,
-        jac: &mut Vec<Vector3<f64>>,
-    ) -> bool {
         out.clear();
         jac.clear();
         let q = from_params(x);
@@ -938,14 +926,7 @@ mod tests {
             .collect();
         let x = to_params(&truth) + Vector3::new(0.004, -0.003, 0.4);
         let (mut r, mut jac) = (Vec::new(), Vec::new());
-        assert!(pipe.residuals_jacobian_with(
-            &poses,
-            &x,
-            &measures,
-            &[1e-6, 1e-6, 1e-4],
-            &mut r,
-            &mut jac
-        ));
+        assert!(pipe.residuals_jacobian(&x, &measures, &[1e-6, 1e-6, 1e-4], &mut r, &mut jac));
         let mut plain = Vec::new();
         assert!(pipe.residuals_with(&poses, &x, &measures, &mut plain));
         assert_eq!(r, plain);
