@@ -230,6 +230,7 @@ mod tests {
             tip: tip.then(Vector2::zeros),
             tip_near: false,
             tip_sw: 1.0,
+            tip_faint: false,
             g90: 1.0,
             rim: Vec::new(),
         }

@@ -45,9 +45,34 @@ pub const TIP_FACE_BIAS_SHARE: f64 = 0.025;
 /// 601/607's 86+75 gross errors lie within 3 SD.
 pub const RIM_BIAS_PX: f64 = 0.2;
 
+/// An end is faint where the tube's grey just before it stands less than this many
+/// noise σ above the ground's just past it ([`crate::vision::centreline::end_step_sigmas`]).
+/// Over tuning seeds 601, 10051 and 10052 (5 860 `ok` frames, true base), frames
+/// with a view's end below 2 σ were gross errors in 19 % (30 of 156, 6 of them
+/// outside 3 SD: 6 of the 7 such frames), 2–4 σ in 5.6 %, above 8 σ in 1.7 %.
+pub const FAINT_END_SIGMAS: f64 = 2.0;
+/// Share of the face's seen depth that a faint end's reading may lie off: the last
+/// stretch before the outline's end (the face, or a side turned from the light) can
+/// be the ground's grey, so the reading lies anywhere from about the face's centre
+/// to the rim's reach; half the depth as the SD holds that span within 2 SD.
+pub const FAINT_END_FACE_SHARE: f64 = 1.0;
+
 /// The tip bias allowed for (px) where the end face is seen `face_depth_px` deep.
 pub fn tip_bias_px(face_depth_px: f64) -> f64 {
     TIP_BIAS_PX.hypot(TIP_FACE_BIAS_SHARE * face_depth_px)
+}
+
+/// The tip's bias pattern in its weighted residual (√[`TIP_WEIGHT`] · `tip_sw` ·
+/// px): the shading's [`tip_bias_px`], which moves a dim end 1/`tip_sw` times as far
+/// as a sharp one, and for a `faint` end the reach it may fall short of, a share
+/// ([`FAINT_END_FACE_SHARE`]) of the face's depth in px whatever its weight.
+fn tip_bias_residual(face_depth_px: f64, tip_sw: f64, faint: bool) -> f64 {
+    let faint_px = if faint {
+        FAINT_END_FACE_SHARE * face_depth_px
+    } else {
+        0.0
+    };
+    TIP_WEIGHT.sqrt() * tip_bias_px(face_depth_px).hypot(tip_sw * faint_px)
 }
 
 /// Covariance of the parameters (kx, ky, Lc) that a bias of one view's edges
@@ -176,11 +201,11 @@ pub(crate) fn bias_patterns(
         p.sideways.push((at + k, e.sqrt_weight * bias));
     }
     let mut next = at + m.edges.len();
-    // A shading bias moves an end by b σ²/a: the dimmer the end, the further
-    // (in px, 1/tip_sw times an edge's), though it counts for less.
     if m.tip.is_some() {
-        p.tip
-            .push((next, TIP_WEIGHT.sqrt() * tip_bias_px(face_depth_px)));
+        p.tip.push((
+            next,
+            tip_bias_residual(face_depth_px, m.tip_sw, m.tip_faint),
+        ));
         next += 1;
     }
     (p, next)
@@ -320,6 +345,7 @@ mod tests {
             tip: None,
             tip_near: false,
             tip_sw: 1.0,
+            tip_faint: false,
             g90: 1.0,
             rim: Vec::new(),
         }
@@ -382,6 +408,7 @@ mod tests {
             tip: Some(nalgebra::Vector2::zeros()),
             tip_near: false,
             tip_sw: 1.0,
+            tip_faint: false,
             g90: 1.0,
             rim: Vec::new(),
         }

@@ -4,12 +4,14 @@
 //! reading that agrees, or loses its tip. The module reads the images it needs.
 
 use super::check::ImageCheck;
+use super::covariance::FAINT_END_SIGMAS;
 use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
 use super::refine::Refinement;
 use super::{Pipeline, PLAUSIBLE_LENGTH};
 use crate::model::{arc_point, Configuration};
 use crate::vision::centreline::{
-    end_bulge_px, end_candidates, end_gradient, face_levels, face_steps, Centreline, GreyView,
+    end_bulge_px, end_candidates, end_gradient, end_step_sigmas, face_levels, face_steps,
+    Centreline, GreyView,
 };
 use crate::vision::rig::{PoseExt, View};
 use nalgebra::Vector2;
@@ -501,6 +503,29 @@ impl Pipeline {
             Some(grad) => edge_sqrt_weight(grad, g90.max(1e-9)),
             None => 1.0,
         }
+    }
+
+    /// Marks each view's tip faint or not along the axis of `q` (see
+    /// [`FAINT_END_SIGMAS`]); whether any is.
+    pub(super) fn mark_faint_ends(
+        &self,
+        views: &[GreyView; 2],
+        q: &Configuration,
+        measures: &mut [ViewMeasure],
+    ) -> bool {
+        let mut any = false;
+        for view in View::BOTH {
+            let Some(m) = measures.get_mut(view.index()) else {
+                continue;
+            };
+            m.tip_faint = m.tip.is_some_and(|t| {
+                self.tip_geometry_in_rig(q, view)
+                    .and_then(|g| end_step_sigmas(&views[view.index()], t, g.along))
+                    .is_some_and(|s| s < FAINT_END_SIGMAS)
+            });
+            any |= m.tip_faint;
+        }
+        any
     }
 
     /// Along-axis distance (px) between the far and near rims of the end face in

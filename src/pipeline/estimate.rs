@@ -18,6 +18,10 @@ pub enum Status {
     Ok,
     NoCatheter,
     BaseNotInView,
+    /// Neither view shows the tube's end, or the one that does shows it faint (the
+    /// tube just before it barely above the ground): where the tube stops, and so
+    /// its length, the images do not say. A frame measured and then flagged so keeps
+    /// its shape in `rejected`.
     TipNotVisible,
     FitFailed,
     UnreadableImage,
@@ -93,6 +97,13 @@ pub struct Estimate {
     /// Whether each view's end entered the final fit: with one alone the length is
     /// fixed along that view's rays only (see `length_sd_mm`).
     pub tip_seen: [bool; 2],
+    /// Whether each view's end was read as the near rim of a face seen from its
+    /// front (the body–face boundary) rather than the far rim where the outline ends.
+    pub tip_near: [bool; 2],
+    /// Whether each view's end was faint: the tube just before it barely above the
+    /// ground past it, so the end may lie as far on as the rim's reach, which its
+    /// SD allows for.
+    pub tip_faint: [bool; 2],
     /// Edges of each view's end-face rim in the final fit: where a bend turns the
     /// end towards the cameras, its outline places the end across the axis too.
     pub rim_edges: [usize; 2],
@@ -128,6 +139,8 @@ pub struct RejectedShape {
 pub(crate) struct MeasuredFrame {
     pub refinement: Refinement,
     pub tip_seen: [bool; 2],
+    pub tip_near: [bool; 2],
+    pub tip_faint: [bool; 2],
     pub rim_edges: [usize; 2],
     pub triangulated: usize,
     pub rms_3d_mm: Option<f64>,
@@ -161,6 +174,8 @@ impl Estimate {
             points_used: 0,
             triangulated: 0,
             tip_seen: [false, false],
+            tip_near: [false, false],
+            tip_faint: [false, false],
             rim_edges: [0, 0],
             base_offset_px: None,
             rejected: None,
@@ -184,6 +199,9 @@ impl Estimate {
             base_offset_px: self.base_offset_px,
             image_check: self.image_check,
             edges_inward_px: self.edges_inward_px,
+            tip_seen: self.tip_seen,
+            tip_near: self.tip_near,
+            tip_faint: self.tip_faint,
             centrelines: self.centrelines,
             timings: self.timings,
             ..Estimate::without_shape(status)
@@ -230,6 +248,8 @@ impl Estimate {
             points_used: fit.residuals,
             triangulated: frame.triangulated,
             tip_seen: frame.tip_seen,
+            tip_near: frame.tip_near,
+            tip_faint: frame.tip_faint,
             rim_edges: frame.rim_edges,
             base_offset_px: None,
             rejected: None,
@@ -284,6 +304,8 @@ mod tests {
         let frame = MeasuredFrame {
             refinement: refinement(q, [0.01, 0.02, 0.3]),
             tip_seen: [true, false],
+            tip_near: [false, false],
+            tip_faint: [false, false],
             rim_edges: [0, 0],
             triangulated: 80,
             rms_3d_mm: Some(0.1),
@@ -309,6 +331,8 @@ mod tests {
         let frame = MeasuredFrame {
             refinement: refinement(q, [0.01, 0.02, 0.3]),
             tip_seen: [true, true],
+            tip_near: [false, false],
+            tip_faint: [false, false],
             rim_edges: [9, 0],
             triangulated: 80,
             rms_3d_mm: None,

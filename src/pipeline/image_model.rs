@@ -919,6 +919,7 @@ mod tests {
                     tip: Some(g.outline_end(false, false) + g.along * 0.4),
                     tip_near: false,
                     tip_sw: 1.0,
+                    tip_faint: false,
                     g90: 40.0,
                     rim: rim_edges,
                 }

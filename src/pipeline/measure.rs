@@ -38,6 +38,11 @@ pub struct ViewMeasure {
     /// the edges — a dim end barely above the background is found where noise puts
     /// it, and in views that see the tip end-on such a misreading becomes depth.
     pub(crate) tip_sw: f64,
+    /// The tube's grey just before the tip stands less than
+    /// [`super::covariance::FAINT_END_SIGMAS`] noise σ above the ground's past it:
+    /// the tube may go on unseen up to the rim's reach, and the tip's bias allowance
+    /// is a share of that reach ([`super::covariance::tip_bias_px`]).
+    pub(crate) tip_faint: bool,
     /// G: the view's 90th-percentile edge gradient (grey/px).
     pub(crate) g90: f64,
     /// Edges on the outline of the end face's rim, where the face is seen open
@@ -62,6 +67,7 @@ impl ViewMeasure {
         self.tip = None;
         self.tip_near = false;
         self.tip_sw = 1.0;
+        self.tip_faint = false;
         self.rim.clear();
     }
 
@@ -72,6 +78,7 @@ impl ViewMeasure {
             tip: None,
             tip_near: false,
             tip_sw: 1.0,
+            tip_faint: false,
             g90: self.g90,
             rim: Vec::new(),
         }
@@ -109,6 +116,7 @@ pub fn measure(lines: &[Centreline]) -> Vec<ViewMeasure> {
                 tip: c.tip,
                 tip_near: false,
                 tip_sw: 1.0,
+                tip_faint: false,
                 g90,
                 rim: Vec::new(),
             }

@@ -215,6 +215,7 @@ mod tests {
             tip: Some(Vector2::zeros()),
             tip_near: false,
             tip_sw: 1.0,
+            tip_faint: false,
             g90: 1.0,
             rim: Vec::new(),
         };
@@ -223,6 +224,7 @@ mod tests {
             tip: None,
             tip_near: false,
             tip_sw: 1.0,
+            tip_faint: false,
             g90: 1.0,
             rim: Vec::new(),
         };
@@ -239,6 +241,7 @@ mod tests {
                 tip: None,
                 tip_near: false,
                 tip_sw: 1.0,
+                tip_faint: false,
                 g90: 1.0,
                 rim: Vec::new(),
             }],

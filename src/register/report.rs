@@ -241,6 +241,7 @@ mod tests {
             tip: tip_sw.map(|_| Vector2::zeros()),
             tip_near: false,
             tip_sw: tip_sw.unwrap_or(1.0),
+            tip_faint: false,
             g90: 10.0,
             rim: Vec::new(),
         }

@@ -652,10 +652,14 @@ fn side_shifts_are_fitted_only_where_the_cameras_look_from_nearly_one_direction(
 /// above the background and its edges peak near the edge threshold, which the noise
 /// keeps at 5: by its edges alone about a third of the frames are measured. Read by
 /// its bands where the edges find no tube or no end, 195 of these 200 are (θ 0.45°,
-/// Lc 0.51 mm mean, 2-SD coverage θ 92 %, Lc 84 %; session 19's code). Asserted: at
-/// least 180 measured, means within a third above those, the 2-SD coverage at least
-/// 80 %. 200 frames, not 40: over 40 one frame is 2.5 points of coverage, and the
-/// figure's binomial SD (≈ 5.5 points) put the bar one SD below its expectation.
+/// Lc 0.51 mm mean, 2-SD coverage θ 92 %, Lc 84 %; session 19's code). Of those,
+/// the frames whose length rests on one view's end while that end is faint are
+/// `tip_not_visible` since session 29 (20 of 193, 8 of them gross errors: 173
+/// measured, θ 0.36°, Lc 0.39 mm). Asserted: the tube found in at least 180 (measured
+/// or resting on one faint end), at least 160 measured, means within a third above
+/// session 19's, the 2-SD coverage at least 80 %. 200 frames, not 40: over 40 one
+/// frame is 2.5 points of coverage, and the figure's binomial SD (≈ 5.5 points) put
+/// the bar one SD below its expectation.
 #[test]
 fn a_dim_tube_the_noise_hides_the_edges_of_is_measured_by_its_band() {
     let look = [
@@ -687,8 +691,18 @@ fn a_dim_tube_the_noise_hides_the_edges_of_is_measured_by_its_band() {
         "27",
     ];
     let (_tmp, dir) = render_look_for(&look, 1.0);
-    let e = measure_rendered(&dir, 200);
-    assert!(e.ok >= 180, "{} of 200 measured", e.ok);
+    let (csv, summary) = run_process(dir.to_str().unwrap(), &[]);
+    eprintln!("{summary}");
+    let no_end = rows(&csv)
+        .iter()
+        .filter(|r| r[2] == "tip_not_visible")
+        .count();
+    let e = errors(&csv, &dir);
+    assert!(
+        e.ok + no_end >= 180 && e.ok >= 160,
+        "{} of 200 measured, {no_end} tip_not_visible",
+        e.ok
+    );
     assert!(e.theta_mean <= 0.6, "θ mean {:.3}°", e.theta_mean);
     assert!(e.length_mean <= 0.68, "Lc mean {:.3} mm", e.length_mean);
     assert!(
@@ -1348,6 +1362,105 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
     let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &[q; 21]);
     let last: Vec<_> = pairs.iter().skip(17).map(|f| (f, q)).collect();
     assert_measured_within_gross(rig, robot, &last);
+}
+
+/// A tube hanging down, lit from high above (drawn by `eval --seed 10052`, look 9:
+/// light at 65° elevation, a sharp image, noise 1.9): its tip points away from the
+/// cameras, and the last few pixels before the outline's end (the tube's underside
+/// near the rim) are the ground's grey, so both views read the end about at the
+/// face's centre, 4.5 px short of the rim's reach, and agree on it. The fit came out
+/// 2.07 mm short with an Lc SD of 0.41 mm (5 SD off). The end is faint there (the
+/// tube just before it under 2 noise σ above the ground) and its SD now allows for
+/// an end anywhere up to the rim's reach.
+#[test]
+fn a_faint_end_short_of_the_rim_is_within_its_uncertainty() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 6288462232252584904,
+        light_azimuth_deg: 34.933716807545,
+        light_elevation_deg: 65.40484524013743,
+        brightness: 0.8944316145014453,
+        contrast: 0.6726275987167378,
+        noise_sigma: 1.862969833295208,
+        blur_sigma_px: 0.5266660646846345,
+        background: Background::Gradient,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 948.6114766882753,
+        baseline_mm: 68.20409560294163,
+        distance_mm: 394.84597319994975,
+        view_azimuth_deg: 33.34314196280921,
+        ..RigSpec::default()
+    }
+    .build();
+    let q = Configuration::from_degrees(14.499289, 64.575662, 158.529657);
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(13, q)]);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    let e = pipe.process(pairs[13].left.view(), pairs[13].right.view());
+    assert_eq!(e.status, Status::Ok);
+    assert!(e.tip_faint.iter().any(|f| *f), "{:?}", e.tip_faint);
+    let dl = e.length_mm.unwrap() - q.length_mm;
+    let dth = e.theta_deg.unwrap() - q.theta_deg();
+    let (sd_l, sd_th) = (e.length_sd_mm.unwrap(), e.theta_sd_deg.unwrap());
+    eprintln!("Lc {dl:+.2} mm (SD {sd_l:.2}), θ {dth:+.2}° (SD {sd_th:.2})");
+    assert!(
+        dl.abs() <= 3.0 * sd_l && dth.abs() <= 3.0 * sd_th,
+        "Lc {dl:+.2} mm (SD {sd_l:.2}), θ {dth:+.2}° (SD {sd_th:.2})"
+    );
+}
+
+/// A length that would rest on one faint end (drawn by `eval --seed 10051`, look 5:
+/// cluttered, contrast 0.54, noise 3.9, blur 1.08 px): the right view reads no end,
+/// the left view's end stands barely above the ground, and the fit through it came
+/// out 7.9 mm long. Where the tube stops the images do not say: the frame is
+/// `tip_not_visible`, its shape kept in `rejected` for diagnosis.
+#[test]
+fn a_length_resting_on_one_faint_end_is_not_measured() {
+    use tendonscope::model::{Configuration, LoadModel, Robot};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 1240038452025354549,
+        light_azimuth_deg: 202.11289087792113,
+        light_elevation_deg: 32.2836297344776,
+        brightness: 1.08687989793289,
+        contrast: 0.5392206972407398,
+        noise_sigma: 3.931385471015113,
+        blur_sigma_px: 1.0849929757891303,
+        background: Background::Cluttered,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 865.3913663240726,
+        baseline_mm: 86.31487697082503,
+        distance_mm: 417.2826343613952,
+        view_azimuth_deg: -25.443996788273164,
+        ..RigSpec::default()
+    }
+    .build();
+    let q = Configuration::from_degrees(75.888163, 34.130258, 152.835618);
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(39, q)]);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    let e = pipe.process(pairs[39].left.view(), pairs[39].right.view());
+    assert_eq!(e.status, Status::TipNotVisible, "{e:?}");
+    assert_eq!(
+        e.tip_seen.iter().filter(|s| **s).count(),
+        1,
+        "{:?}",
+        e.tip_seen
+    );
+    assert!(e.tip_faint.iter().any(|f| *f), "{:?}", e.tip_faint);
+    let kept = e.rejected.unwrap().length_mm.unwrap();
+    // The shape the fit gave is the gross error the status keeps from the numbers.
+    assert!((kept - q.length_mm).abs() > 1.0, "kept {kept} mm");
+    assert_eq!(e.length_mm, None);
 }
 
 /// A low-contrast tube lit from the side before clutter (drawn by `eval --seed

@@ -106,6 +106,45 @@ pub fn end_gradient(img: &GreyView, at: Vector2<f64>, along: Vector2<f64>) -> Op
         .reduce(f64::max)
 }
 
+/// How far the tube's grey just before an end found at `at` (the axis direction
+/// `along`) stands above the ground's just past it, in the ground's own noise σ
+/// (its pixels' robust scatter). Near 0, the last stretch before the reading is
+/// of the ground's grey too: the tube may go on past it unseen, as a face or a
+/// side turned from the light does. `None` when the patches leave the image or the
+/// ground has no scatter to measure (an image without noise).
+pub fn end_step_sigmas(img: &GreyView, at: Vector2<f64>, along: Vector2<f64>) -> Option<f64> {
+    let along = along.try_normalize(1e-12)?;
+    let across = Vector2::new(-along.y, along.x);
+    let pixels = |steps: std::ops::RangeInclusive<i32>, half: i32| -> Option<Vec<f64>> {
+        let mut v = Vec::new();
+        for k in steps {
+            for l in -half..=half {
+                let p = at + along * f64::from(k) + across * f64::from(l);
+                v.push(img.sample(p.map(f64::round))?);
+            }
+        }
+        Some(v)
+    };
+    let inside = pixels(-END_STEP_INSIDE_PX..=-1, END_STEP_INSIDE_HALF_PX)?;
+    let ground = pixels(1..=END_STEP_GROUND_PX, END_STEP_GROUND_HALF_PX)?;
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let level = mean(&ground);
+    let step = mean(&inside) - level;
+    // σ from the mean absolute deviation (× √(π/2) for Gaussian noise): integer
+    // greys leave a median of deviations at 0 or 1 where σ is about 1.
+    let deviation: Vec<f64> = ground.iter().map(|g| (g - level).abs()).collect();
+    let sigma = (std::f64::consts::PI / 2.0).sqrt() * mean(&deviation);
+    (sigma > 0.0).then(|| step / sigma)
+}
+
+/// The patches [`end_step_sigmas`] compares: the tube from this far inside the end
+/// (px, 5 wide: 15 pixels), the ground out to this far past it (px, 7 wide: 42
+/// pixels, whose σ is then good to about 12 %).
+const END_STEP_INSIDE_PX: i32 = 3;
+const END_STEP_INSIDE_HALF_PX: i32 = 2;
+const END_STEP_GROUND_PX: i32 = 6;
+const END_STEP_GROUND_HALF_PX: i32 = 3;
+
 /// Width of the span that differs from the background, across the axis at `c`
 /// (px), or `None` when the line leaves the image.
 fn span_px(
@@ -421,6 +460,56 @@ mod tests {
             face_levels(&img, Vector2::new(40.0, 71.5), down, 24.0, 3.0),
             None
         );
+    }
+
+    /// A tube (x 28–51) ending at y = 72 on a ground of 80 with Gaussian noise of
+    /// σ 2: its step in the ground's σ is (tube − ground) / 2 within three SDs of
+    /// its reading — the two means' (√(1/15 + 1/42) = 0.30 σ) and the σ's own, read
+    /// from 42 pixels (the mean absolute deviation's relative SD is 0.76 / √n, 12 %);
+    /// a tube of the ground's grey reads about 0; a ground without noise has no σ
+    /// to measure by.
+    #[test]
+    fn an_end_step_is_measured_in_the_grounds_noise() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (w, h) = (80usize, 120usize);
+        let image = |tube: f64, sigma: f64, seed: u64| -> Vec<u8> {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let noise = Normal::new(0.0, sigma.max(1e-12)).unwrap();
+            (0..w * h)
+                .map(|i| {
+                    let (x, y) = (i % w, i / w);
+                    let level = if (28..=51).contains(&x) && y < 72 {
+                        tube
+                    } else {
+                        80.0
+                    };
+                    let n = if sigma > 0.0 {
+                        noise.sample(&mut rng)
+                    } else {
+                        0.0
+                    };
+                    (level + n).round().clamp(0.0, 255.0) as u8
+                })
+                .collect()
+        };
+        let down = Vector2::new(0.0, 1.0);
+        let at = Vector2::new(40.0, 71.5);
+        for (tube, expected) in [(100.0, 10.0f64), (86.0, 3.0), (80.0, 0.0)] {
+            for seed in 0..4 {
+                let data = image(tube, 2.0, seed);
+                let img = GreyView::new(&data, w, h, Polarity::Bright, Default::default());
+                let s = end_step_sigmas(&img, at, down).unwrap();
+                let sd = (1.0f64 / 15.0 + 1.0 / 42.0 + (0.12f64 * expected).powi(2)).sqrt();
+                assert!(
+                    (s - expected).abs() <= 3.0 * sd,
+                    "tube {tube}, seed {seed}: {s}"
+                );
+            }
+        }
+        let data = image(100.0, 0.0, 0);
+        let img = GreyView::new(&data, w, h, Polarity::Bright, Default::default());
+        assert_eq!(end_step_sigmas(&img, at, down), None);
     }
 
     /// A rounded (convex) end and one a dim face cuts into (concave), 8 px deep: on

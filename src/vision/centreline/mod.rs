@@ -16,7 +16,8 @@ mod trace;
 
 pub use edge::MIN_EDGE_GRADIENT;
 pub use end::{
-    end_bulge_px, end_candidates, end_gradient, face_levels, find_end, EndSearch, FaceLevels,
+    end_bulge_px, end_candidates, end_gradient, end_step_sigmas, face_levels, find_end, EndSearch,
+    FaceLevels,
 };
 pub use face::{face_steps, FaceSteps};
 pub use noise::{gradient_noise, min_edge_gradient};
