@@ -47,14 +47,14 @@ pub const RIM_BIAS_PX: f64 = 0.2;
 
 /// An end is faint where the tube's grey just before it stands less than this many
 /// noise σ above the ground's just past it ([`crate::vision::centreline::end_step_sigmas`]).
-/// Over tuning seeds 601, 10051 and 10052 (5 860 `ok` frames, true base), frames
-/// with a view's end below 2 σ were gross errors in 19 % (30 of 156, 6 of them
-/// outside 3 SD: 6 of the 7 such frames), 2–4 σ in 5.6 %, above 8 σ in 1.7 %.
+/// Over seven tuning seeds (13 679 `ok` frames, true base) frames with a faint end
+/// were gross errors in 17.9 % (103 of 576), the others in 2.9 %.
 pub const FAINT_END_SIGMAS: f64 = 2.0;
 /// Share of the face's seen depth that a faint end's reading may lie off: the last
 /// stretch before the outline's end (the face, or a side turned from the light) can
 /// be the ground's grey, so the reading lies anywhere from about the face's centre
-/// to the rim's reach; half the depth as the SD holds that span within 2 SD.
+/// to the rim's reach, and the SD is that whole reach. On the tuning seeds half of
+/// it left 13 gross errors outside 3 SD, the whole 11 (20 before).
 pub const FAINT_END_FACE_SHARE: f64 = 1.0;
 
 /// The tip bias allowed for (px) where the end face is seen `face_depth_px` deep.

@@ -40,8 +40,8 @@ pub struct ViewMeasure {
     pub(crate) tip_sw: f64,
     /// The tube's grey just before the tip stands less than
     /// [`super::covariance::FAINT_END_SIGMAS`] noise σ above the ground's past it:
-    /// the tube may go on unseen up to the rim's reach, and the tip's bias allowance
-    /// is a share of that reach ([`super::covariance::tip_bias_px`]).
+    /// the tube may go on unseen up to the rim's reach, which the tip's bias
+    /// allowance then adds ([`super::covariance::FAINT_END_FACE_SHARE`]).
     pub(crate) tip_faint: bool,
     /// G: the view's 90th-percentile edge gradient (grey/px).
     pub(crate) g90: f64,
