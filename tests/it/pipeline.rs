@@ -1364,6 +1364,39 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
     assert_measured_within_gross(rig, robot, &last);
 }
 
+/// Renders `q` as frame `frame` of a look (its noise as the eval drew it) and
+/// measures that frame with the rig's own base.
+fn measure_frame_at(
+    rig: tendonscope::vision::Rig,
+    robot: tendonscope::model::Robot,
+    look: &tendonscope::twin::Appearance,
+    frame: usize,
+    q: tendonscope::model::Configuration,
+) -> tendonscope::pipeline::Estimate {
+    use tendonscope::model::LoadModel;
+    use tendonscope::pipeline::{Pipeline, PipelineOptions};
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, look, &[(frame, q)]);
+    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
+    pipe.process(pairs[frame].left.view(), pairs[frame].right.view())
+}
+
+/// The frame is `ok` and its θ and Lc errors lie within 3 reported SDs of `q`.
+fn assert_ok_within_3_sd(
+    e: &tendonscope::pipeline::Estimate,
+    q: &tendonscope::model::Configuration,
+) {
+    assert_eq!(e.status, tendonscope::pipeline::Status::Ok, "{q:?}");
+    let dth = e.theta_deg.unwrap() - q.theta_deg();
+    let dl = e.length_mm.unwrap() - q.length_mm;
+    let (sd_th, sd_l) = (e.theta_sd_deg.unwrap(), e.length_sd_mm.unwrap());
+    eprintln!("θ {dth:+.2}° (SD {sd_th:.2}), Lc {dl:+.2} mm (SD {sd_l:.2})");
+    assert!(
+        dth.abs() <= 3.0 * sd_th && dl.abs() <= 3.0 * sd_l,
+        "θ {dth:+.2}° (SD {sd_th:.2}), Lc {dl:+.2} mm (SD {sd_l:.2})"
+    );
+}
+
 /// A tube hanging down, lit from high above (drawn by `eval --seed 10052`, look 9:
 /// light at 65° elevation, a sharp image, noise 1.9): its tip points away from the
 /// cameras, and the last few pixels before the outline's end (the tube's underside
@@ -1374,8 +1407,7 @@ fn a_shaded_stretch_before_the_end_is_not_taken_for_the_end() {
 /// an end anywhere up to the rim's reach.
 #[test]
 fn a_faint_end_short_of_the_rim_is_within_its_uncertainty() {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::model::{Configuration, Robot};
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1398,20 +1430,9 @@ fn a_faint_end_short_of_the_rim_is_within_its_uncertainty() {
     }
     .build();
     let q = Configuration::from_degrees(14.499289, 64.575662, 158.529657);
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(13, q)]);
-    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    let e = pipe.process(pairs[13].left.view(), pairs[13].right.view());
-    assert_eq!(e.status, Status::Ok);
+    let e = measure_frame_at(rig, robot, &look, 13, q);
+    assert_ok_within_3_sd(&e, &q);
     assert!(e.tip_faint.iter().any(|f| *f), "{:?}", e.tip_faint);
-    let dl = e.length_mm.unwrap() - q.length_mm;
-    let dth = e.theta_deg.unwrap() - q.theta_deg();
-    let (sd_l, sd_th) = (e.length_sd_mm.unwrap(), e.theta_sd_deg.unwrap());
-    eprintln!("Lc {dl:+.2} mm (SD {sd_l:.2}), θ {dth:+.2}° (SD {sd_th:.2})");
-    assert!(
-        dl.abs() <= 3.0 * sd_l && dth.abs() <= 3.0 * sd_th,
-        "Lc {dl:+.2} mm (SD {sd_l:.2}), θ {dth:+.2}° (SD {sd_th:.2})"
-    );
 }
 
 /// A length that would rest on one faint end (drawn by `eval --seed 10051`, look 5:
@@ -1421,8 +1442,8 @@ fn a_faint_end_short_of_the_rim_is_within_its_uncertainty() {
 /// `tip_not_visible`, its shape kept in `rejected` for diagnosis.
 #[test]
 fn a_length_resting_on_one_faint_end_is_not_measured() {
-    use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::pipeline::Status;
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1445,10 +1466,7 @@ fn a_length_resting_on_one_faint_end_is_not_measured() {
     }
     .build();
     let q = Configuration::from_degrees(75.888163, 34.130258, 152.835618);
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &[(39, q)]);
-    let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
-    let e = pipe.process(pairs[39].left.view(), pairs[39].right.view());
+    let e = measure_frame_at(rig, robot, &look, 39, q);
     assert_eq!(e.status, Status::TipNotVisible, "{e:?}");
     assert_eq!(
         e.tip_seen.iter().filter(|s| **s).count(),
@@ -1472,7 +1490,7 @@ fn a_length_resting_on_one_faint_end_is_not_measured() {
 #[test]
 fn a_fit_that_fails_from_both_ends_is_tried_from_each_end_alone() {
     use tendonscope::model::{Configuration, LoadModel, Robot};
-    use tendonscope::pipeline::{Pipeline, PipelineOptions, Status};
+    use tendonscope::pipeline::{Pipeline, PipelineOptions};
     use tendonscope::twin::{Appearance, Background, RigSpec};
     let robot = Robot::paper(4);
     let look = Appearance {
@@ -1499,16 +1517,7 @@ fn a_fit_that_fails_from_both_ends_is_tried_from_each_end_alone() {
     let pairs = crate::render_frames(scratch.path(), &rig, &robot, &look, &[q; 5]);
     let pipe = Pipeline::new(rig, LoadModel::new(robot), PipelineOptions::default()).unwrap();
     for f in &pairs {
-        let e = pipe.process(f.left.view(), f.right.view());
-        assert_eq!(e.status, Status::Ok, "{q:?}");
-        let dth = e.theta_deg.unwrap() - q.theta_deg();
-        let dl = e.length_mm.unwrap() - q.length_mm;
-        let (sd_th, sd_l) = (e.theta_sd_deg.unwrap(), e.length_sd_mm.unwrap());
-        eprintln!("θ {dth:+.2}° (SD {sd_th:.2}), Lc {dl:+.2} mm (SD {sd_l:.2})");
-        assert!(
-            dth.abs() <= 3.0 * sd_th && dl.abs() <= 3.0 * sd_l,
-            "θ {dth:+.2}° (SD {sd_th:.2}), Lc {dl:+.2} mm (SD {sd_l:.2})"
-        );
+        assert_ok_within_3_sd(&pipe.process(f.left.view(), f.right.view()), &q);
     }
 }
 
