@@ -109,3 +109,46 @@ fn a_dim_limb_is_found_at_its_step_not_at_the_ramp_behind_it() {
         "left edge at {x}, outline at {LEFT}"
     );
 }
+
+/// The view's blur as its edges' flanks give it.
+fn traced_sigma(img: &[u8]) -> f64 {
+    let g = GreyView::new(img, W, H, Polarity::Bright, Default::default());
+    let c = trace(
+        &g,
+        Vector2::new(100.0, 10.0),
+        Vector2::new(0.0, 1.0),
+        RIGHT - LEFT,
+        3.0,
+        200,
+    )
+    .unwrap();
+    c.edge_sigma_px().expect("enough flanks")
+}
+
+/// The flanks give the blur whatever lies inside the outline. Expected: the optics'
+/// σ with the profile's own smoothing, whose variances add — the pixel's box (1/12
+/// px²), bilinear sampling (1/6 on average), the binomial filter (1/4: one 0.5 px
+/// sample) and the central difference (1/12). Within 0.12 px of that (an eighth of
+/// the range the eval's optics span) for a plain step, a shaded limb (the ramp of
+/// the test above) and one with a highlight at its rim, at the eval's sharpest and
+/// most blurred optics. Measured: within 0.06 px, but the highlight at 1.2 px 0.10
+/// px narrow (its lobe is; the view takes the sharper side's median).
+#[test]
+fn the_edges_flanks_give_the_views_blur_whatever_the_shading_inside() {
+    let limbs: [(&str, fn(f64) -> f64); 3] = [
+        ("plain", |_| 40.0),
+        ("ramp", |t| 30.0 + 10.0 * t.min(12.0)),
+        ("highlight", |t| 40.0 + 60.0 * (-t / 1.0).exp()),
+    ];
+    for blur in [0.5f64, 0.8, 1.2] {
+        let want = (1.0 / 12.0 + 1.0 / 6.0 + 0.25 + 1.0 / 12.0 + blur * blur).sqrt();
+        for (name, limb) in limbs {
+            let got = traced_sigma(&image(limb, blur));
+            eprintln!("blur {blur}: {name} {got:.3} (expected {want:.3})");
+            assert!(
+                (got - want).abs() < 0.12,
+                "blur {blur}, {name} limb: {got:.3} px against {want:.3}"
+            );
+        }
+    }
+}
