@@ -120,10 +120,6 @@ pub struct Estimate {
     /// (negative: outside): light pulling on the outline, or a tube whose radius is
     /// not robot.yaml's. Kept on flagged frames, for diagnosis.
     pub edges_inward_px: [Option<f64>; 2],
-    /// Per view, the blur its edges were read with (px, the σ of their gradient
-    /// lobes: the profile's smoothing with the optics'), as measured on its own
-    /// edges; `None` where nothing was traced.
-    pub edge_sigma_px: Option<[f64; 2]>,
     /// Image centrelines (px), for overlays.
     #[serde(skip)]
     pub centrelines: [Vec<Vector2<f64>>; 2],
@@ -185,7 +181,6 @@ impl Estimate {
             rejected: None,
             image_check: None,
             edges_inward_px: [None; 2],
-            edge_sigma_px: None,
             centrelines: [Vec::new(), Vec::new()],
             timings: Timings::default(),
         }
@@ -260,7 +255,6 @@ impl Estimate {
             rejected: None,
             image_check: None,
             edges_inward_px: fit.edges_inward_px,
-            edge_sigma_px: None,
             centrelines: frame.centrelines,
             timings: Timings::default(),
         }

@@ -54,11 +54,6 @@ const STEP_PX: f64 = 3.0;
 /// off against the full search's 57; see docs/NOTES.md).
 const TRACKED_STEP_PX: f64 = 6.0;
 const MAX_STATIONS: usize = 400;
-/// A view whose edges' blur ([`Centreline::edge_sigma_px`]) differs from the one it
-/// was traced with by more than this (px) is traced again with its own; the range
-/// it is taken within (the profile's own smoothing alone is 0.76 px).
-const EDGE_SIGMA_RETRACE_PX: f64 = 0.03;
-const EDGE_SIGMA_RANGE_PX: (f64, f64) = (0.7, 3.0);
 /// Fitted lengths outside this fraction of L0 are not taken: compressing the paper's
 /// catheter by 20 % takes ~130 N of total tendon pull, stretching it is impossible
 /// for tendons that only pull; a fit out there has latched onto something else.
@@ -117,22 +112,6 @@ struct TraceStart {
 }
 
 /// Both views' centrelines and how far each lies from the base's projection (px).
-/// Where a frame's run starts from: the previous frame's shape, and the blur each
-/// view's edges were read with there.
-#[derive(Debug, Clone, Copy, Default)]
-struct Start<'a> {
-    prior: Option<&'a Configuration>,
-    edge_sigma_px: Option<[f64; 2]>,
-}
-
-/// One view's trace: its centreline, how far it started from the base's projection
-/// (px) and how the view was read.
-struct ViewTrace {
-    line: Centreline,
-    offset_px: f64,
-    reading: Reading,
-}
-
 struct Traced {
     lines: Vec<Centreline>,
     base_offset_px: [f64; 2],
@@ -213,7 +192,7 @@ impl Pipeline {
 
     /// Runs on two grey images.
     pub fn process(&self, left: GreyImage, right: GreyImage) -> Estimate {
-        self.run(left, right, None, Start::default())
+        self.run(left, right, None, None)
     }
 
     /// [`Self::process`] starting the fit from `prior` (the previous frame's shape)
@@ -226,37 +205,7 @@ impl Pipeline {
         right: GreyImage,
         prior: &Configuration,
     ) -> Estimate {
-        self.run(
-            left,
-            right,
-            None,
-            Start {
-                prior: Some(prior),
-                ..Start::default()
-            },
-        )
-    }
-
-    /// [`Self::process`] (from `prior`, if given) reading each view with the blur
-    /// `edge_sigma_px` a previous frame measured ([`Estimate::edge_sigma_px`]): the
-    /// optics do not change between frames, so a view whose edges agree with it is
-    /// traced once rather than twice.
-    pub fn process_after(
-        &self,
-        left: GreyImage,
-        right: GreyImage,
-        prior: Option<&Configuration>,
-        edge_sigma_px: Option<[f64; 2]>,
-    ) -> Estimate {
-        self.run(
-            left,
-            right,
-            None,
-            Start {
-                prior,
-                edge_sigma_px,
-            },
-        )
+        self.run(left, right, None, Some(prior))
     }
 
     /// [`Self::process`], and for an `ok` frame what its final fit used: the tube
@@ -268,7 +217,7 @@ impl Pipeline {
         right: GreyImage,
     ) -> (Estimate, Option<Vec<ViewMeasure>>) {
         let mut kept = Vec::new();
-        let e = self.run(left, right, Some(&mut kept), Start::default());
+        let e = self.run(left, right, Some(&mut kept), None);
         let m = (e.status == Status::Ok).then_some(kept);
         (e, m)
     }
@@ -279,19 +228,13 @@ impl Pipeline {
         left: GreyImage,
         right: GreyImage,
         mut kept: Option<&mut Vec<ViewMeasure>>,
-        start: Start,
+        prior: Option<&Configuration>,
     ) -> Estimate {
         let t0 = Instant::now();
-        let prior = start.prior;
         if !self.sizes_match(&left, &right) {
             return Estimate::without_shape(Status::SizeMismatch);
         }
-        let mut views = [self.grey_view(left), self.grey_view(right)];
-        if let Some(s) = start.edge_sigma_px {
-            for (v, s) in views.iter_mut().zip(s) {
-                *v = v.with_edge_sigma(s);
-            }
-        }
+        let views = [self.grey_view(left), self.grey_view(right)];
         let step_px = if prior.is_some() {
             TRACKED_STEP_PX
         } else {
@@ -311,7 +254,6 @@ impl Pipeline {
                     }
                 }
                 e.base_offset_px = Some(t.base_offset_px);
-                e.edge_sigma_px = Some(t.readings.map(|r| r.edge_sigma_px));
                 let off = t
                     .base_offset_px
                     .iter()
@@ -588,76 +530,46 @@ impl Pipeline {
         let mut offsets = [0.0; 2];
         let mut readings = [views[0].reading(), views[1].reading()];
         for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
-            let first = self.trace_view(img, start, step_px)?;
-            // The shading correction of every edge scales with the blur: where the
-            // view's own differs from the one it was traced with, it is traced again
-            // with its own.
-            let t = match first.line.edge_sigma_px() {
-                Some(s) => {
-                    let s = s.clamp(EDGE_SIGMA_RANGE_PX.0, EDGE_SIGMA_RANGE_PX.1);
-                    if (s - img.edge_sigma_px).abs() > EDGE_SIGMA_RETRACE_PX {
-                        self.trace_view(&img.with_edge_sigma(s), start, step_px)
-                            .unwrap_or(first)
-                    } else {
-                        first
+            let (a, used) = match self.acquire(img, start, step_px) {
+                // Found only by the search, off the base: a tube at the base too dim
+                // on one limb for the fixed threshold, found at its noise's, is the
+                // catheter rather than what the search reached.
+                Ok(a) if a.offset_px > BASE_OFF_WIDTHS * start.width_px => {
+                    self.acquire_dim(img, start, step_px).unwrap_or((a, *img))
+                }
+                Ok(a) => (a, *img),
+                Err(TraceFailure::NoCatheter) => self.acquire_dim(img, start, step_px)?,
+                Err(e) => return Err(e),
+            };
+            lines.push(a.line);
+            offsets[k] = a.offset_px;
+            readings[k] = used.reading();
+        }
+        // A view whose trace found no end and did not run off the image may show a
+        // tube dimmer than the fixed threshold allows: it is traced again with the
+        // threshold its own noise allows, and that trace stands if it finds an end.
+        for (k, (img, start)) in views.iter().zip(&self.starts).enumerate() {
+            let l = &lines[k];
+            if l.tip.is_some() || l.tip_beyond.is_some() || l.left_image {
+                continue;
+            }
+            // Then, if that finds none either, read by its bands too.
+            for view in dimmer_views(img) {
+                if let Ok(a) = self.acquire(&view, start, step_px) {
+                    if a.line.tip.is_some() {
+                        lines[k] = a.line;
+                        offsets[k] = a.offset_px;
+                        readings[k] = view.reading();
+                        break;
                     }
                 }
-                None => first,
-            };
-            lines.push(t.line);
-            offsets[k] = t.offset_px;
-            readings[k] = t.reading;
+            }
         }
         Ok(Traced {
             lines,
             base_offset_px: offsets,
             readings,
         })
-    }
-
-    /// One view's trace from its start (see [`Self::trace_pair`]).
-    fn trace_view(
-        &self,
-        img: &GreyView,
-        start: &TraceStart,
-        step_px: f64,
-    ) -> Result<ViewTrace, TraceFailure> {
-        let (a, used) = match self.acquire(img, start, step_px) {
-            // Found only by the search, off the base: a tube at the base too dim
-            // on one limb for the fixed threshold, found at its noise's, is the
-            // catheter rather than what the search reached.
-            Ok(a) if a.offset_px > BASE_OFF_WIDTHS * start.width_px => {
-                self.acquire_dim(img, start, step_px).unwrap_or((a, *img))
-            }
-            Ok(a) => (a, *img),
-            Err(TraceFailure::NoCatheter) => self.acquire_dim(img, start, step_px)?,
-            Err(e) => return Err(e),
-        };
-        let mut t = ViewTrace {
-            line: a.line,
-            offset_px: a.offset_px,
-            reading: used.reading(),
-        };
-        // A trace that found no end and did not run off the image may show a tube
-        // dimmer than the fixed threshold allows: it is traced again with the
-        // threshold its own noise allows, and that trace stands if it finds an end.
-        if t.line.tip.is_some() || t.line.tip_beyond.is_some() || t.line.left_image {
-            return Ok(t);
-        }
-        // Then, if that finds none either, read by its bands too.
-        for view in dimmer_views(img) {
-            if let Ok(a) = self.acquire(&view, start, step_px) {
-                if a.line.tip.is_some() {
-                    t = ViewTrace {
-                        line: a.line,
-                        offset_px: a.offset_px,
-                        reading: view.reading(),
-                    };
-                    break;
-                }
-            }
-        }
-        Ok(t)
     }
 
     /// A tube too dim for the fixed threshold is not found at all: it is looked for

@@ -213,9 +213,6 @@ pub struct Tracker<'p> {
     pipeline: &'p Pipeline,
     check: TimeCheck,
     tracking: bool,
-    /// The blur each view's edges were last read with ([`Estimate::edge_sigma_px`]):
-    /// the next frame starts from it.
-    edge_sigma_px: Option<[f64; 2]>,
 }
 
 impl<'p> Tracker<'p> {
@@ -226,7 +223,6 @@ impl<'p> Tracker<'p> {
             pipeline,
             check: limits.map_or_else(TimeCheck::off, TimeCheck::new),
             tracking,
-            edge_sigma_px: None,
         }
     }
 
@@ -234,26 +230,20 @@ impl<'p> Tracker<'p> {
     pub fn process(&mut self, time_s: f64, left: GreyImage, right: GreyImage) -> Estimate {
         let p = self.pipeline;
         let prior = self.check.prior(time_s).filter(|_| self.tracking);
-        let blur = self.edge_sigma_px;
         let e = match prior {
             Some(q) => {
-                let e = p.process_after(left, right, Some(&q), blur);
+                let e = p.process_from(left, right, &q);
                 // A tracked fit that failed or fits poorly: the full search.
                 if e.status == Status::Ok {
                     e
                 } else {
-                    p.process_after(left, right, None, blur)
+                    p.process(left, right)
                 }
             }
-            None => p.process_after(left, right, None, blur),
+            None => p.process(left, right),
         };
-        if e.edge_sigma_px.is_some() {
-            self.edge_sigma_px = e.edge_sigma_px;
-        }
         self.check
-            .observe(time_s, e, |q| {
-                Some(p.process_after(left, right, Some(q), blur))
-            })
+            .observe(time_s, e, |q| Some(p.process_from(left, right, q)))
             .0
     }
 }

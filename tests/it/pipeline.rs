@@ -283,42 +283,6 @@ fn jsonl_rows_carry_uncertainty() {
     assert!(v[0]["phi_deg"].is_null() || v[0]["theta_deg"].as_f64().unwrap() >= 1.0);
 }
 
-/// Each view reads its own blur off its edges and reports it (`edge_sigma_px`): the
-/// renderer's optical σ with the profile's own smoothing, whose variances add to
-/// 0.583 px² (see `edges::the_edges_flanks_give_the_views_blur_whatever_the_shading_inside`).
-/// The default look, sharp and blurred, 10 frames each: the median of both views'
-/// readings within 0.1 px of that (a tenth of the eval's range), every one within
-/// 0.2 px. Measured: medians 0.89 (0.913 expected) and 1.39 px (1.380), readings
-/// 0.83–0.92 and 1.33–1.43 px.
-#[test]
-fn each_view_reads_its_own_blur_off_its_edges() {
-    for blur in [0.5f64, 1.15] {
-        let (_tmp, dir) = render_look_for(&["--blur-px", &blur.to_string()], 0.05);
-        let (jl, _) = run_process(dir.to_str().unwrap(), &["--jsonl"]);
-        let want = (0.583 + blur * blur).sqrt();
-        let mut read: Vec<f64> = Vec::new();
-        for line in jl.lines() {
-            let v: serde_json::Value = serde_json::from_str(line).unwrap();
-            let s = v["edge_sigma_px"].as_array().expect("edge_sigma_px");
-            read.extend(s.iter().map(|x| x.as_f64().unwrap()));
-        }
-        assert_eq!(read.len(), 20, "blur {blur}: both views of 10 frames");
-        read.sort_by(f64::total_cmp);
-        let median = 0.5 * (read[9] + read[10]);
-        eprintln!("blur {blur}: read {read:.3?}, median {median:.3}, expected {want:.3}");
-        assert!(
-            (median - want).abs() < 0.1,
-            "blur {blur}: median {median:.3} px against {want:.3}"
-        );
-        for got in &read {
-            assert!(
-                (got - want).abs() < 0.2,
-                "blur {blur}: a reading of {got:.3} px against {want:.3}"
-            );
-        }
-    }
-}
-
 #[test]
 fn bench_json_line() {
     let o = bin()
@@ -605,13 +569,10 @@ fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
 /// A second look and rig, on clutter: light from the front-left and low, a brighter
 /// catheter, the edges blurred 1 px, a 50 mm baseline at 380 mm seen from −15°.
 /// With the base registered from its own rest and bent recordings (the workflow of
-/// a new rig) it meets the mean bars; through the renderer's true base it does not
-/// (its edges sit ≈ 0.15 px outside the outline, more in one view than the other:
-/// θ 0.45° mean, Lc 1.1 mm max — README "Status"). The largest errors rest on the
-/// registration from three frames a recording: 0.83° / 0.97 mm until the shading
-/// correction took each view's own blur (session 30), 1.29° / 1.42 mm since, with
-/// the true base's errors over 1 s of the sweep unchanged (θ 0.409 → 0.417° mean,
-/// 18 → 17 gross errors, all within 3 SD).
+/// a new rig) it meets every bar but the largest length error (1.06 mm: a frame
+/// bent 65° towards the cameras, both tips read short); through the renderer's true
+/// base it does not (its edges sit ≈ 0.15 px outside the outline, more in one view
+/// than the other: θ 0.45° mean, Lc 1.1 mm max — README "Status").
 #[test]
 fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     let look = [
@@ -642,10 +603,10 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     register_look(&dir, &look);
     let e = measure_look(&dir);
     assert_eq!(e.ok, 40);
-    // The mean bars; the largest errors as the registration leaves them (above).
+    // Every bar but the largest length error: a frame bent 65° towards the cameras
+    // reads both tips short (1.06 mm measured; README "Status").
     let bars = Bars {
-        theta_max_deg: 1.5,
-        length_max_mm: 1.6,
+        length_max_mm: 1.25,
         ..BARS
     };
     assert_within("second look, registered base", &e, &bars);
@@ -1475,11 +1436,10 @@ fn a_faint_end_short_of_the_rim_is_within_its_uncertainty() {
 }
 
 /// A length that would rest on one faint end (drawn by `eval --seed 10051`, look 5:
-/// cluttered, contrast 0.54, noise 3.9, blur 1.08 px; frame 47): one view reads no
-/// end, the other's end stands barely above the ground, and the fit through it came
-/// out 5.3 mm long. Where the tube stops the images do not say: the frame is
-/// `tip_not_visible`, its shape kept in `rejected` for diagnosis. (Frame 39 of the
-/// look, this test's until session 30, now fails its fit outright.)
+/// cluttered, contrast 0.54, noise 3.9, blur 1.08 px): the right view reads no end,
+/// the left view's end stands barely above the ground, and the fit through it came
+/// out 7.9 mm long. Where the tube stops the images do not say: the frame is
+/// `tip_not_visible`, its shape kept in `rejected` for diagnosis.
 #[test]
 fn a_length_resting_on_one_faint_end_is_not_measured() {
     use tendonscope::model::{Configuration, Robot};
@@ -1505,8 +1465,8 @@ fn a_length_resting_on_one_faint_end_is_not_measured() {
         ..RigSpec::default()
     }
     .build();
-    let q = Configuration::from_degrees(78.317710, 68.761628, 152.668113);
-    let e = measure_frame_at(rig, robot, &look, 47, q);
+    let q = Configuration::from_degrees(75.888163, 34.130258, 152.835618);
+    let e = measure_frame_at(rig, robot, &look, 39, q);
     assert_eq!(e.status, Status::TipNotVisible, "{e:?}");
     assert_eq!(
         e.tip_seen.iter().filter(|s| **s).count(),

@@ -1,10 +1,8 @@
 //! One tube edge in a profile across the axis: the significant gradient extremum
 //! nearest its predicted place, moved out to the outline (the outermost extremum of
-//! its rise) and corrected for the shading ramp behind it, at the blur its view's
-//! edges show on their outer flanks ([`flank_sigma_px`]).
+//! its rise) and corrected for the shading ramp behind it.
 
 use super::profile::{parabola_offset, PROFILE_STEP_PX};
-use nalgebra::{Matrix3, Vector3};
 
 /// An edge needs at most this gradient (grey levels per px after smoothing) to
 /// count: well above sensor noise (σ ≈ 2 gives ≈ 0.7 here), well below a real tube
@@ -18,11 +16,10 @@ pub const MIN_EDGE_GRADIENT: f64 = 5.0;
 /// on a dim limb; 0.5 let a weak limb's edge wander by 2 px between stations).
 const OUTER_WALK_FRACTION: f64 = 0.3;
 const OUTER_MIN_FRACTION: f64 = 0.7;
-/// Blur of a profile's edges (px) for [`shading_corrected`] until a view's own is
-/// measured ([`flank_sigma_px`]): the profile's own smoothing (bilinear sampling,
-/// 3-line mean, binomial filter, central difference: ≈ 0.76 px) with a typical
-/// 0.6–0.7 px optical blur.
-pub const SHADING_SIGMA_PX: f64 = 1.0;
+/// Blur of a profile's edges (px) for [`shading_corrected`]: the profile's own
+/// smoothing (bilinear sampling, 3-line mean, binomial filter, central difference:
+/// ≈ 0.76 px) with a typical 0.6–0.7 px optical blur.
+pub(crate) const SHADING_SIGMA_PX: f64 = 1.0;
 /// Where the ramp slope is read (σ inside the peak), and its bound (fraction of
 /// the peak's gradient: beyond it the profile is no step-and-ramp).
 const SHADING_PROBE_SIGMAS: f64 = 2.5;
@@ -33,18 +30,16 @@ const SHADING_MAX_RAMP: f64 = 0.8;
 /// per px). Three steps, each against a way a gradient peak misses the outline:
 /// the significant extremum nearest the prediction (not clutter further out), then
 /// the outermost extremum of the rise it belongs to (a shading ramp inside a
-/// side-lit tube peaks inside its dim limb), then [`shading_corrected`] for edges
-/// blurred by `sigma_px`.
+/// side-lit tube peaks inside its dim limb), then [`shading_corrected`].
 pub(crate) fn tube_edge(
     d: &[f64],
     predicted: f64,
     reach: f64,
     maximum: bool,
     min_gradient: f64,
-    sigma_px: f64,
 ) -> Option<(f64, f64)> {
     let thr = edge_threshold(d, if maximum { 1.0 } else { -1.0 }, min_gradient);
-    tube_edge_above(d, predicted, reach, maximum, thr, min_gradient, sigma_px)
+    tube_edge_above(d, predicted, reach, maximum, thr, min_gradient)
 }
 
 /// [`tube_edge`] with the significance threshold `thr` (derivative per sample)
@@ -58,7 +53,6 @@ pub(crate) fn tube_edge_above(
     maximum: bool,
     thr: f64,
     min_gradient: f64,
-    sigma_px: f64,
 ) -> Option<(f64, f64)> {
     let (i, g) = nearest_extremum(d, predicted, maximum, thr)?;
     let limit = if maximum {
@@ -67,7 +61,7 @@ pub(crate) fn tube_edge_above(
         predicted + reach
     };
     let (pos, g) = outermost_of_rise(d, i, g, maximum, limit, thr, min_gradient);
-    let sigma = sigma_px / PROFILE_STEP_PX;
+    let sigma = SHADING_SIGMA_PX / PROFILE_STEP_PX;
     Some((
         shading_corrected(d, pos, g * PROFILE_STEP_PX, maximum, sigma),
         g,
@@ -169,88 +163,3 @@ pub(crate) fn shading_corrected(d: &[f64], pos: f64, peak: f64, maximum: bool, s
     }
     pos - inward * (b * sigma * sigma / step).clamp(-sigma, sigma)
 }
-
-/// The blur (px, the profile's smoothing with the optics') of an edge whose gradient
-/// lobe peaks near sample `pos` of `d` (rising for `maximum`): the σ of the Gaussian
-/// through the lobe's outer flank, from its peak out to [`FLANK_LOW`] of it. Outside
-/// the outline only the ground lies; what the light does inside reaches the flank
-/// through the blur of the ramp behind the step (the lobe is a g(x) + b Φ(x), as in
-/// [`shading_corrected`]), which is taken out with the ramp's slope read inside; a
-/// free centre lets the step lie off the peak. `None` where the flank is too short.
-pub(crate) fn flank_sigma_px(d: &[f64], pos: f64, maximum: bool) -> Option<f64> {
-    let sign = if maximum { 1.0 } else { -1.0 };
-    let n = d.len();
-    if n < 3 {
-        return None;
-    }
-    // The lobe's own peak within a sample of `pos` (a corrected edge lies off it).
-    let near = (pos.round().max(1.0) as usize).min(n - 2);
-    let i = ((near - 1).max(1)..=(near + 1).min(n - 2))
-        .max_by(|a, b| (sign * d[*a]).total_cmp(&(sign * d[*b])))?;
-    let peak_at = i as f64 + parabola_offset(sign * d[i - 1], sign * d[i], sign * d[i + 1]);
-    let peak = (sign * at(d, peak_at)).max(sign * d[i]);
-    if peak <= 0.0 {
-        return None;
-    }
-    // The flank from the peak outwards (towards lower indices for a rising edge):
-    // (px outwards of the peak, value).
-    let flank: Vec<(f64, f64)> = (0..=FLANK_SAMPLES)
-        .map_while(|k| {
-            let j = if maximum {
-                i.checked_sub(k)?
-            } else {
-                Some(i + k).filter(|j| *j < n)?
-            };
-            let v = sign * d[j];
-            (v >= FLANK_LOW * peak).then_some((sign * (peak_at - j as f64) * PROFILE_STEP_PX, v))
-        })
-        .collect();
-    // ln v = c₀ + c₁ u + c₂ u², the Gaussian of σ² = −1 / 2c₂ centred on the step at
-    // u₀ = −c₁ / 2c₂, after the ramp's share b Φ((u₀ − u)/σ) is taken from each value.
-    let fit = |prior: Option<(f64, f64)>| -> Option<(f64, f64)> {
-        let b = prior.map_or(0.0, |(s, _)| {
-            (sign
-                * at(
-                    d,
-                    peak_at + sign * SHADING_PROBE_SIGMAS * s / PROFILE_STEP_PX,
-                ))
-            .clamp(-SHADING_MAX_RAMP * peak, SHADING_MAX_RAMP * peak)
-        });
-        let mut m = Matrix3::<f64>::zeros();
-        let mut r = Vector3::<f64>::zeros();
-        let mut count = 0;
-        for &(u, v) in &flank {
-            let v = v - prior.map_or(0.0, |(s, u0)| b * normal_cdf((u0 - u) / s));
-            if v <= FLANK_LOW * peak {
-                continue;
-            }
-            let q = Vector3::new(1.0, u, u * u);
-            // Weighted by v²: the log's noise falls as the value grows.
-            m += q * q.transpose() * (v * v);
-            r += q * (v.ln() * v * v);
-            count += 1;
-        }
-        if count < 4 {
-            return None;
-        }
-        let c = m.try_inverse()? * r;
-        (c[2] < 0.0).then(|| ((-0.5 / c[2]).sqrt(), -c[1] / (2.0 * c[2])))
-    };
-    let mut at_step = fit(None)?;
-    for _ in 0..FLANK_RAMP_PASSES {
-        at_step = fit(Some(at_step))?;
-    }
-    Some(at_step.0)
-}
-
-/// Φ, the standard normal distribution function.
-fn normal_cdf(z: f64) -> f64 {
-    0.5 * (1.0 + libm::erf(z / std::f64::consts::SQRT_2))
-}
-
-/// Passes of [`flank_sigma_px`] with the ramp's share taken out at the σ found.
-const FLANK_RAMP_PASSES: usize = 2;
-/// The flank samples [`flank_sigma_px`] reads: down to this share of the peak, at
-/// most this many samples out.
-const FLANK_LOW: f64 = 0.15;
-const FLANK_SAMPLES: usize = 10;

@@ -2,7 +2,7 @@
 //! background (or the strongest falling edge), cut back where something narrower
 //! than the tube continues it.
 
-use super::edge::shading_corrected;
+use super::edge::{shading_corrected, SHADING_SIGMA_PX};
 use super::profile::{
     derivative, extreme, parabola_offset, smooth, GreyView, TubeEnd, PROFILE_STEP_PX,
 };
@@ -34,7 +34,7 @@ pub(crate) const AXIS_LINES_WIDTHS: [f64; 3] = [-0.08, 0.0, 0.08];
 /// seen face-on may be far dimmer than the body: the body–face boundary is an edge
 /// too, but not the end, so "background" is judged in grey levels, not relative to
 /// the body's contrast.
-fn end_edge(p: &[f64], back: f64, bg: f64, tube_end: TubeEnd, sigma_px: f64) -> Option<f64> {
+fn end_edge(p: &[f64], back: f64, bg: f64, tube_end: TubeEnd) -> Option<f64> {
     if !bg.is_finite() || p.len() < 8 {
         return None;
     }
@@ -83,7 +83,7 @@ fn end_edge(p: &[f64], back: f64, bg: f64, tube_end: TubeEnd, sigma_px: f64) -> 
             pos,
             bv,
             false,
-            sigma_px / PROFILE_STEP_PX,
+            SHADING_SIGMA_PX / PROFILE_STEP_PX,
         ));
     }
     Some(pos)
@@ -258,7 +258,7 @@ pub fn find_end(
     // Fallback when the profile never settles to the background (clutter beyond the
     // tip): the strongest falling edge — not on a line the border cut, where the end
     // may lie past it.
-    let end = match end_edge(&prof, back, bg, img.tube_end, img.edge_sigma_px) {
+    let end = match end_edge(&prof, back, bg, img.tube_end) {
         Some(i) => Some(i),
         None if cut => return EndSearch::OutOfImage,
         None => extreme(&d, 1, d.len() - 1, false)

@@ -39,9 +39,6 @@ pub struct Edge {
     /// 0 for an edge not found (a one-edge station), whose position is a guess.
     pub gradient: f64,
     pub side: f64,
-    /// The blur of its gradient lobe's outer flank (px), where read
-    /// ([`Centreline::edge_sigma_px`]).
-    pub flank_sigma_px: Option<f64>,
 }
 
 /// A one-edge station traced past the last station with both edges: clutter
@@ -74,33 +71,6 @@ pub struct Centreline {
     pub background_grey: f64,
     /// Tube width near its end (px).
     pub width_px: f64,
-}
-
-/// Fewer flanks than this on a side of a trace leave that side out of its view's
-/// blur ([`Centreline::edge_sigma_px`]).
-pub const MIN_SIDE_FLANKS: usize = 8;
-
-impl Centreline {
-    /// The blur of this view's edges (px): the median of each side's flank σ, the
-    /// smaller of the two where both have at least [`MIN_SIDE_FLANKS`]. The optics
-    /// blur the whole tube alike, while a limb the light leaves as dim as its ground
-    /// has broad, walked-out lobes: the sharper side's median is the optics'.
-    pub fn edge_sigma_px(&self) -> Option<f64> {
-        (0..2)
-            .filter_map(|side| {
-                let mut s: Vec<f64> = self
-                    .edges
-                    .iter()
-                    .filter_map(|e| e[side].flank_sigma_px)
-                    .collect();
-                if s.len() < MIN_SIDE_FLANKS {
-                    return None;
-                }
-                let mid = s.len() / 2;
-                Some(*s.select_nth_unstable_by(mid, f64::total_cmp).1)
-            })
-            .min_by(f64::total_cmp)
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -86,15 +86,9 @@ pub fn probe_section(img: &GreyView, section: &PredictedSection, tol_px: f64) ->
         let d = derivative(&samples);
         let rising = t[k] < t[1 - k];
         let predicted = half / PROFILE_STEP_PX;
-        if let Some((pos, g)) = tube_edge_above(
-            &d,
-            predicted,
-            reach,
-            rising,
-            thr,
-            img.min_edge_gradient,
-            img.edge_sigma_px,
-        ) {
+        if let Some((pos, g)) =
+            tube_edge_above(&d, predicted, reach, rising, thr, img.min_edge_gradient)
+        {
             let offset = (pos - predicted) * PROFILE_STEP_PX;
             if offset.abs() <= tol_px {
                 *e = Some(ProbedEdge {
@@ -137,7 +131,6 @@ pub fn probe_edge(
         true,
         thr,
         img.min_edge_gradient,
-        img.edge_sigma_px,
     )?;
     let offset = (pos - predicted) * PROFILE_STEP_PX;
     (offset.abs() <= tol_px).then(|| ProbedEdge {

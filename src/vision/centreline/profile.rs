@@ -53,9 +53,6 @@ pub struct GreyView<'a> {
     /// Parallel lines each profile averages ([`PROFILE_LINES`], or
     /// [`LONG_PROFILE_LINES`] in a view read [`Self::along_longer`]).
     profile_lines: usize,
-    /// The blur of this view's edges in its profiles (px), which the shading
-    /// correction of every edge and end is scaled by ([`Self::with_edge_sigma`]).
-    pub edge_sigma_px: f64,
 }
 
 /// How a view was read where the trace found the tube: the rest of the frame (its
@@ -64,7 +61,6 @@ pub struct GreyView<'a> {
 pub struct Reading {
     pub min_edge_gradient: f64,
     profile_lines: usize,
-    pub edge_sigma_px: f64,
 }
 
 impl<'a> GreyView<'a> {
@@ -73,7 +69,6 @@ impl<'a> GreyView<'a> {
         Reading {
             min_edge_gradient: self.min_edge_gradient,
             profile_lines: self.profile_lines,
-            edge_sigma_px: self.edge_sigma_px,
         }
     }
 
@@ -82,15 +77,6 @@ impl<'a> GreyView<'a> {
         GreyView {
             min_edge_gradient: r.min_edge_gradient,
             profile_lines: r.profile_lines,
-            edge_sigma_px: r.edge_sigma_px,
-            ..*self
-        }
-    }
-
-    /// The same image with its edges' blur measured as `sigma_px`.
-    pub fn with_edge_sigma(&self, sigma_px: f64) -> Self {
-        GreyView {
-            edge_sigma_px: sigma_px,
             ..*self
         }
     }
@@ -120,7 +106,6 @@ impl<'a> GreyView<'a> {
             band_pairs: false,
             bridge_gaps: false,
             profile_lines: PROFILE_LINES,
-            edge_sigma_px: super::edge::SHADING_SIGMA_PX,
         }
     }
 

@@ -2,7 +2,7 @@
 //! profile across the predicted axis whose two edges (or, where one is lost, one
 //! edge) place the next centre; then the end search past the last station.
 
-use super::edge::{flank_sigma_px, tube_edge};
+use super::edge::tube_edge;
 use super::end::{find_end, EndSearch, TIP_REACH_WIDTHS};
 use super::profile::{derivative, parabola_offset, GreyView, TubeEnd, PROFILE_STEP_PX};
 use super::{BeyondStation, Centreline, Edge, TraceFailure};
@@ -64,9 +64,6 @@ const BRIDGE_WIDTHS: f64 = 4.0;
 const BRIDGE_CONFIRM: usize = 3;
 const MAX_BRIDGES: usize = 2;
 
-/// Paired stations whose edges' flanks are read for the view's blur: one in this many.
-const FLANK_EVERY_STATIONS: usize = 1;
-
 /// An edge found in a profile: position (samples) and gradient (grey/px).
 type Found = (f64, f64);
 
@@ -98,8 +95,6 @@ enum Station {
 /// A profile's frame: where its samples lie and where the edges are predicted.
 struct Profile {
     samples: Vec<f64>,
-    /// The blur of its view's edges (px): [`GreyView::edge_sigma_px`].
-    sigma_px: f64,
     /// Half its length (px): sample 0 lies `half` before the predicted centre.
     half: f64,
     /// The predicted centre and half-width (samples).
@@ -223,7 +218,6 @@ impl TraceState {
         let half = self.width * 0.85;
         let samples = img.profile(pos, self.along, across, half)?;
         Some(Profile {
-            sigma_px: img.edge_sigma_px,
             mid: (samples.len() / 2) as f64,
             half_w: self.width / 2.0 / PROFILE_STEP_PX,
             samples,
@@ -278,8 +272,8 @@ impl TraceState {
         let (mid, half_w, width) = (p.mid, p.half_w, self.width);
         // How far outside its predicted place an edge may be taken (samples).
         let reach = OUTER_REACH_WIDTHS * width / PROFILE_STEP_PX;
-        let near_a = tube_edge(&d, mid - half_w, reach, true, min_gradient, p.sigma_px);
-        let near_b = tube_edge(&d, mid + half_w, reach, false, min_gradient, p.sigma_px);
+        let near_a = tube_edge(&d, mid - half_w, reach, true, min_gradient);
+        let near_b = tube_edge(&d, mid + half_w, reach, false, min_gradient);
         let pair = near_a.zip(near_b).and_then(|((a, ga), (b, gb))| {
             let w = (b - a) * PROFILE_STEP_PX;
             // Once the trace is under way, each edge near where it is predicted: an
@@ -343,8 +337,8 @@ impl TraceState {
             return None;
         }
         let (mid, half_w, width) = (p.mid, p.half_w, self.width);
-        let (a, ga) = tube_edge(d, mid - half_w, reach, false, min_gradient, p.sigma_px)?;
-        let (b, gb) = tube_edge(d, mid + half_w, reach, true, min_gradient, p.sigma_px)?;
+        let (a, ga) = tube_edge(d, mid - half_w, reach, false, min_gradient)?;
+        let (b, gb) = tube_edge(d, mid + half_w, reach, true, min_gradient)?;
         let tol = PAIR_EDGE_TOL_WIDTHS * width / PROFILE_STEP_PX;
         let w = (b - a) * PROFILE_STEP_PX;
         let good = ga >= min_gradient
@@ -440,13 +434,11 @@ impl TraceState {
             px: self.pos + across * at,
             gradient: g,
             side,
-            flank_sigma_px: None,
         };
         let lost = Edge {
             px: centre + across * (-side * self.width / 2.0),
             gradient: 0.0,
             side: -side,
-            flank_sigma_px: None,
         };
         self.points.push(centre);
         self.edges.push(if side < 0.0 {
@@ -489,32 +481,17 @@ impl TraceState {
         } else {
             levels.contrast
         });
-        // Flanks read at every few stations (the blur is the view's, one median of
-        // them), where the tube stands out of its ground as itself: before a
-        // brighter ground the ground's own edges lie beside the tube's, and a pair
-        // read by its band has no lobes to speak of.
-        let (fa, fb) = if levels.reversed
-            || ga.min(gb) < super::edge::MIN_EDGE_GRADIENT
-            || self.points.len() % FLANK_EVERY_STATIONS != 0
-        {
-            (None, None)
-        } else {
-            let d = derivative(&p.samples);
-            (flank_sigma_px(&d, a, true), flank_sigma_px(&d, b, false))
-        };
         self.points.push(centre);
         self.edges.push([
             Edge {
                 px: self.pos + across * (-p.half + a * PROFILE_STEP_PX),
                 gradient: ga,
                 side: -1.0,
-                flank_sigma_px: fa,
             },
             Edge {
                 px: self.pos + across * (-p.half + b * PROFILE_STEP_PX),
                 gradient: gb,
                 side: 1.0,
-                flank_sigma_px: fb,
             },
         ]);
         self.widths.push(w);
