@@ -27,6 +27,9 @@ pub struct Args {
     /// Fit each side's common shift (as `process --side-shifts`).
     #[arg(long)]
     side_shifts: bool,
+    /// Fit the tube's apparent width free (as `process --free-width`).
+    #[arg(long)]
+    free_width: bool,
 }
 
 /// The pipeline alone, on one thread, on frames already decoded in memory.
@@ -38,6 +41,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         a.robot.clone(),
         tendonscope::pipeline::PipelineOptions {
             side_shifts: a.side_shifts,
+            free_width: a.free_width,
             ..Default::default()
         },
     )?;

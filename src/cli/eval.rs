@@ -30,6 +30,10 @@ pub struct Args {
     /// Measure with each side's common shift fitted (as `process --side-shifts`).
     #[arg(long)]
     side_shifts: bool,
+    /// Measure (and register) with the tube's apparent width free (as
+    /// `process --free-width`).
+    #[arg(long)]
+    free_width: bool,
     /// Render every look with uniform shading (no light, no texture) but otherwise
     /// the same looks and shapes: the error left is the geometry's, not the light's.
     #[arg(long)]
@@ -166,6 +170,7 @@ pub fn run_cli(a: Args) -> Result<ExitCode> {
         keep: a.keep.clone(),
         pipeline: tendonscope::pipeline::PipelineOptions {
             side_shifts: a.side_shifts,
+            free_width: a.free_width,
             ..Default::default()
         },
         flat_shading: a.flat_shading,

@@ -48,6 +48,11 @@ pub struct ImageArgs {
     /// amount (for a glossy tube lit from behind and aside; see README).
     #[arg(long)]
     side_shifts: bool,
+    /// Fit each frame's last shape (and the base registration's last solve) with
+    /// the tube's apparent width free, for light that widens or narrows the
+    /// outline (see README; off by default).
+    #[arg(long)]
+    free_width: bool,
 }
 
 impl ImageArgs {
@@ -66,6 +71,7 @@ impl ImageArgs {
         PipelineOptions {
             polarity: self.polarity(),
             side_shifts: self.side_shifts,
+            free_width: self.free_width,
         }
     }
 

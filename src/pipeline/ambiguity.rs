@@ -4,7 +4,7 @@
 //! is the answer, if about as well the frame is ambiguous.
 
 use super::measure::ViewMeasure;
-use super::refine::Refinement;
+use super::refine::{Refinement, Width};
 use super::Pipeline;
 use crate::model::{arc_frame, arc_point, Configuration};
 use crate::vision::rig::View;
@@ -62,7 +62,7 @@ impl Pipeline {
         };
         let refit = self
             .mirrored(&q, view)
-            .and_then(|m| self.refine(m, measures));
+            .and_then(|m| self.refine_with(m, measures, Width::Free));
         match refit.filter(distinct) {
             Some(m) if m.rms_px < fit.rms_px => Checked {
                 refinement: Some(m),
@@ -84,7 +84,10 @@ impl Pipeline {
     /// [`SIGHT_SDS`] of the length's SD away along the length's direction of
     /// uncertainty. A distinct answer that fits clearly better is taken; one about
     /// as good ([`SIGHT_CLEAR`]) leaves the better of the two, as uncertain as the
-    /// choice between them.
+    /// choice between them. Where the fit takes the tube's apparent width free, the
+    /// width can hide such a slide (a slightly wider tube at the wrong length), so
+    /// the search is made once more with the width held, and a second answer found
+    /// there widens the fit's uncertainty as well.
     pub(super) fn check_line_of_sight(
         &self,
         checked: Checked,
@@ -93,29 +96,62 @@ impl Pipeline {
         let Some(fit) = checked.refinement.filter(|_| !checked.ambiguous) else {
             return checked;
         };
-        let q = fit.configuration;
-        let tip = arc_frame(&q, q.length_mm);
-        let mut end_on = false;
-        for view in View::BOTH {
-            let Ok(pose) = self.rig.cam_from_base(view) else {
-                return checked;
-            };
-            let centre = pose.inverse().translation.vector;
-            let ray = (tip.point_mm - centre).normalize();
-            end_on |= tip.tangent.dot(&ray).abs() >= END_ON_COS;
-        }
-        if !end_on {
+        if !self.seen_end_on(&fit.configuration) {
             return checked;
         }
+        let mut kept = match self.along_the_line_of_sight(&fit, measures, Width::Free) {
+            Some(other) if other.rms_px < fit.rms_px => {
+                let mut other = other;
+                if other.rms_px > fit.rms_px / SIGHT_CLEAR {
+                    widen_by_the_choice(&mut other, &fit.configuration);
+                }
+                other
+            }
+            Some(other) => {
+                let mut fit = fit;
+                widen_by_the_choice(&mut fit, &other.configuration);
+                fit
+            }
+            None => fit,
+        };
+        if self.fits_free_width() {
+            let held = self.refine_with(kept.configuration, measures, Width::Held);
+            if let Some(held) = held.filter(|h| self.plausible(&h.configuration)) {
+                if let Some(other) = self.along_the_line_of_sight(&held, measures, Width::Held) {
+                    // The held family's two answers, whichever fits better: the
+                    // free fit may lie at either.
+                    let spread = difference(&held.configuration, &other.configuration);
+                    kept.systematic += spread * spread.transpose() * 0.25;
+                }
+            }
+        }
+        Checked {
+            refinement: Some(kept),
+            ambiguous: false,
+        }
+    }
+
+    /// The best distinct answer (tip more than [`MIRROR_APART_MM`] from `fit`'s)
+    /// of fits started [`SIGHT_SDS`] of the length's SD away from `fit` along the
+    /// length's direction of uncertainty, if it fits within [`SIGHT_CLEAR`] of
+    /// `fit` or better.
+    fn along_the_line_of_sight(
+        &self,
+        fit: &Refinement,
+        measures: &[ViewMeasure],
+        width: Width,
+    ) -> Option<Refinement> {
+        let q = fit.configuration;
+        let tip = arc_point(&q, q.length_mm);
         // Along the length's own direction of uncertainty: Lc moved by SIGHT_SDS of
         // its SD, θ and ϕ by what the covariance says goes with that.
         let cov = fit.covariance();
         let var_l = cov[(2, 2)];
         if !(var_l > 0.0) || !var_l.is_finite() {
-            return checked;
+            return None;
         }
         let along = cov.column(2) / var_l.sqrt();
-        let mut best: Option<super::refine::Refinement> = None;
+        let mut best: Option<Refinement> = None;
         for k in SIGHT_SDS {
             let step = along * k;
             let start = Configuration {
@@ -126,10 +162,9 @@ impl Pipeline {
             if start.theta_rad <= 0.0 || !self.plausible(&start) {
                 continue;
             }
-            let Some(r) = self.refine(start, measures).filter(|r| {
+            let Some(r) = self.refine_with(start, measures, width).filter(|r| {
                 self.plausible(&r.configuration)
-                    && (arc_point(&r.configuration, r.configuration.length_mm) - tip.point_mm)
-                        .norm()
+                    && (arc_point(&r.configuration, r.configuration.length_mm) - tip).norm()
                         > MIRROR_APART_MM
             }) else {
                 continue;
@@ -138,35 +173,20 @@ impl Pipeline {
                 best = Some(r);
             }
         }
-        let Some(other) = best.filter(|m| m.rms_px < fit.rms_px * SIGHT_CLEAR) else {
-            return Checked {
-                refinement: Some(fit),
-                ambiguous: false,
-            };
-        };
-        // A clearly better answer was missed: it is the answer. Two about as good:
-        // the better, as uncertain as the choice between them (an even two-point
-        // mixture: a quarter of their difference squared).
-        let (mut kept, lost) = if other.rms_px < fit.rms_px {
-            (other, fit)
-        } else {
-            (fit, other)
-        };
-        if kept.rms_px > lost.rms_px / SIGHT_CLEAR {
-            let a = &kept.configuration;
-            let b = &lost.configuration;
-            let d = Vector3::new(
-                b.theta_rad - a.theta_rad,
-                (b.phi_rad - a.phi_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                    - std::f64::consts::PI,
-                b.length_mm - a.length_mm,
-            );
-            kept.systematic += d * d.transpose() * 0.25;
-        }
-        Checked {
-            refinement: Some(kept),
-            ambiguous: false,
-        }
+        best.filter(|m| m.rms_px < fit.rms_px * SIGHT_CLEAR)
+    }
+
+    /// Whether the tip of `q` is seen end-on in either view: its tangent within
+    /// [`END_ON_COS`] of the view's ray.
+    pub(super) fn seen_end_on(&self, q: &Configuration) -> bool {
+        let tip = arc_frame(q, q.length_mm);
+        View::BOTH.into_iter().any(|view| {
+            self.rig.cam_from_base(view).is_ok_and(|pose| {
+                let centre = pose.inverse().translation.vector;
+                let ray = (tip.point_mm - centre).normalize();
+                tip.tangent.dot(&ray).abs() >= END_ON_COS
+            })
+        })
     }
 
     /// How far the tip of `q` lies off the base axis along `view`'s optical axis
@@ -199,6 +219,23 @@ impl Pipeline {
         let apart = (arc_point(&m, m.length_mm) - arc_point(q, q.length_mm)).norm();
         (apart > MIRROR_APART_MM).then_some(m)
     }
+}
+
+/// (θ, ϕ, Lc) of `b` less `a`, ϕ the short way round.
+fn difference(a: &Configuration, b: &Configuration) -> Vector3<f64> {
+    Vector3::new(
+        b.theta_rad - a.theta_rad,
+        (b.phi_rad - a.phi_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI,
+        b.length_mm - a.length_mm,
+    )
+}
+
+/// Widens `kept` by the choice between it and an answer about as good at `other`
+/// (an even two-point mixture: a quarter of their difference squared).
+fn widen_by_the_choice(kept: &mut Refinement, other: &Configuration) {
+    let d = difference(&kept.configuration, other);
+    kept.systematic += d * d.transpose() * 0.25;
 }
 
 /// The view that carries the fit alone, if one does: the other has under

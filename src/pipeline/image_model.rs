@@ -2,6 +2,7 @@
 //! each view, and the residuals of the measured edges and tips against them.
 
 use super::measure::ViewMeasure;
+use super::refine::Width;
 use super::Pipeline;
 use crate::model::{arc_frame, arc_frames_array, arc_point, ArcFrame, Configuration};
 use crate::vision::rig::{Pose, PoseExt, View};
@@ -212,17 +213,25 @@ impl Pipeline {
     }
 
     /// Image residuals (edges, tips; px, weighted) of configuration `q` seen through
-    /// the given camera poses (camera from base) — the base frame registration moves
-    /// the base and calls this.
+    /// the given camera poses (camera from base), with [`Width::Free`] the edges'
+    /// common outward offset taken out as the frame fit takes it — the base frame
+    /// registration moves the base and calls this.
     pub(crate) fn residuals_for_base(
         &self,
         left_from_base: &Pose,
         q: &Configuration,
         measures: &[ViewMeasure],
+        width: Width,
         out: &mut Vec<f64>,
     ) -> bool {
         let poses = [*left_from_base, self.rig.right_from_left * left_from_base];
-        self.residuals_with(&poses, &to_params(q), measures, out)
+        let ok = self.residuals_with(&poses, &to_params(q), measures, out);
+        // As the frame fit reads the width ([`super::refine`]): a base registered
+        // with the width fixed would stand nearer or farther to match it.
+        if ok && width != Width::Held && self.fits_free_width() {
+            super::width::remove_width_offset(&super::width::WidthGroup::of(measures), out, None);
+        }
+        ok
     }
 
     fn residuals_with(

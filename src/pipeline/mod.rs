@@ -22,6 +22,7 @@ mod rim;
 mod shift;
 mod start;
 mod track;
+mod width;
 
 pub use check::{ImageCheck, ViewCheck};
 pub(crate) use covariance::{bias_patterns, rim_bias_patterns, EdgeBias};
@@ -29,6 +30,7 @@ pub use estimate::{Estimate, RejectedShape, Status, Timings, PHI_UNDEFINED_BELOW
 pub use measure::ViewMeasure;
 #[cfg(test)]
 pub(crate) use measure::WeightedEdge;
+pub(crate) use refine::Width;
 pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};
 
 use crate::model::{Configuration, LoadModel};
@@ -100,6 +102,13 @@ pub struct PipelineOptions {
     /// the cameras look from nearly the same direction
     /// ([`SIDE_SHIFT_MAX_SEPARATION_DEG`]).
     pub side_shifts: bool,
+    /// Fit each frame's last shape with the edges' common outward offset taken out
+    /// ([`width`]), the base registration's last solve alike: the tube's apparent
+    /// width then follows the light, not the shape's depth. Mends the light's pull
+    /// on both limbs; through a base registered over clutter it can cost
+    /// (docs/NOTES.md, session 32). Off by default; only where the cameras look
+    /// from nearly the same direction and side shifts are not fitted.
+    pub free_width: bool,
 }
 
 /// Where a view's trace starts: the projected point just below the base, the
@@ -402,6 +411,15 @@ impl Pipeline {
                 }
             }
         }
+        // The ends placed and the rims in, the tube's apparent width free
+        // ([`width`]): earlier, a width that follows the shape lets the ends' looks
+        // slide an end seen end-on along the line of sight.
+        if let Some(r) = refinement.filter(|_| self.fits_free_width()) {
+            refinement = self
+                .refine_with(r.configuration, &measures, refine::Width::FreeFromFit)
+                .filter(|a| self.plausible(&a.configuration))
+                .or(Some(r));
+        }
         let mirror = self.check_mirror(refinement, &measures);
         let mut checked = self.check_line_of_sight(mirror, &measures);
         // The length rests on one view's end while the other view's own end lay
@@ -497,6 +515,12 @@ impl Pipeline {
     /// the cameras look from nearly the same direction.
     pub(crate) fn fits_side_shifts(&self) -> bool {
         self.options.side_shifts && self.views_alike
+    }
+
+    /// Whether the last fits take the tube's apparent width free ([`width`]): asked
+    /// for, the cameras look from nearly the same direction, and no side shifts.
+    pub(crate) fn fits_free_width(&self) -> bool {
+        self.options.free_width && self.views_alike && !self.fits_side_shifts()
     }
 
     /// Both images have the rig's size.

@@ -5,6 +5,7 @@ use super::covariance::{polar_jacobian, systematic, tip_noise, EdgeBias};
 use super::image_model::{from_params, to_params};
 use super::measure::ViewMeasure;
 use super::shift::{remove_side_shifts, SideGroups, PRIOR_RESIDUALS};
+use super::width::{remove_width_offset, WidthGroup};
 use super::Pipeline;
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, StepControl, Termination};
 use crate::model::Configuration;
@@ -39,6 +40,16 @@ const OPTIONS: LsqOptions = LsqOptions {
     step_control: StepControl::Take,
     min_residuals: MIN_RESIDUALS,
 };
+
+/// Whether a fit takes the edges' common outward offset out ([`remove_width_offset`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Width {
+    /// From `q0` with the outline as traced, then from there with the width free.
+    Free,
+    /// The width free at once: `q0` is already a fit with it held.
+    FreeFromFit,
+    Held,
+}
 
 /// A refined fit.
 #[derive(Debug, Clone, Copy)]
@@ -78,22 +89,44 @@ impl Refinement {
 }
 
 impl Pipeline {
-    /// Robust Gauss–Newton from `q0`; `None` when the model leaves the images, the
-    /// residuals are too few, or the normal equations are singular.
-    /// With [`super::PipelineOptions::side_shifts`] the fit runs twice: from `q0`
-    /// with the outline as traced, then from there with each side's common shift
-    /// taken out ([`remove_side_shifts`]), which started from afar could explain a
-    /// wrong shape's misfit away.
+    /// Robust Gauss–Newton from `q0` with the tube's apparent width held at its
+    /// radius's; `None` when the model leaves the images, the residuals are too
+    /// few, or the normal equations are singular. With
+    /// [`super::PipelineOptions::side_shifts`] the fit runs twice: from `q0` with
+    /// the outline as traced, then from there with each side's common shift taken
+    /// out ([`remove_side_shifts`]), which started from afar could explain a wrong
+    /// shape's misfit away.
     pub(super) fn refine(&self, q0: Configuration, measures: &[ViewMeasure]) -> Option<Refinement> {
-        let traced = lsq::solve_with_jacobian(
-            to_params(&q0),
-            &OPTIONS,
-            |x, out| self.residuals(x, measures, out),
-            |x, out, jac| self.residuals_jacobian(x, measures, &STEPS, out, jac),
-        )
-        .ok()?;
+        self.refine_with(q0, measures, Width::Held)
+    }
+
+    /// [`Pipeline::refine`], with [`Width::Free`] or [`Width::FreeFromFit`] the
+    /// edges' common outward offset taken out ([`remove_width_offset`]) where the
+    /// cameras look from nearly one direction (cameras far apart see the tube lit
+    /// differently, and each view's width is then depth the other does not measure
+    /// as well; side shifts, where fitted, take precedence). Held, the width is the
+    /// tube's depth; free, the shape's depth comes from the disparity alone, and a
+    /// fit started from afar, or one that still chooses its ends, can slide an end
+    /// seen end-on along the line of sight — so the pipeline frees it once its
+    /// ends are placed.
+    pub(super) fn refine_with(
+        &self,
+        q0: Configuration,
+        measures: &[ViewMeasure],
+        width: Width,
+    ) -> Option<Refinement> {
+        let traced = |x0: Vector3<f64>| {
+            lsq::solve_with_jacobian(
+                x0,
+                &OPTIONS,
+                |x, out| self.residuals(x, measures, out),
+                |x, out, jac| self.residuals_jacobian(x, measures, &STEPS, out, jac),
+            )
+            .ok()
+        };
         let shifted = self.fits_side_shifts();
         let report = if shifted {
+            let traced = traced(to_params(&q0))?;
             let noise_var = traced.scatter_variance(3);
             let groups = SideGroups::of(measures);
             lsq::solve(traced.x, &OPTIONS, |x, out| {
@@ -104,8 +137,33 @@ impl Pipeline {
                 ok
             })
             .ok()?
+        } else if width != Width::Held && self.fits_free_width() {
+            let start = match width {
+                Width::FreeFromFit => to_params(&q0),
+                _ => traced(to_params(&q0))?.x,
+            };
+            let group = WidthGroup::of(measures);
+            lsq::solve_with_jacobian(
+                start,
+                &OPTIONS,
+                |x, out| {
+                    let ok = self.residuals(x, measures, out);
+                    if ok {
+                        remove_width_offset(&group, out, None);
+                    }
+                    ok
+                },
+                |x, out, jac| {
+                    let ok = self.residuals_jacobian(x, measures, &STEPS, out, jac);
+                    if ok {
+                        remove_width_offset(&group, out, Some(jac));
+                    }
+                    ok
+                },
+            )
+            .ok()?
         } else {
-            traced
+            traced(to_params(&q0))?
         };
         if report.termination == Termination::MaxIterations {
             tracing::trace!(iterations = report.iterations, "refinement still moving");
@@ -140,15 +198,14 @@ impl Pipeline {
                 EdgeBias::Common
             },
         );
-        // The edges' misfit is the outline's as traced, shifts and all.
-        let unshifted = if shifted {
+        // The edges' misfit is the outline's as traced, shifts, width and all.
+        let unshifted = {
             let mut r = Vec::with_capacity(n);
-            if !self.residuals(&report.x, measures, &mut r) || r.len() + PRIOR_RESIDUALS != n {
+            let priors = if shifted { PRIOR_RESIDUALS } else { 0 };
+            if !self.residuals(&report.x, measures, &mut r) || r.len() + priors != n {
                 return None;
             }
             r
-        } else {
-            report.residuals
         };
         let edges_inward_px = edges_inward_px(measures, &unshifted, &report.weights);
         let t = polar_jacobian(&x, &q);

@@ -7,7 +7,7 @@ use super::{BentFrames, RegisterError, RestLength};
 use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqError, LsqOptions, StepControl};
 use crate::model::{Configuration, LoadModel, Robot};
 use crate::pipeline::{
-    bias_patterns, rim_bias_patterns, EdgeBias, Pipeline, PipelineOptions, ViewMeasure,
+    bias_patterns, rim_bias_patterns, EdgeBias, Pipeline, PipelineOptions, ViewMeasure, Width,
 };
 use crate::vision::image::StereoFrame;
 use crate::vision::rig::{Pose, Rig};
@@ -215,6 +215,7 @@ fn residuals(
     rest: &Measured,
     bends: &[Bend],
     v: &DVector<f64>,
+    width: Width,
     all: &mut Vec<f64>,
     ends: &mut Vec<usize>,
 ) -> bool {
@@ -229,7 +230,7 @@ fn residuals(
         length_mm: p.rest_length_mm,
     };
     for m in &rest.views {
-        if !pipe.residuals_for_base(&base, &q_rest, m, &mut buf) {
+        if !pipe.residuals_for_base(&base, &q_rest, m, width, &mut buf) {
             return false;
         }
         all.extend_from_slice(&buf);
@@ -242,7 +243,7 @@ fn residuals(
             length_mm: bp.length_mm,
         };
         for m in &b.measured.views {
-            if !pipe.residuals_for_base(&base, &q, m, &mut buf) {
+            if !pipe.residuals_for_base(&base, &q, m, width, &mut buf) {
                 return false;
             }
             all.extend_from_slice(&buf);
@@ -377,15 +378,45 @@ pub(super) fn register_once(
         min_residuals: 1,
     };
     let mut ends = Vec::new();
-    let report = lsq::solve(x0, &options, |v, out| {
-        residuals(&pipe, &guess, &rest_m, &bends, v, out, &mut ends)
-    })
-    .map_err(|e| match e {
+    let failed = |e| match e {
         LsqError::ModelFailed => RegisterError::Input(
             "the model left the images during registration: is the starting frame close?".into(),
         ),
         other => RegisterError::Solver(other),
-    })?;
+    };
+    let traced = lsq::solve(x0, &options, |v, out| {
+        residuals(
+            &pipe,
+            &guess,
+            &rest_m,
+            &bends,
+            v,
+            Width::Held,
+            out,
+            &mut ends,
+        )
+    })
+    .map_err(failed)?;
+    // With the width free in the frames' fits, once more from there with it free
+    // as the frames will be measured: started from a guess millimetres off, a free
+    // width lets the base slide along a camera's line of sight.
+    let report = if pipe.fits_free_width() {
+        lsq::solve(traced.x, &options, |v, out| {
+            residuals(
+                &pipe,
+                &guess,
+                &rest_m,
+                &bends,
+                v,
+                Width::Free,
+                out,
+                &mut ends,
+            )
+        })
+        .map_err(failed)?
+    } else {
+        traced
+    };
     // The solver's last evaluation was at its answer: `ends` belong to it.
     let params = Params::unpack(&report.x);
     let np = report.x.len();

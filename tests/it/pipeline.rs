@@ -2030,6 +2030,40 @@ fn a_rim_lit_sweep_is_measured_within_the_bars_when_each_sides_shift_is_fitted()
     assert_eq!(e.gross, e.gross_covered, "a gross error outside 3 SD");
 }
 
+/// With `--free-width` the last fit takes the edges' common outward offset out
+/// instead of reading it as depth: the rim-lit sweep, whose highlight widens the
+/// outline by different amounts in the two views, reads θ closer than with the width
+/// held, and no gross error is confident. Measured (session 32): θ mean 0.31°
+/// against 0.48°, gross errors 1 against 6 of 40, each within 3 SD.
+#[test]
+fn a_rim_lit_sweep_reads_closer_with_the_width_free() {
+    let (_tmp, dir) = render_look(&RIM_LIT_LOOK);
+    let rec = dir.to_str().unwrap();
+    let (plain_csv, _) = run_process(rec, &[]);
+    let plain = errors(&plain_csv, &dir);
+    let (csv, summary) = run_process(rec, &["--free-width"]);
+    eprintln!("{summary}");
+    let e = errors(&csv, &dir);
+    eprintln!(
+        "rim-lit sweep: width held θ {:.3}°, gross {}; free θ {:.3}°, ϕ {:.3}°, Lc {:.3} mm, gross {} ({} within 3 SD)",
+        plain.theta_mean, plain.gross, e.theta_mean, e.phi_mean, e.length_mean, e.gross, e.gross_covered
+    );
+    assert_eq!(e.ok, 40);
+    assert!(
+        e.theta_mean < 0.8 * plain.theta_mean,
+        "θ {} against the held width's {}",
+        e.theta_mean,
+        plain.theta_mean
+    );
+    assert!(
+        e.gross <= plain.gross,
+        "gross {} against {}",
+        e.gross,
+        plain.gross
+    );
+    assert_eq!(e.gross, e.gross_covered, "a gross error outside 3 SD");
+}
+
 /// Bends of 78–86° turned towards the cameras (ϕ 45–135°): the end is foreshortened
 /// and sliding it along the fitted circle moves it mostly along the line of sight,
 /// so the length rests on where each view sees the end face — across the axis as
