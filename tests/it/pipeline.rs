@@ -2,7 +2,7 @@
 //! renderer's ground truth (`truth.csv`) and the load model at the true shape. The
 //! shape-sensing issue's bars are asserted where the pipeline meets them (paper-grid,
 //! sweep, hard at twice the bars, the second look with its base registered); the
-//! other looks assert today's level (README "Status").
+//! other looks assert today's level (README "Measured figures", docs/NOTES.md).
 
 use super::cli::bin;
 
@@ -532,7 +532,7 @@ const OTHER_LOOK: [&str; 22] = [
 
 /// The other look through the renderer's own base frame, then through one
 /// registered from the look's own rest and bent recordings. Asserts the level
-/// reached (README "Status"): through the true base the θ bars are NOT met (a
+/// reached (README "Measured figures", docs/NOTES.md): through the true base the θ bars are NOT met (a
 /// 0.2 px difference between the two views' edge bias reads as depth); registered,
 /// as a user would, that bias is taken up by the base and every bar is met. Where
 /// the bars are missed, the SDs say so.
@@ -572,7 +572,7 @@ fn another_look_and_rig_with_its_base_registered_meets_the_bars() {
 /// a new rig) it meets every bar but the largest length error (1.06 mm: a frame
 /// bent 65° towards the cameras, both tips read short); through the renderer's true
 /// base it does not (its edges sit ≈ 0.15 px outside the outline, more in one view
-/// than the other: θ 0.45° mean, Lc 1.1 mm max — README "Status").
+/// than the other: θ 0.45° mean, Lc 1.1 mm max — README "Measured figures", docs/NOTES.md).
 #[test]
 fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     let look = [
@@ -604,7 +604,7 @@ fn a_second_look_and_rig_with_its_base_registered_meets_the_mean_bars() {
     let e = measure_look(&dir);
     assert_eq!(e.ok, 40);
     // Every bar but the largest length error: a frame bent 65° towards the cameras
-    // reads both tips short (1.06 mm measured; README "Status").
+    // reads both tips short (1.06 mm measured; README "Measured figures", docs/NOTES.md).
     let bars = Bars {
         length_max_mm: 1.25,
         ..BARS
