@@ -22,7 +22,8 @@ pub struct Args {
     seed: u64,
     #[arg(long)]
     robot: Option<PathBuf>,
-    /// Keep the rendered recordings (look-NN/{measure,rest,bent1,bent2}) here.
+    /// Keep the rendered recordings (look-NN/{measure,rest,bent1,bent2}, each with the
+    /// renderer's rig.yaml) and each look's registered base (look-NN/registered-rig.yaml) here.
     #[arg(long)]
     keep: Option<PathBuf>,
     #[arg(long)]

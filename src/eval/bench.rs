@@ -279,6 +279,10 @@ fn run_look(
             Ok(reg) => {
                 let mut r = rig.clone();
                 r.left_from_base = Some(reg.left_from_base);
+                // Beside the kept recordings, so that a look's frames can be
+                // processed again as the benchmark measured them.
+                r.save(dir.join("registered-rig.yaml"))
+                    .map_err(|e| EvalRunError::Setup(e.to_string()))?;
                 let offset = rig
                     .left_from_base
                     .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());

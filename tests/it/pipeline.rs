@@ -885,6 +885,19 @@ fn eval_measures_kept_looks_as_process_does() {
         "{} vs {eval_mean}",
         e.theta_mean
     );
+    // And through the base it registered, which it keeps beside the recordings.
+    let measure = keep.join("look-00/measure");
+    let rig = keep.join("look-00/registered-rig.yaml");
+    let (csv, _) = run_process(measure.to_str().unwrap(), &["--rig", rig.to_str().unwrap()]);
+    let e = errors(&csv, &measure);
+    let reg = &look["registered"];
+    assert_eq!(e.ok as u64, reg["statuses"]["ok"].as_u64().unwrap_or(0));
+    let reg_mean = reg["accuracy"]["theta_deg"]["mean"].as_f64().unwrap();
+    assert!(
+        (e.theta_mean - reg_mean).abs() < 1e-4,
+        "{} vs {reg_mean} through the registered base",
+        e.theta_mean
+    );
 }
 
 /// `eval --flat-shading` draws the same looks, rigs and shapes as without it and
