@@ -2013,19 +2013,23 @@ const RIM_LIT_LOOK: [&str; 10] = [
     "42",
 ];
 
+/// The rim-lit sweep measured by default and with `flag`: (default, flagged) errors.
+fn rim_lit_sweep_with(flag: &str) -> (Errors, Errors) {
+    let (_tmp, dir) = render_look(&RIM_LIT_LOOK);
+    let rec = dir.to_str().unwrap();
+    let (plain_csv, _) = run_process(rec, &[]);
+    let (csv, summary) = run_process(rec, &[flag]);
+    eprintln!("{summary}");
+    (errors(&plain_csv, &dir), errors(&csv, &dir))
+}
+
 /// With `--side-shifts` each side's common shift is fitted instead of read as a
 /// bend: the rim-lit sweep meets the mean bars and its θ error is less than
 /// 0.6 of the default fit's (measured: 0.24° against 0.52°, Lc 0.19 against 0.37
 /// mm, 1 gross error against 7; as PNG the same look reads 0.29° and 0.39 mm).
 #[test]
 fn a_rim_lit_sweep_is_measured_within_the_bars_when_each_sides_shift_is_fitted() {
-    let (_tmp, dir) = render_look(&RIM_LIT_LOOK);
-    let rec = dir.to_str().unwrap();
-    let (plain_csv, _) = run_process(rec, &[]);
-    let plain = errors(&plain_csv, &dir);
-    let (csv, summary) = run_process(rec, &["--side-shifts"]);
-    eprintln!("{summary}");
-    let e = errors(&csv, &dir);
+    let (plain, e) = rim_lit_sweep_with("--side-shifts");
     eprintln!(
         "rim-lit sweep: default θ {:.3}°, Lc {:.3} mm, gross {}; side shifts θ {:.3}°, ϕ {:.3}°, Lc {:.3} mm, gross {} ({} within 3 SD)",
         plain.theta_mean, plain.length_mean, plain.gross, e.theta_mean, e.phi_mean, e.length_mean, e.gross, e.gross_covered
@@ -2050,13 +2054,7 @@ fn a_rim_lit_sweep_is_measured_within_the_bars_when_each_sides_shift_is_fitted()
 /// against 0.48°, gross errors 1 against 6 of 40, each within 3 SD.
 #[test]
 fn a_rim_lit_sweep_reads_closer_with_the_width_free() {
-    let (_tmp, dir) = render_look(&RIM_LIT_LOOK);
-    let rec = dir.to_str().unwrap();
-    let (plain_csv, _) = run_process(rec, &[]);
-    let plain = errors(&plain_csv, &dir);
-    let (csv, summary) = run_process(rec, &["--free-width"]);
-    eprintln!("{summary}");
-    let e = errors(&csv, &dir);
+    let (plain, e) = rim_lit_sweep_with("--free-width");
     eprintln!(
         "rim-lit sweep: width held θ {:.3}°, gross {}; free θ {:.3}°, ϕ {:.3}°, Lc {:.3} mm, gross {} ({} within 3 SD)",
         plain.theta_mean, plain.gross, e.theta_mean, e.phi_mean, e.length_mean, e.gross, e.gross_covered
