@@ -198,16 +198,22 @@ impl Pipeline {
                 EdgeBias::Common
             },
         );
-        // The edges' misfit is the outline's as traced, shifts, width and all.
-        let unshifted = {
+        // The edges' misfit is the outline's as traced, shifts, width and all: the
+        // solver's own residuals are that only where nothing was taken out of them.
+        let taken_out = shifted || (width != Width::Held && self.fits_free_width());
+        let recomputed;
+        let unshifted: &[f64] = if taken_out {
             let mut r = Vec::with_capacity(n);
             let priors = if shifted { PRIOR_RESIDUALS } else { 0 };
             if !self.residuals(&report.x, measures, &mut r) || r.len() + priors != n {
                 return None;
             }
-            r
+            recomputed = r;
+            &recomputed
+        } else {
+            &report.residuals
         };
-        let edges_inward_px = edges_inward_px(measures, &unshifted, &report.weights);
+        let edges_inward_px = edges_inward_px(measures, unshifted, &report.weights);
         let t = polar_jacobian(&x, &q);
         Some(Refinement {
             configuration: q,
