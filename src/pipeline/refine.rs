@@ -125,6 +125,7 @@ impl Pipeline {
             .ok()
         };
         let shifted = self.fits_side_shifts();
+        let width_free = width != Width::Held && self.fits_free_width();
         let report = if shifted {
             let traced = traced(to_params(&q0))?;
             let noise_var = traced.scatter_variance(3);
@@ -137,7 +138,7 @@ impl Pipeline {
                 ok
             })
             .ok()?
-        } else if width != Width::Held && self.fits_free_width() {
+        } else if width_free {
             let start = match width {
                 Width::FreeFromFit => to_params(&q0),
                 _ => traced(to_params(&q0))?.x,
@@ -200,9 +201,8 @@ impl Pipeline {
         );
         // The edges' misfit is the outline's as traced, shifts, width and all: the
         // solver's own residuals are that only where nothing was taken out of them.
-        let taken_out = shifted || (width != Width::Held && self.fits_free_width());
         let recomputed;
-        let unshifted: &[f64] = if taken_out {
+        let unshifted: &[f64] = if shifted || width_free {
             let mut r = Vec::with_capacity(n);
             let priors = if shifted { PRIOR_RESIDUALS } else { 0 };
             if !self.residuals(&report.x, measures, &mut r) || r.len() + priors != n {
