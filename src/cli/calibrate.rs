@@ -80,6 +80,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         if let Ok(old) = Rig::load(&a.out) {
             if old.left_from_base.is_some() {
                 rig.left_from_base = old.left_from_base;
+                rig.base_covariance = old.base_covariance;
                 eprintln!(
                     "kept the base frame already in {} (use --replace-base to drop it)",
                     a.out.display()

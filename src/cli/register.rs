@@ -137,6 +137,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         );
     }
     rig.left_from_base = Some(reg.left_from_base);
+    rig.base_covariance = Some(reg.base_covariance);
     let out = a.out.clone().unwrap_or(a.rig.clone());
     rig.save(&out)?;
     if a.json {
@@ -211,5 +212,5 @@ fn print_registration(
             reg.iterations
         );
     }
-    println!("wrote base_R, base_t into {}", out.display());
+    println!("wrote base_R, base_t, base_cov into {}", out.display());
 }

@@ -279,6 +279,7 @@ fn run_look(
             Ok(reg) => {
                 let mut r = rig.clone();
                 r.left_from_base = Some(reg.left_from_base);
+                r.base_covariance = Some(reg.base_covariance);
                 // Beside the kept recordings, so that a look's frames can be
                 // processed again as the benchmark measured them.
                 r.save(dir.join("registered-rig.yaml"))

@@ -294,6 +294,7 @@ mod tests {
             residuals: 500,
             systematic: Matrix3::from_diagonal(&sd.map(|s| s * s / 2.0).into()),
             edges_inward_px: [None; 2],
+            outline: crate::pipeline::refine::Outline::AsTraced,
         }
     }
 

@@ -479,6 +479,9 @@ impl Pipeline {
                 refinement.widen_along_the_arc(end_mm * end_mm);
             }
         }
+        if let Some(c) = self.rig.base_covariance {
+            self.add_base_uncertainty(&mut refinement, &measures, &c);
+        }
         let e = Estimate::measured(
             &self.model,
             MeasuredFrame {

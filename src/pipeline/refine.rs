@@ -7,10 +7,12 @@ use super::measure::ViewMeasure;
 use super::shift::{remove_side_shifts, SideGroups, PRIOR_RESIDUALS};
 use super::width::{remove_width_offset, WidthGroup};
 use super::Pipeline;
-use crate::fit::lsq::{self, Damping, JacobianRefresh, LsqOptions, StepControl, Termination};
+use crate::fit::lsq::{
+    self, huber_weight, Damping, JacobianRefresh, LsqOptions, StepControl, Termination,
+};
 use crate::model::Configuration;
-use crate::vision::rig::View;
-use nalgebra::{Matrix3, Vector3};
+use crate::vision::rig::{BaseCovariance, View};
+use nalgebra::{Matrix3, SMatrix, Vector3};
 
 const GN_ITERATIONS: usize = 12;
 /// Gauss–Newton steps with a freshly computed Jacobian before it is held (fresh
@@ -21,6 +23,9 @@ const FRESH_JACOBIAN_STEPS: usize = 2;
 const STOP: [f64; 3] = [1e-4, 1e-4, 1e-3];
 /// Forward-difference steps (rad, rad, mm).
 const STEPS: [f64; 3] = [1e-6, 1e-6, 1e-4];
+/// Forward-difference steps of the base frame's motion (rad of turn, mm of shift),
+/// as the registration steps it.
+const BASE_STEPS: [f64; 6] = [1e-5, 1e-5, 1e-5, 1e-3, 1e-3, 1e-3];
 /// Fewer residuals than this leave the three parameters undetermined.
 const MIN_RESIDUALS: usize = 6;
 
@@ -69,6 +74,20 @@ pub struct Refinement {
     /// cannot take it up (the radius is fixed), so it shows a pull on the edges, or
     /// a radius that is not the tube's.
     pub edges_inward_px: [Option<f64>; 2],
+    /// How the fit read the outline: which residuals a later step must
+    /// evaluate to stand where the fit stood.
+    pub outline: Outline,
+}
+
+/// What a fit took out of the edges it was given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outline {
+    /// Nothing: the edges as traced.
+    AsTraced,
+    /// The edges' common outward offset ([`remove_width_offset`]).
+    WidthFree,
+    /// Each side's common shift ([`remove_side_shifts`]).
+    SidesShifted,
 }
 
 impl Refinement {
@@ -222,7 +241,88 @@ impl Pipeline {
             residuals: unshifted.len(),
             systematic: t * sys * t.transpose(),
             edges_inward_px,
+            outline: if shifted {
+                Outline::SidesShifted
+            } else if width_free {
+                Outline::WidthFree
+            } else {
+                Outline::AsTraced
+            },
         })
+    }
+
+    /// Adds to the fit's covariance what the base frame's own uncertainty makes of
+    /// it: the images hold the tube where it is seen, so a base off by a small motion
+    /// δ moves the fitted (θ, ϕ, Lc) by `G δ`, `G = −(JᵀWJ)⁻¹ JᵀW ∂r/∂δ` at the fit,
+    /// and the shape's covariance gains `G C Gᵀ`. A registered base's error is
+    /// shared by every frame; leaving it out makes a look whose base landed off
+    /// confidently wrong throughout. Left as it is (false) where the residuals cannot
+    /// be evaluated again as the fit read them (side shifts taken out).
+    pub(super) fn add_base_uncertainty(
+        &self,
+        refinement: &mut Refinement,
+        measures: &[ViewMeasure],
+        base_covariance: &BaseCovariance,
+    ) -> bool {
+        let Some(g) = self.base_sensitivity(refinement, measures) else {
+            return false;
+        };
+        let x = to_params(&refinement.configuration);
+        let t = polar_jacobian(&x, &refinement.configuration);
+        let tg = t * g;
+        refinement.systematic += tg * base_covariance.0 * tg.transpose();
+        true
+    }
+
+    /// `G` of [`Self::add_base_uncertainty`] in the fit's parameters (kx, ky, Lc).
+    fn base_sensitivity(
+        &self,
+        refinement: &Refinement,
+        measures: &[ViewMeasure],
+    ) -> Option<SMatrix<f64, 3, 6>> {
+        let width = match refinement.outline {
+            Outline::AsTraced => Width::Held,
+            Outline::WidthFree => Width::FreeFromFit,
+            Outline::SidesShifted => return None,
+        };
+        let base = self.rig.left_from_base?;
+        let q = refinement.configuration;
+        let x = to_params(&q);
+        let (mut r0, mut jac) = (Vec::new(), Vec::new());
+        if !self.residuals_jacobian(&x, measures, &STEPS, &mut r0, &mut jac) {
+            return None;
+        }
+        if width != Width::Held && self.fits_free_width() {
+            remove_width_offset(&WidthGroup::of(measures), &mut r0, Some(&mut jac));
+        }
+        let weights: Vec<f64> = r0.iter().map(|r| huber_weight(*r)).collect();
+        let mut normal = Matrix3::zeros();
+        for (j, w) in jac.iter().zip(&weights) {
+            normal += j * j.transpose() * *w;
+        }
+        let inverse = normal.try_inverse()?;
+        let mut moved_residuals = Vec::with_capacity(r0.len());
+        let mut cross = SMatrix::<f64, 3, 6>::zeros();
+        for (k, step) in BASE_STEPS.iter().enumerate() {
+            let mut delta = [0.0; 6];
+            delta[k] = *step;
+            let moved = BaseCovariance::moved(&base, &delta);
+            if !self.residuals_for_base(&moved, &q, measures, width, &mut moved_residuals)
+                || moved_residuals.len() != r0.len()
+            {
+                return None;
+            }
+            let mut column = Vector3::zeros();
+            for ((j, w), (a, b)) in jac
+                .iter()
+                .zip(&weights)
+                .zip(moved_residuals.iter().zip(&r0))
+            {
+                column += j * (*w * (a - b) / step);
+            }
+            cross.set_column(k, &column);
+        }
+        Some(-(inverse * cross))
     }
 }
 
@@ -326,6 +426,7 @@ mod tests {
             residuals: 100,
             systematic: Matrix3::zeros(),
             edges_inward_px: [None; 2],
+            outline: Outline::AsTraced,
         };
         let dl_mm = 3.0;
         r.widen_along_the_arc(dl_mm * dl_mm);

@@ -69,6 +69,11 @@ pub fn register_base(
     rest_length: RestLength,
     options: PipelineOptions,
 ) -> Result<Registration, RegisterError> {
+    // The guess is only where to start: its own uncertainty, if it was registered
+    // before, is not the recordings' to carry.
+    let mut guess = rig.clone();
+    guess.base_covariance = None;
+    let rig = &guess;
     let mut pass = solve::register_once(rig, robot, rest, bent, rest_length, options)?;
     let mut best: Option<solve::Pass> = None;
     for _ in 1..MAX_PASSES {

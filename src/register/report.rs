@@ -8,8 +8,8 @@ use super::BentFrames;
 use crate::fit::lsq::{LsqReport, Termination};
 use crate::model::{LoadModel, Robot};
 use crate::pipeline::{Pipeline, PipelineOptions, ViewMeasure};
-use crate::vision::rig::{Pose, Rig};
-use nalgebra::{DMatrix, Dyn};
+use crate::vision::rig::{BaseCovariance, Pose, Rig};
+use nalgebra::{DMatrix, Dyn, Matrix6, Rotation3};
 use serde::Serialize;
 
 /// One bent recording's result.
@@ -39,6 +39,10 @@ pub struct BentReport {
 pub struct Registration {
     #[serde(skip)]
     pub left_from_base: Pose,
+    /// The fit's covariance of the base frame as a small motion of it
+    /// ([`BaseCovariance`]): the rig file's `base_cov`, carried into each frame's SDs.
+    #[serde(skip)]
+    pub base_covariance: BaseCovariance,
     pub base_point_mm: [f64; 3],
     /// Columns of base_R: x (towards tendon 1), y, z (rest axis towards the tip).
     pub axes: [[f64; 3]; 3],
@@ -203,6 +207,7 @@ impl Registration {
         let var = |range: std::ops::Range<usize>| range.map(|k| cov[(k, k)]).sum::<f64>();
         Registration {
             left_from_base: base,
+            base_covariance: base_covariance(params, cov),
             base_point_mm: [t.x, t.y, t.z],
             axes: [[x.x, x.y, x.z], [y.x, y.y, y.z], [z.x, z.y, z.z]],
             rest_frames: rest.views.len(),
@@ -221,6 +226,30 @@ impl Registration {
             left_out: Vec::new(),
         }
     }
+}
+
+/// The base's 6 × 6 block of the fit's covariance as a motion of the registered
+/// frame: the fit moves the guessed frame by (r, t) with `base_R = G exp([r]×)`,
+/// `base_t = G_t + G t`, so a step δt is `exp(−[r]×) δt` in the registered frame's
+/// axes and a step δr a turn δr about them (to first order in the correction's
+/// few degrees).
+fn base_covariance(params: &Params, cov: &DMatrix<f64>) -> BaseCovariance {
+    let mut to_base = Matrix6::identity();
+    let back = Rotation3::new(params.rotation).inverse();
+    to_base
+        .fixed_view_mut::<3, 3>(3, 3)
+        .copy_from(back.matrix());
+    let block = Matrix6::from_fn(|i, k| {
+        let at = |j: usize| {
+            if j < 3 {
+                Params::ROTATION_RANGE.start + j
+            } else {
+                Params::TRANSLATION_RANGE.start + j - 3
+            }
+        };
+        cov.get((at(i), at(k))).copied().unwrap_or(0.0)
+    });
+    BaseCovariance(to_base * block * to_base.transpose())
 }
 
 #[cfg(test)]

@@ -120,6 +120,7 @@ impl RigSpec {
             },
             right_from_left,
             left_from_base: Some(left_from_base),
+            base_covariance: None,
             rms_left_px: None,
             rms_right_px: None,
             rms_stereo_px: None,

@@ -256,6 +256,7 @@ fn rig_from(
             Vector3::new(tt[0], tt[1], tt[2]),
         ),
         left_from_base: None,
+        base_covariance: None,
         rms_left_px: Some(mono_l.rms_px),
         rms_right_px: Some(mono_r.rms_px),
         rms_stereo_px: Some(rms_stereo_px),

@@ -3,7 +3,7 @@
 
 use super::camera::Camera;
 use super::cvt::{mat3, mat_from_rows, to_dmatrix};
-use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, Translation3, Vector2, Vector3};
+use nalgebra::{IsometryMatrix3, Matrix3, Matrix6, Rotation3, Translation3, Vector2, Vector3};
 use opencv::core::{FileNode, FileStorage, FileStorage_Mode};
 use opencv::prelude::*;
 use std::path::Path;
@@ -14,6 +14,9 @@ use std::path::Path;
 const ROTATION_TOLERANCE: f64 = 1e-3;
 /// Closer than this it is a rotation stored at double precision, taken as it is.
 const ROTATION_EXACT: f64 = 1e-9;
+/// A covariance read from a file must be symmetric to this share of its largest
+/// element.
+const SYMMETRY_TOLERANCE: f64 = 1e-6;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
@@ -54,6 +57,24 @@ impl PoseExt for Pose {
     }
 }
 
+/// The covariance of the base frame's error as a small motion of the base in its
+/// own frame: `x_left = base_R (exp([ω]×) x_base + τ) + base_t`, in the order
+/// (ω rad, τ mm) — the 6 × 6 `base_cov` of the rig file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseCovariance(pub Matrix6<f64>);
+
+impl BaseCovariance {
+    /// The base pose moved by `delta` = (ω rad, τ mm), as the covariance describes.
+    pub fn moved(base: &Pose, delta: &[f64; 6]) -> Pose {
+        let turn = Rotation3::new(Vector3::new(delta[0], delta[1], delta[2]));
+        let shift = Vector3::new(delta[3], delta[4], delta[5]);
+        pose(
+            base.rotation.matrix() * turn.matrix(),
+            base.translation.vector + base.rotation * shift,
+        )
+    }
+}
+
 /// One of the rig's two cameras.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum View {
@@ -84,6 +105,9 @@ pub struct Rig {
     pub right_from_left: Pose,
     /// `x_left = base_R x_base + base_t`; `None` until the base is registered.
     pub left_from_base: Option<Pose>,
+    /// How uncertain the base frame is, where `register-base` measured it (`base_cov`):
+    /// each frame's SDs then carry it. `None` for a frame taken as exact.
+    pub base_covariance: Option<BaseCovariance>,
     pub rms_left_px: Option<f64>,
     pub rms_right_px: Option<f64>,
     pub rms_stereo_px: Option<f64>,
@@ -141,6 +165,16 @@ impl Rig {
             }
             (Some(_), Some(_)) => Some(pose(f.rotation("base_R")?, f.vector3("base_t")?)),
         };
+        let base_covariance = match f.node("base_cov")? {
+            None => None,
+            Some(_) if left_from_base.is_none() => {
+                return Err(f.field(
+                    "base_cov",
+                    "is present without a base frame (base_R, base_t)".into(),
+                ))
+            }
+            Some(_) => Some(f.covariance6("base_cov")?),
+        };
         Ok(Rig {
             image_width,
             image_height,
@@ -148,6 +182,7 @@ impl Rig {
             right,
             right_from_left,
             left_from_base,
+            base_covariance,
             rms_left_px: f.optional_real("rms_left_px")?,
             rms_right_px: f.optional_real("rms_right_px")?,
             rms_stereo_px: f.optional_real("rms_stereo_px")?,
@@ -174,6 +209,7 @@ impl Rig {
             right,
             right_from_left: right_from_world * left_from_world.inverse(),
             left_from_base: Some(left_from_world),
+            base_covariance: None,
             rms_left_px: None,
             rms_right_px: None,
             rms_stereo_px: None,
@@ -226,6 +262,13 @@ impl Rig {
                 &mat_from_rows(3, 1, &[t.x, t.y, t.z]).map_err(werr)?,
             )
             .map_err(werr)?;
+            if let Some(c) = &self.base_covariance {
+                let values: Vec<f64> = (0..6)
+                    .flat_map(|r| (0..6).map(move |k| c.0[(r, k)]))
+                    .collect();
+                fs.write_mat("base_cov", &mat_from_rows(6, 6, &values).map_err(werr)?)
+                    .map_err(werr)?;
+            }
         }
         for (name, v) in [
             ("rms_left_px", self.rms_left_px),
@@ -379,6 +422,22 @@ impl RigFile {
             (fixed - r).amax()
         );
         Ok(fixed)
+    }
+
+    /// A 6 × 6 covariance: symmetric, its diagonal not negative.
+    fn covariance6(&self, name: &'static str) -> Result<BaseCovariance, RigError> {
+        let c = Matrix6::from_row_slice(&self.matrix(name, 6, 6)?);
+        let asym = (c - c.transpose()).amax();
+        if asym > SYMMETRY_TOLERANCE * c.amax() {
+            return Err(self.field(
+                name,
+                format!("is not symmetric (largest |C − Cᵀ| {asym:.2e})"),
+            ));
+        }
+        if let Some(k) = (0..6).find(|k| c[(*k, *k)] < 0.0) {
+            return Err(self.field(name, format!("has a negative variance at ({k}, {k})")));
+        }
+        Ok(BaseCovariance((c + c.transpose()) / 2.0))
     }
 
     fn camera(&self, kname: &'static str, dname: &'static str) -> Result<Camera, RigError> {

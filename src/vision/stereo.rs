@@ -121,6 +121,7 @@ mod tests {
             right: Camera::new(k, &[0.0; 5]).unwrap(),
             right_from_left: pose(*r.matrix(), Vector3::new(-60.0, 0.0, 4.0)),
             left_from_base: None,
+            base_covariance: None,
             rms_left_px: None,
             rms_right_px: None,
             rms_stereo_px: None,

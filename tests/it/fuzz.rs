@@ -63,6 +63,7 @@ fn yamlish() -> impl Strategy<Value = String> {
         "R",
         "T",
         "base_R",
+        "base_cov",
         "rows",
         "cols",
         "dt",

@@ -2230,3 +2230,108 @@ fn a_length_that_slides_along_the_line_of_sight_is_reported_as_uncertain_as_that
         );
     }
 }
+
+/// A base frame that is uncertain makes every frame's SDs wider by what a base off
+/// by that much does to the fit. The independent expectation: fit each frame again
+/// through a base actually moved by a small step of one kind (a shift along its
+/// axis, one across it, a tilt) and take the change in (θ, ϕ, Lc) per unit step; a
+/// variance σ² of that kind alone must widen each SD² by (change × σ)², to 15 % of
+/// it and a fifth of the SD (the fits stop within a few hundredths of their SDs,
+/// and the expectation is a finite step, the SD a linearisation); near straight
+/// (θ < 5°), where the bend's direction turns freely, the two are not compared. A
+/// shift along the axis moves the base towards the tip seen where it is: the
+/// length shortens by about as much.
+#[test]
+fn a_base_covariance_widens_each_frame_by_what_moving_the_base_does() {
+    use tendonscope::model::{LoadModel, Robot};
+    use tendonscope::pipeline::{Estimate, Pipeline, PipelineOptions, Status};
+    use tendonscope::source::recording::{read_pairs, Recording};
+    use tendonscope::vision::rig::{BaseCovariance, Rig};
+    let dir = crate::crate_path("fixtures/paper-grid");
+    let rec = Recording::open(&dir).unwrap();
+    let frames = read_pairs(&rec, 6);
+    let robot = Robot::from_file(dir.join("robot.yaml")).unwrap();
+    let rig = Rig::load(dir.join("rig.yaml")).unwrap();
+    assert!(rig.base_covariance.is_none());
+    let base = rig.left_from_base.unwrap();
+    let pipe_for = |rig: Rig| {
+        Pipeline::new(
+            rig,
+            LoadModel::new(robot.clone()),
+            PipelineOptions::default(),
+        )
+        .unwrap()
+    };
+    let run = |pipe: &Pipeline| -> Vec<Estimate> {
+        frames
+            .iter()
+            .map(|f| pipe.process(f.left.view(), f.right.view()))
+            .collect()
+    };
+    let plain = run(&pipe_for(rig.clone()));
+    let values = |e: &Estimate| {
+        [
+            e.theta_deg.unwrap(),
+            e.phi_deg.unwrap_or(0.0),
+            e.length_mm.unwrap(),
+        ]
+    };
+    let sds = |e: &Estimate| {
+        [
+            e.theta_sd_deg.unwrap(),
+            e.phi_sd_deg.unwrap_or(0.0),
+            e.length_sd_mm.unwrap(),
+        ]
+    };
+    // (which motion, its step, its SD): rad for a turn, mm for a shift.
+    let mut checked = 0;
+    for (k, step, sd) in [(5usize, 0.2, 0.3), (3, 0.2, 0.3), (0, 2e-3, 2e-3)] {
+        let mut delta = [0.0; 6];
+        delta[k] = step;
+        let mut moved = rig.clone();
+        moved.left_from_base = Some(BaseCovariance::moved(&base, &delta));
+        let through_moved = run(&pipe_for(moved));
+        let mut cov = nalgebra::Matrix6::zeros();
+        cov[(k, k)] = sd * sd;
+        let mut uncertain = rig.clone();
+        uncertain.base_covariance = Some(BaseCovariance(cov));
+        let widened = run(&pipe_for(uncertain));
+        for f in 0..frames.len() {
+            let (p, m, w) = (&plain[f], &through_moved[f], &widened[f]);
+            assert_eq!(p.status, Status::Ok, "frame {f}");
+            if m.status != Status::Ok {
+                continue;
+            }
+            // The base's uncertainty changes the SDs, never the shape.
+            assert_eq!(values(w), values(p), "frame {f}");
+            let (vp, vm, sp, sw) = (values(p), values(m), sds(p), sds(w));
+            for j in 0..3 {
+                if j == 1 && p.phi_deg.is_none() {
+                    continue;
+                }
+                let expected = ((vm[j] - vp[j]) / step * sd).abs();
+                let added = (sw[j] * sw[j] - sp[j] * sp[j]).max(0.0).sqrt();
+                if vp[0] < 5.0 {
+                    continue;
+                }
+                assert!(
+                    (added - expected).abs() <= 0.15 * expected + 0.2 * sp[j],
+                    "motion {k}, frame {f}, parameter {j}: added {added:.4}, moving the base gives {expected:.4}"
+                );
+                checked += usize::from(expected > sp[j]);
+            }
+            if k == 5 {
+                // Along the axis by 0.2 mm: the length shortens by about that.
+                let dl = vm[2] - vp[2];
+                assert!(
+                    (dl + step).abs() < 0.3 * step,
+                    "frame {f}: length moved {dl:.4} mm"
+                );
+            }
+        }
+    }
+    assert!(
+        checked >= 6,
+        "only {checked} widenings large enough to compare"
+    );
+}

@@ -353,6 +353,73 @@ fn broken_rig_files_name_the_field() {
         .contains("absent.yaml"));
 }
 
+/// A registered base's covariance (`base_cov`) is written with the rig and read back
+/// as written; one that is not a covariance, or one without a base, names the field.
+#[test]
+fn a_base_covariance_round_trips_and_a_broken_one_names_its_field() {
+    use tendonscope::vision::rig::BaseCovariance;
+    let rig = Rig::load(crate::crate_path("calib/rig.yaml")).unwrap();
+    let tmp = crate::scratch();
+    let dir = tmp.path();
+    // A covariance with correlations: A Aᵀ of a fixed, non-symmetric A.
+    let a = nalgebra::Matrix6::from_fn(|i, k| {
+        1e-3 * ((i * 7 + k * 3) % 5) as f64 + if i == k { 2e-3 } else { 0.0 }
+    });
+    let c = a * a.transpose();
+    let mut with = rig.clone();
+    with.base_covariance = Some(BaseCovariance(c));
+    let p = dir.join("rig.yaml");
+    with.save(&p).unwrap();
+    let back = Rig::load(&p).unwrap().base_covariance.unwrap();
+    assert!((back.0 - c).amax() < 1e-12 * c.amax(), "{}", back.0 - c);
+    // Without one the rig has none.
+    assert!(rig.base_covariance.is_none());
+    let good = std::fs::read_to_string(&p).unwrap();
+    let cov_at = good.find("base_cov:").unwrap();
+    let head = &good[..cov_at];
+    let tail_at = good[cov_at..]
+        .find("\nrms_")
+        .map(|k| cov_at + k + 1)
+        .unwrap_or(good.len());
+    let tail = &good[tail_at..];
+    let values =
+        |m: &nalgebra::Matrix6<f64>| -> Vec<f64> { (0..36).map(|k| m[(k / 6, k % 6)]).collect() };
+    let mut asymmetric = c;
+    asymmetric[(0, 5)] += 1e-3;
+    let mut negative = c;
+    negative[(2, 2)] = -1e-4;
+    for (name, entry, says) in [
+        (
+            "asym",
+            cv_matrix("base_cov", 6, 6, &values(&asymmetric)),
+            "symmetric",
+        ),
+        (
+            "neg",
+            cv_matrix("base_cov", 6, 6, &values(&negative)),
+            "negative",
+        ),
+        ("size", cv_matrix("base_cov", 3, 3, &[1.0; 9]), "6x6"),
+    ] {
+        let q = dir.join(format!("{name}.yaml"));
+        std::fs::write(&q, format!("{head}{entry}{tail}")).unwrap();
+        let e = Rig::load(&q).unwrap_err().to_string();
+        assert!(e.contains("base_cov") && e.contains(says), "{name}: {e}");
+    }
+    // A covariance of a base the file does not have.
+    let mut no_base = rig.clone();
+    no_base.left_from_base = None;
+    let q = dir.join("no-base.yaml");
+    no_base.save(&q).unwrap();
+    let text = std::fs::read_to_string(&q).unwrap() + &cv_matrix("base_cov", 6, 6, &values(&c));
+    std::fs::write(&q, text).unwrap();
+    let e = Rig::load(&q).unwrap_err().to_string();
+    assert!(
+        e.contains("base_cov") && e.contains("without a base"),
+        "{e}"
+    );
+}
+
 /// An OpenCV FileStorage matrix entry.
 pub fn cv_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
     let v: Vec<String> = data.iter().map(|x| format!("{x:e}")).collect();
