@@ -56,7 +56,8 @@ pub struct BentFrames<'a> {
 /// In passes: the ends of each frame are chosen by a fit through the guessed base,
 /// and a guess millimetres off can make the wrong candidate look right (a clutter
 /// bar continuing a tip); the second pass chooses them again through the first
-/// result, and further passes follow while some recording has no frame fitted.
+/// result, and further passes follow while some recording has no frame fitted or
+/// a pass still moves the frame ([`MAX_PASSES`]).
 ///
 /// `rest_length`: [`RestLength::Known`] (the robot's `L0`, the default of the CLI)
 /// or [`RestLength::Fitted`] when the mount's edge is not where `L0` begins.
@@ -81,7 +82,12 @@ pub fn register_base(
         refined.left_from_base = Some(pass.registration.left_from_base);
         let next = solve::register_once(&refined, robot, rest, bent, rest_length, options)?;
         let last = std::mem::replace(&mut pass, next);
-        if pass.all_fitted {
+        let settled = moved_by(
+            &last.registration.left_from_base,
+            &pass.registration.left_from_base,
+        )
+        .is_some_and(|(mm, deg)| mm < SETTLED_MM && deg < SETTLED_DEG);
+        if pass.all_fitted && pass.registration.converged && settled {
             best = None;
             break;
         }
@@ -198,8 +204,24 @@ const MAX_MEDIAN_PX: f64 = 1.0;
 const MAX_TIP_MEDIAN_PX: f64 = 4.0;
 const MAX_OUTLIER_SHARE: f64 = 0.25;
 
+/// A pass that moves the frame less than this from where it started (the last
+/// pass's result) has settled: registering again from it lands on it.
+const SETTLED_MM: f64 = 0.05;
+const SETTLED_DEG: f64 = 0.05;
+
+/// How far `b` lies from `a`: its origin (mm) and its rotation (deg).
+fn moved_by(a: &crate::vision::rig::Pose, b: &crate::vision::rig::Pose) -> Option<(f64, f64)> {
+    let mm = (a.translation.vector - b.translation.vector).norm();
+    let deg = (a.rotation.inverse() * b.rotation).angle().to_degrees();
+    (mm.is_finite() && deg.is_finite()).then_some((mm, deg))
+}
+
 /// Passes at most: each measures the recordings through the last one's frame. Two
-/// when every recording's frames are fitted through the first; more while some
-/// are not (a rough guess can lose the tube where it crosses bright clutter, and
-/// such frames give only their traced edges).
-const MAX_PASSES: usize = 4;
+/// when the second fits every recording's frames, converges and lands where it
+/// started ([`SETTLED_MM`], [`SETTLED_DEG`]); more while some are not fitted (a
+/// rough guess can lose the tube where it crosses bright clutter, and such frames
+/// give only their traced edges), or the frame still moves: ends chosen through a
+/// frame a few degrees off can hold the solve in a minimum that registering again
+/// from its result leaves (tuning seed 10052 look 16: 16.6° about the axis and
+/// 1.3 mm off after two passes, 1.8° and 0.5 mm from there).
+const MAX_PASSES: usize = 6;

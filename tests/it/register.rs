@@ -290,12 +290,13 @@ fn a_tube_lost_at_clutter_through_a_rough_guess_still_registers() {
         ..RigSpec::default()
     };
     // This look registers at the edge of what its frames allow: from the four
-    // guesses below and twelve spread round a 2 mm sphere it lands 0.07–0.84 mm and
-    // 0.4–6.8° off (median 0.32 mm, 0.9–1.1°), as much with the fit's Jacobian
-    // from forward differences as from the silhouettes' vertex rates, the guess
-    // that lands worst changing between the two. So the spread is held, not each
-    // guess: every guess registers within 3 reported SDs, none over 1 mm off, the
-    // median within 0.4 mm and 1.5°.
+    // guesses below and twelve spread round a 2 mm sphere it landed 0.04–0.84 mm
+    // and 0.3–6.8° off (median 0.30 mm, 0.93°) while two passes that fitted every
+    // frame ended the registration; with passes until the frame settles, 0.02–0.60
+    // mm and 0.3–4.6° (median 0.25 mm, 0.68°). The guess that lands worst changes
+    // with small changes to the fit, so the spread is held, not each guess: every
+    // guess registers within 3 reported SDs, none 0.7 mm off or more, the median
+    // within 0.3 mm and 0.8°.
     let sphere = (0..12).map(|i| {
         let z = 1.0 - 2.0 * (i as f64 + 0.5) / 12.0;
         let (s, c) = (i as f64 * 2.39996).sin_cos();
@@ -311,9 +312,9 @@ fn a_tube_lost_at_clutter_through_a_rough_guess_still_registers() {
     let turn = median(got.iter().map(|g| g.rotation_deg).collect());
     let worst = got.iter().map(|g| g.offset_mm).fold(0.0, f64::max);
     eprintln!("median {offset:.3} mm, {turn:.2}°; worst {worst:.3} mm");
-    assert!(worst < 1.0, "a guess lands {worst:.3} mm off");
-    assert!(offset < 0.4, "median base point {offset:.3} mm off");
-    assert!(turn < 1.5, "median axes turned by {turn:.2}°");
+    assert!(worst < 0.7, "a guess lands {worst:.3} mm off");
+    assert!(offset < 0.3, "median base point {offset:.3} mm off");
+    assert!(turn < 0.8, "median axes turned by {turn:.2}°");
 }
 
 /// The four rough guesses of [`assert_registers_from_rough_guesses`]: 2 mm off in
