@@ -128,7 +128,11 @@ fn print(r: &EvalReport) {
             l.registered_base_offset_mm
                 .zip(l.registered_base_sd_mm)
                 .map(|(d, sd)| format!(
-                    "; registered base {d:.2} mm from the renderer's (SD {sd:.2} mm)"
+                    "; registered base {d:.2} mm from the renderer's (SD {sd:.2} mm){}",
+                    l.registered_base_rotation_deg
+                        .zip(l.registered_base_rotation_sd_deg)
+                        .map(|(r, rs)| format!(", axes {r:.2}° (SD {rs:.2}°)"))
+                        .unwrap_or_default()
                 ))
                 .unwrap_or_default()
         );

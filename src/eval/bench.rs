@@ -90,6 +90,10 @@ pub struct LookResult {
     pub registered_base_offset_mm: Option<f64>,
     /// The registration's own 1σ of the base point (mm), to hold the offset against.
     pub registered_base_sd_mm: Option<f64>,
+    /// Angle between the registered base axes and the renderer's (deg), and the
+    /// registration's own 1σ of the axes' directions.
+    pub registered_base_rotation_deg: Option<f64>,
+    pub registered_base_rotation_sd_deg: Option<f64>,
     /// Bent recordings the registration left out, and why.
     pub registration_left_out: Vec<String>,
     #[serde(skip)]
@@ -274,7 +278,7 @@ fn run_look(
         },
     ];
     let mut left_out = Vec::new();
-    let (registered, registration_error, offset, sd) =
+    let (registered, registration_error, offset, sd, turn) =
         match register_base(&guess, robot, &rest, &bent, RestLength::Known, options) {
             Ok(reg) => {
                 let mut r = rig.clone();
@@ -287,15 +291,21 @@ fn run_look(
                 let offset = rig
                     .left_from_base
                     .map(|t| (t.translation.vector - reg.left_from_base.translation.vector).norm());
+                let turn = rig.left_from_base.map(|t| {
+                    (t.rotation.inverse() * reg.left_from_base.rotation)
+                        .angle()
+                        .to_degrees()
+                });
                 left_out = reg.left_out;
                 (
                     Some(measure(options, &r, robot, &frames, &shapes, &in_view)?),
                     None,
                     offset,
                     Some(reg.base_point_sd_mm),
+                    turn.map(|deg| (deg, reg.axes_sd_deg)),
                 )
             }
-            Err(e) => (None, Some(e.to_string()), None, None),
+            Err(e) => (None, Some(e.to_string()), None, None, None),
         };
     Ok(LookResult {
         index,
@@ -306,6 +316,8 @@ fn run_look(
         registration_error,
         registered_base_offset_mm: offset,
         registered_base_sd_mm: sd,
+        registered_base_rotation_deg: turn.map(|t| t.0),
+        registered_base_rotation_sd_deg: turn.map(|t| t.1),
         registration_left_out: left_out,
         truth: shapes.iter().map(|q| Some(*q)).collect(),
     })
