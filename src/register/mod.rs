@@ -86,7 +86,9 @@ pub fn register_base(
             &last.registration.left_from_base,
             &pass.registration.left_from_base,
         )
-        .is_some_and(|(mm, deg)| mm < SETTLED_MM && deg < SETTLED_DEG);
+        .is_some_and(|(mm, deg)| {
+            mm < pass.registration.base_point_sd_mm && deg < pass.registration.axes_sd_deg
+        });
         if pass.all_fitted && pass.registration.converged && settled {
             best = None;
             break;
@@ -204,11 +206,6 @@ const MAX_MEDIAN_PX: f64 = 1.0;
 const MAX_TIP_MEDIAN_PX: f64 = 4.0;
 const MAX_OUTLIER_SHARE: f64 = 0.25;
 
-/// A pass that moves the frame less than this from where it started (the last
-/// pass's result) has settled: registering again from it lands on it.
-const SETTLED_MM: f64 = 0.05;
-const SETTLED_DEG: f64 = 0.05;
-
 /// How far `b` lies from `a`: its origin (mm) and its rotation (deg).
 fn moved_by(a: &crate::vision::rig::Pose, b: &crate::vision::rig::Pose) -> Option<(f64, f64)> {
     let mm = (a.translation.vector - b.translation.vector).norm();
@@ -217,11 +214,12 @@ fn moved_by(a: &crate::vision::rig::Pose, b: &crate::vision::rig::Pose) -> Optio
 }
 
 /// Passes at most: each measures the recordings through the last one's frame. Two
-/// when the second fits every recording's frames, converges and lands where it
-/// started ([`SETTLED_MM`], [`SETTLED_DEG`]); more while some are not fitted (a
-/// rough guess can lose the tube where it crosses bright clutter, and such frames
-/// give only their traced edges), or the frame still moves: ends chosen through a
-/// frame a few degrees off can hold the solve in a minimum that registering again
-/// from its result leaves (tuning seed 10052 look 16: 16.6° about the axis and
-/// 1.3 mm off after two passes, 1.8° and 0.5 mm from there).
+/// when the second fits every recording's frames, converges and lands within its
+/// own 1σ (base point and axes) of where it started; more while some are not
+/// fitted (a rough guess can lose the tube where it crosses bright clutter, and
+/// such frames give only their traced edges), or a pass still moves the frame by
+/// more than it is sure of: ends chosen through a frame a few degrees off can hold
+/// the solve in a minimum that registering again from its result leaves (tuning
+/// seed 10052 look 16: 16.6° about the axis and 1.3 mm off after two passes, 1.8°
+/// and 0.5 mm from there).
 const MAX_PASSES: usize = 6;
