@@ -82,12 +82,13 @@ pub fn register_base(
         refined.left_from_base = Some(pass.registration.left_from_base);
         let next = solve::register_once(&refined, robot, rest, bent, rest_length, options)?;
         let last = std::mem::replace(&mut pass, next);
-        let settled = moved_by(
+        let settled = Motion::between(
             &last.registration.left_from_base,
             &pass.registration.left_from_base,
         )
-        .is_some_and(|(mm, deg)| {
-            mm < pass.registration.base_point_sd_mm && deg < pass.registration.axes_sd_deg
+        .is_some_and(|m| {
+            m.shift_mm < pass.registration.base_point_sd_mm
+                && m.turn_deg < pass.registration.axes_sd_deg
         });
         if pass.all_fitted && pass.registration.converged && settled {
             best = None;
@@ -206,11 +207,19 @@ const MAX_MEDIAN_PX: f64 = 1.0;
 const MAX_TIP_MEDIAN_PX: f64 = 4.0;
 const MAX_OUTLIER_SHARE: f64 = 0.25;
 
-/// How far `b` lies from `a`: its origin (mm) and its rotation (deg).
-fn moved_by(a: &crate::vision::rig::Pose, b: &crate::vision::rig::Pose) -> Option<(f64, f64)> {
-    let mm = (a.translation.vector - b.translation.vector).norm();
-    let deg = (a.rotation.inverse() * b.rotation).angle().to_degrees();
-    (mm.is_finite() && deg.is_finite()).then_some((mm, deg))
+/// How far one frame lies from another: its origin and its rotation.
+struct Motion {
+    shift_mm: f64,
+    turn_deg: f64,
+}
+
+impl Motion {
+    /// `None` where either frame is not finite.
+    fn between(a: &crate::vision::rig::Pose, b: &crate::vision::rig::Pose) -> Option<Motion> {
+        let shift_mm = (a.translation.vector - b.translation.vector).norm();
+        let turn_deg = (a.rotation.inverse() * b.rotation).angle().to_degrees();
+        (shift_mm.is_finite() && turn_deg.is_finite()).then_some(Motion { shift_mm, turn_deg })
+    }
 }
 
 /// Passes at most: each measures the recordings through the last one's frame. Two
