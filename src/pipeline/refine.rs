@@ -256,22 +256,21 @@ impl Pipeline {
     /// δ moves the fitted (θ, ϕ, Lc) by `G δ`, `G = −(JᵀWJ)⁻¹ JᵀW ∂r/∂δ` at the fit,
     /// and the shape's covariance gains `G C Gᵀ`. A registered base's error is
     /// shared by every frame; leaving it out makes a look whose base landed off
-    /// confidently wrong throughout. Left as it is (false) where the residuals cannot
-    /// be evaluated again as the fit read them (side shifts taken out).
+    /// confidently wrong throughout. Left as it is where the residuals cannot be
+    /// evaluated again as the fit read them (side shifts taken out).
     pub(super) fn add_base_uncertainty(
         &self,
         refinement: &mut Refinement,
         measures: &[ViewMeasure],
         base_covariance: &BaseCovariance,
-    ) -> bool {
+    ) {
         let Some(g) = self.base_sensitivity(refinement, measures) else {
-            return false;
+            return;
         };
         let x = to_params(&refinement.configuration);
         let t = polar_jacobian(&x, &refinement.configuration);
         let tg = t * g;
         refinement.systematic += tg * base_covariance.0 * tg.transpose();
-        true
     }
 
     /// `G` of [`Self::add_base_uncertainty`] in the fit's parameters (kx, ky, Lc).
@@ -292,7 +291,7 @@ impl Pipeline {
         if !self.residuals_jacobian(&x, measures, &STEPS, &mut r0, &mut jac) {
             return None;
         }
-        if width != Width::Held && self.fits_free_width() {
+        if refinement.outline == Outline::WidthFree {
             remove_width_offset(&WidthGroup::of(measures), &mut r0, Some(&mut jac));
         }
         let weights: Vec<f64> = r0.iter().map(|r| huber_weight(*r)).collect();
