@@ -23,7 +23,8 @@ pub struct Args {
     #[arg(long)]
     robot: Option<PathBuf>,
     /// Keep the rendered recordings (look-NN/{measure,rest,bent1,bent2}, each with the
-    /// renderer's rig.yaml) and each look's registered base (look-NN/registered-rig.yaml) here.
+    /// renderer's rig.yaml), each look's registered base (look-NN/registered-rig.yaml)
+    /// and the rough guess its registration started from (look-NN/guess-rig.yaml) here.
     #[arg(long)]
     keep: Option<PathBuf>,
     #[arg(long)]

@@ -267,6 +267,11 @@ fn run_look(
     let true_base = measure(options, &rig, robot, &frames, &shapes, &in_view)?;
     let guess = rough_guess(&rig, guess_rng)
         .ok_or_else(|| EvalRunError::Setup("the rendered rig has no base frame".into()))?;
+    // Beside the recordings, so that a look's registration can be run again from
+    // where the benchmark started it (`register-base --rig guess-rig.yaml`).
+    guess
+        .save(dir.join("guess-rig.yaml"))
+        .map_err(|e| EvalRunError::Setup(e.to_string()))?;
     let bent = [
         BentFrames {
             frames: &bent1,
