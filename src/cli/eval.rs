@@ -29,6 +29,10 @@ pub struct Args {
     keep: Option<PathBuf>,
     #[arg(long)]
     json: bool,
+    /// Only look K (0-based) of the run, with the same light, rig, shapes and
+    /// starting guess as in the whole run of --looks: to see one look again.
+    #[arg(long, value_name = "K")]
+    only_look: Option<usize>,
     /// Measure with each side's common shift fitted (as `process --side-shifts`).
     #[arg(long)]
     side_shifts: bool,
@@ -180,8 +184,17 @@ pub fn run_cli(a: Args) -> Result<ExitCode> {
             ..Default::default()
         },
         flat_shading: a.flat_shading,
+        only_look: a.only_look,
     };
-    let bar = super::render::progress((a.looks * a.frames) as u64);
+    if let Some(k) = a.only_look.filter(|k| *k >= a.looks) {
+        anyhow::bail!(
+            "--only-look {k}: the run has looks 0–{} (--looks {})",
+            a.looks.saturating_sub(1),
+            a.looks
+        );
+    }
+    let shown = if a.only_look.is_some() { 1 } else { a.looks };
+    let bar = super::render::progress((shown * a.frames) as u64);
     let report = run(&robot, &opts, &|| bar.inc(1))?;
     bar.finish_and_clear();
     if a.json {

@@ -46,6 +46,9 @@ pub struct EvalOptions {
     /// looks, rigs and shapes as without it, so what error is left is the
     /// geometry's and the ends', not the light's pull on the edges.
     pub flat_shading: bool,
+    /// Render and measure only this look (0-based), drawn as in the full run: the
+    /// same seed gives it the same light, rig, shapes and starting guess.
+    pub only_look: Option<usize>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -353,6 +356,9 @@ pub fn run(
             .take(opts.frames)
             .collect();
         let mut guess_rng = ChaCha8Rng::seed_from_u64(rng.gen());
+        if opts.only_look.is_some_and(|only| only != k) {
+            continue;
+        }
         let dir = root.join(format!("look-{k:02}"));
         looks.push(run_look(
             opts.pipeline,

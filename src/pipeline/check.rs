@@ -52,6 +52,10 @@ const LIMB_REACH_WIDTHS: f64 = 3.0;
 /// outline stays within the edge tolerance of the limbs for a little way); past a
 /// shaded stretch read as the end, they ran on 0.2–1.9 widths on the eval's looks.
 const LIMBS_RUN_ON_WIDTHS: f64 = 0.15;
+/// A fitted end overshoots a view's tube where its limbs stop more than this short
+/// of it (tube widths), the run-on's tolerance the other way: a true end's limbs
+/// fade within the blur of it.
+pub(super) const LIMBS_SHORT_WIDTHS: f64 = LIMBS_RUN_ON_WIDTHS;
 /// One view alone shows the tube going on past the fitted end when its limbs run on
 /// this far past the far rim (tube widths) and a station past it has both edges at
 /// their places: the other view's end was then read where the tube fades or where
@@ -109,6 +113,11 @@ pub struct ViewCheck {
     /// tube going on past a shaded stretch taken for its end keeps a limb even where
     /// its middle is dim.
     pub limbs_past_end_widths: f64,
+    /// How far short of the fitted end (tube widths, along the axis) the limbs
+    /// stop, looked for from a width before it: a fit carried past this view's
+    /// tube by the other view's end (clutter continuing the tube there) leaves the
+    /// last stretch without limbs, closer to the end than the body's stations look.
+    pub limbs_short_of_end_widths: f64,
     /// Body stations inside the image.
     pub stations: usize,
     /// This view traced an end of its own that the fit overruled (the other view's
@@ -245,6 +254,7 @@ impl Pipeline {
             end_gap_px: 0.0,
             beyond_pairs: 0,
             limbs_past_end_widths: 0.0,
+            limbs_short_of_end_widths: 0.0,
             stations: 0,
             own_end_overruled: false,
         }; 2];
@@ -333,6 +343,7 @@ impl Pipeline {
             .unwrap_or_default();
         let beyond_pairs = self.beyond_pairs(img, &beyond);
         let limbs_past_end_widths = self.limbs_past_end(img, view, eye, q).unwrap_or(0.0);
+        let limbs_short_of_end_widths = self.limbs_short_of_end(img, view, eye, q).unwrap_or(0.0);
         Some(ViewCheck {
             support: if stations > 0 {
                 found as f64 / (2 * stations) as f64
@@ -343,9 +354,50 @@ impl Pipeline {
             end_gap_px: gap,
             beyond_pairs,
             limbs_past_end_widths,
+            limbs_short_of_end_widths,
             stations,
             own_end_overruled: false,
         })
+    }
+
+    /// How far before the fitted end (tube widths, along the axis) the nearest limb
+    /// at its predicted place lies, looked for back from the end in steps of ≈ 2 px
+    /// over a width: a true end's limbs reach it but for the blur, and a fit carried
+    /// past this view's tube has none on the stretch it overshot. Looking back, a
+    /// crossing whose ground passes through the tube's grey (a bright bar across a
+    /// dark ground) hides nothing of the stretch after it. The whole width where
+    /// none is found; `None` where the end lies outside the image or is seen too
+    /// foreshortened or narrow to tell.
+    fn limbs_short_of_end(
+        &self,
+        img: &GreyView,
+        view: View,
+        eye: &Eye,
+        q: &Configuration,
+    ) -> Option<f64> {
+        let r_mm = self.model.robot().outer_radius_mm;
+        let here = self.section(view, eye, q, q.length_mm)?;
+        let back = self.section(view, eye, q, q.length_mm - r_mm)?;
+        let px_per_mm = (here.centre_px - back.centre_px).norm() / r_mm;
+        let w = (here.edges_px[0] - here.edges_px[1]).norm();
+        if px_per_mm < 0.2 || w < 2.0 {
+            return None;
+        }
+        let step_mm = LIMB_STEP_PX / px_per_mm;
+        let steps = (w / LIMB_STEP_PX).ceil() as usize;
+        let tol = EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w);
+        for j in 0..=steps {
+            let sec = self.section(view, eye, q, q.length_mm - step_mm * j as f64)?;
+            let p = probe_section(img, &sec, tol);
+            if p.outside {
+                return None;
+            }
+            // Both limbs reversed: the tube before something brighter than itself.
+            if p.found() > 0 || probe_section(&img.reversed(), &sec, tol).found() == 2 {
+                return Some(j as f64 * LIMB_STEP_PX / w);
+            }
+        }
+        Some(steps as f64 * LIMB_STEP_PX / w)
     }
 
     /// Whether both views show the limbs running on past the end of `q`
@@ -554,6 +606,7 @@ mod tests {
             end_gap_px,
             beyond_pairs: 0,
             limbs_past_end_widths,
+            limbs_short_of_end_widths: 0.0,
             stations: BODY_STATIONS,
             own_end_overruled: false,
         }

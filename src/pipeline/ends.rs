@@ -3,7 +3,7 @@
 //! front, as its near rim; the readings vote for a length; each view keeps the
 //! reading that agrees, or loses its tip. The module reads the images it needs.
 
-use super::check::ImageCheck;
+use super::check::{ImageCheck, LIMBS_SHORT_WIDTHS};
 use super::covariance::FAINT_END_SIGMAS;
 use super::measure::{edge_sqrt_weight, view_edges, ViewMeasure};
 use super::refine::Refinement;
@@ -759,7 +759,14 @@ fn end_misfit_widths(check: &ImageCheck) -> f64 {
         .views
         .iter()
         .zip(check.width_px)
-        .map(|(v, w)| v.end_gap_px / w.max(1.0) + v.limbs_past_end_widths.max(0.0))
+        .map(|(v, w)| {
+            let short = if v.limbs_short_of_end_widths > LIMBS_SHORT_WIDTHS {
+                v.limbs_short_of_end_widths
+            } else {
+                0.0
+            };
+            v.end_gap_px / w.max(1.0) + v.limbs_past_end_widths.max(0.0) + short
+        })
         .sum()
 }
 

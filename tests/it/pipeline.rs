@@ -1996,6 +1996,37 @@ fn clutter_continuing_the_tube_in_one_view_does_not_carry_the_end_on() {
     }
 }
 
+/// A bright bar of clutter across the end in one view (fresh eval seed 10082, now
+/// tuning data: look 5's rest recording, cluttered, light from 59° at 64°): the
+/// right view's trace runs on into the bar and reads its end at the bar's far
+/// edge, 3.2–3.4 mm past the tube's, and that longer end stood while the left
+/// view's own, clean end was overruled (SD ≈ 1.6 mm); the registration then
+/// refused the look (its ends missed by 6.7 px). The stretch the longer end
+/// overshoots has no limbs in the left view, nor in the right (inside the bar the
+/// tube's edges are reversed and stop with it): the shorter end is taken. Each of
+/// the three frames within 1° and 1 mm.
+#[test]
+fn a_bar_across_one_views_end_does_not_carry_the_length_past_the_other_views() {
+    use tendonscope::model::{Configuration, Robot};
+    let look = r#"{"seed": 17320418196757934127, "light_azimuth_deg": 58.986575180164955, "light_elevation_deg": 64.01089412184791, "brightness": 0.7506279581900044, "contrast": 0.7168044432051955, "noise_sigma": 1.7909436885173806, "blur_sigma_px": 1.0098300585402311, "background": "cluttered", "background_level": 70.0, "catheter_level": 215.0, "flat_shading": false, "catheter": true, "cap_length_mm": 0.0, "cap_level": null, "mount_level": null}"#;
+    let rig = r#"{"image_width": 640, "image_height": 480, "focal_px": 897.598611096028, "baseline_mm": 67.23476495642802, "distance_mm": 386.0842519674672, "aim_z_mm": 85.0, "view_azimuth_deg": 20.010511495136726, "dist_left": [-0.21, 0.12, 0.0006, -0.0004, -0.03], "dist_right": [-0.19, 0.1, -0.0005, 0.0003, -0.02], "separation_deg": null, "distance_right_mm": null}"#;
+    let robot = Robot::paper(4);
+    let look: tendonscope::twin::Appearance = serde_json::from_str(look).unwrap();
+    let rig = serde_json::from_str::<tendonscope::twin::RigSpec>(rig)
+        .unwrap()
+        .build();
+    let rest = Configuration {
+        theta_rad: 0.0,
+        phi_rad: 0.0,
+        length_mm: robot.length_mm,
+    };
+    let shapes = [(0, rest), (1, rest), (2, rest)];
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
+    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
+}
+
 /// The issue's sweep 16: light from 128° at 42°, whose specular rim hugs one limb
 /// and pulls that side of the outline ≈ 0.3 px out in one view and 0.17 px in the
 /// other (the edges' misfit at the true shape); 40 frames of it, JPEG 90 as in the
