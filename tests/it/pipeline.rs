@@ -900,6 +900,90 @@ fn eval_measures_kept_looks_as_process_does() {
     );
 }
 
+/// `eval --only-look K` is look K of the whole run: the same light, rig and shapes
+/// (its kept truth and every recorded frame byte for byte) and the same figures;
+/// and `register-base` from the rough frame it keeps beside them lands where the
+/// benchmark's registration did.
+#[test]
+fn eval_only_look_is_that_look_of_the_whole_run_and_its_registration_runs_again() {
+    let tmp = crate::scratch();
+    let run = |name: &str, extra: &[&str]| {
+        let keep = tmp.path().join(name);
+        let o = bin()
+            .args([
+                "eval", "--looks", "2", "--frames", "4", "--seed", "5", "--json",
+            ])
+            .args(extra)
+            .arg("--keep")
+            .arg(&keep)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (keep, r)
+    };
+    let (all_dir, all) = run("all", &[]);
+    let (one_dir, one) = run("one", &["--only-look", "1"]);
+    assert_eq!(one["looks"].as_array().unwrap().len(), 1);
+    let (a, b) = (&all["looks"][1], &one["looks"][0]);
+    assert_eq!(b["index"], 1);
+    assert_eq!(a["look"], b["look"]);
+    assert_eq!(a["true_base"], b["true_base"]);
+    assert_eq!(a["registered"], b["registered"]);
+    assert!(!one_dir.join("look-00").exists());
+    for rec in [
+        "measure/truth.csv",
+        "measure/left/000003.png",
+        "rest/right/000002.png",
+    ] {
+        let (x, y) = (
+            all_dir.join("look-01").join(rec),
+            one_dir.join("look-01").join(rec),
+        );
+        assert_eq!(
+            std::fs::read(&x).unwrap(),
+            std::fs::read(&y).unwrap(),
+            "{rec}"
+        );
+    }
+    // The registration again, from the kept rough frame, with the CLI's defaults.
+    let look = one_dir.join("look-01");
+    let again = tmp.path().join("again.yaml");
+    let o = bin()
+        .arg("register-base")
+        .arg("--rig")
+        .arg(look.join("guess-rig.yaml"))
+        .arg("--rest")
+        .arg(look.join("rest"))
+        .arg("--bent")
+        .arg(format!("{}:1", look.join("bent1").display()))
+        .arg("--bent")
+        .arg(format!("{}:2", look.join("bent2").display()))
+        .arg("--out")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let base = |p: &std::path::Path| {
+        tendonscope::vision::Rig::load(p)
+            .unwrap()
+            .left_from_base
+            .unwrap()
+    };
+    let (kept, redone) = (base(&look.join("registered-rig.yaml")), base(&again));
+    let shift_mm = (kept.translation.vector - redone.translation.vector).norm();
+    // ‖R₁ − R₂‖ is √2 times the angle between them for small angles (the acos of
+    // a trace rounded over 3 is NaN).
+    let turn_deg = ((kept.rotation.matrix() - redone.rotation.matrix()).norm()
+        / std::f64::consts::SQRT_2)
+        .to_degrees();
+    // The rig file keeps 6 decimals or more: far below a micrometre and 1e-3°.
+    assert!(
+        shift_mm < 1e-3 && turn_deg < 1e-3,
+        "{shift_mm} mm, {turn_deg}°"
+    );
+}
+
 /// `eval --flat-shading` draws the same looks, rigs and shapes as without it and
 /// renders them with uniform shading: the catheter's grey across its width is then
 /// the same on both limbs, where the lit look's differ.
