@@ -33,7 +33,7 @@ pub(crate) use measure::WeightedEdge;
 pub(crate) use refine::Width;
 pub use track::{MotionLimits, TimeCheck, TimeVerdict, Tracker};
 
-use crate::model::{Configuration, LoadModel};
+use crate::model::{arc_point as model_point, Configuration, LoadModel};
 use crate::vision::centreline::{Centreline, GreyView, Polarity, Reading, TraceFailure, TubeEnd};
 use crate::vision::image::GreyImage;
 use crate::vision::rig::{PoseExt, Rig, View};
@@ -72,6 +72,10 @@ const ALTERNATIVE_END_SHARE: f64 = 0.5;
 const FOUND_BY_NOISE_MIN_WIDTHS: f64 = 6.0;
 /// A fit whose robust RMS exceeds this is rejected rather than reported.
 pub const MAX_FIT_RMS_PX: f64 = 2.0;
+/// An `ok` frame is traced again across gaps ([`Pipeline::fit_bridged`]) where a
+/// view's trace stopped this many tube widths short of the fitted end: a trace
+/// reaches the end face, within about half a width of the end's centre.
+const TRACE_SHORT_WIDTHS: f64 = 1.0;
 /// Each side's shift is fitted only where the cameras see the base from directions
 /// at most this far apart: a stereo pair's 5–15°, not a rig that sees the tube from
 /// two sides (the other lab's 90°: with the shifts its colour twin read θ 0.78°
@@ -231,7 +235,11 @@ impl Pipeline {
         (e, m)
     }
 
-    /// The stages in order; `kept` receives what an `ok` frame's final fit used.
+    /// [`Self::run_once`]; and an `ok` frame measured without a prior whose trace
+    /// stopped short of its fitted end in a view ([`Self::trace_stops_short`])
+    /// measured again from its own shape, as a tracked frame is (the trace in
+    /// longer steps, the fit from that shape): the second stands where both views
+    /// see their ends and it misses its edges less.
     fn run(
         &self,
         left: GreyImage,
@@ -239,9 +247,39 @@ impl Pipeline {
         mut kept: Option<&mut Vec<ViewMeasure>>,
         prior: Option<&Configuration>,
     ) -> Estimate {
+        let (e, short) = self.run_once(left, right, kept.as_deref_mut(), prior);
+        let q = match (e.theta_deg, e.phi_deg, e.length_mm) {
+            (Some(th), Some(ph), Some(l)) if short && prior.is_none() && e.status == Status::Ok => {
+                Configuration::from_degrees(th, ph, l)
+            }
+            _ => return e,
+        };
+        let mut measures = Vec::new();
+        let (again, _) = self.run_once(left, right, Some(&mut measures), Some(&q));
+        let better = again.status == Status::Ok
+            && again.tip_seen == [true, true]
+            && again.rms_px.zip(e.rms_px).is_some_and(|(a, b)| a < b);
+        if !better {
+            return e;
+        }
+        if let Some(k) = kept {
+            *k = measures;
+        }
+        again
+    }
+
+    /// The stages in order; `kept` receives what an `ok` frame's final fit used.
+    /// Also whether a view's trace stopped short of the fitted end.
+    fn run_once(
+        &self,
+        left: GreyImage,
+        right: GreyImage,
+        mut kept: Option<&mut Vec<ViewMeasure>>,
+        prior: Option<&Configuration>,
+    ) -> (Estimate, bool) {
         let t0 = Instant::now();
         if !self.sizes_match(&left, &right) {
-            return Estimate::without_shape(Status::SizeMismatch);
+            return (Estimate::without_shape(Status::SizeMismatch), false);
         }
         let views = [self.grey_view(left), self.grey_view(right)];
         let step_px = if prior.is_some() {
@@ -262,13 +300,14 @@ impl Pipeline {
                         e = again;
                     }
                 }
+                let short = e.status == Status::Ok && self.trace_stops_short(&t.lines, &e);
                 e.base_offset_px = Some(t.base_offset_px);
                 let off = t
                     .base_offset_px
                     .iter()
                     .zip(&self.starts)
                     .any(|(o, s)| *o > BASE_OFF_WIDTHS * s.width_px);
-                match e.status {
+                let e = match e.status {
                     Status::Ok if off => e.flagged(Status::BaseOff),
                     // A wrong base explains the disagreement: say that.
                     Status::Inconsistent if off => Estimate {
@@ -276,15 +315,42 @@ impl Pipeline {
                         ..e
                     },
                     _ => e,
-                }
+                };
+                (e, short)
             }
-            Err(TraceFailure::NoCatheter) => {
-                Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed())
-            }
-            Err(TraceFailure::BaseNotInView) => {
-                Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed())
-            }
+            Err(TraceFailure::NoCatheter) => (
+                Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed()),
+                false,
+            ),
+            Err(TraceFailure::BaseNotInView) => (
+                Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed()),
+                false,
+            ),
         }
+    }
+
+    /// Whether a view's trace stopped more than [`TRACE_SHORT_WIDTHS`] short of the
+    /// fitted end (its centreline's last point from the end's projection): the
+    /// stretch it missed (the tube crossing clutter of its own grey) has given the
+    /// fit no edges, and a bend turned in depth can fit the rest.
+    fn trace_stops_short(&self, lines: &[Centreline], e: &Estimate) -> bool {
+        let (Some(th), Some(ph), Some(l), Some(poses)) =
+            (e.theta_deg, e.phi_deg, e.length_mm, self.poses())
+        else {
+            return false;
+        };
+        let q = Configuration::from_degrees(th, ph, l);
+        let end = model_point(&q, q.length_mm);
+        View::BOTH.into_iter().any(|view| {
+            let k = view.index();
+            let Some(last) = lines[k].points.last() else {
+                return false;
+            };
+            self.rig
+                .camera(view)
+                .project(&poses[k].apply(&end))
+                .is_some_and(|px| (px - last).norm() > TRACE_SHORT_WIDTHS * self.starts[k].width_px)
+        })
     }
 
     /// A frame whose fit failed or that the images contradict, traced again across

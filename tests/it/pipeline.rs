@@ -2295,6 +2295,24 @@ fn an_end_seen_end_on_is_a_point_of_its_curved_outline() {
     }
 }
 
+/// A tube crossing a bright ring of clutter of its own grey in one view (eval seed
+/// 10086, looked at and now tuning data: look 7 frame 78, θ 31°, cluttered, noise
+/// σ 3.3): that view's trace stops where the ring begins, 45 px short of the end,
+/// and with no edges over that stretch a bend turned in depth fits the rest: θ
+/// 40.9° (SD 1.2°) through the renderer's rig. Measured again from its own shape,
+/// as a tracked frame is, the trace crosses the ring and the fit misses its edges
+/// less (0.21 px against 0.60): within 1° and 1 mm.
+#[test]
+fn a_trace_stopped_short_of_the_fitted_end_is_measured_again_from_the_fit() {
+    use tendonscope::model::{Configuration, Robot};
+    let look = r#"{"seed": 11325807566229576567, "light_azimuth_deg": 291.62035562142177, "light_elevation_deg": 56.284978642313824, "brightness": 0.9860236035719424, "contrast": 0.5578160753875233, "noise_sigma": 3.30284369369069, "blur_sigma_px": 0.5612903293291941, "background": "cluttered", "background_level": 70.0, "catheter_level": 215.0, "flat_shading": false, "catheter": true, "cap_length_mm": 0.0, "cap_level": null, "mount_level": null}"#;
+    let rig = r#"{"image_width": 640, "image_height": 480, "focal_px": 859.8432231819811, "baseline_mm": 69.331996345655, "distance_mm": 394.9799159451204, "aim_z_mm": 85.0, "view_azimuth_deg": 27.937813655211684, "dist_left": [-0.21, 0.12, 0.0006, -0.0004, -0.03], "dist_right": [-0.19, 0.1, -0.0005, 0.0003, -0.02], "separation_deg": null, "distance_right_mm": null}"#;
+    let robot = Robot::paper(4);
+    let q = Configuration::from_degrees(30.995471, 237.325754, 157.538701);
+    let (rig, pair) = render_eval_frame(look, rig, &robot, 78, q);
+    assert_measured_within_gross(rig, robot, &[(&pair, q)]);
+}
+
 /// Ends seen end-on whose length slides along the cameras' line of sight (eval seed
 /// 10051, looked at and now tuning data: look 0 frame 69, θ 83.7°, and look 15 frame
 /// 56, θ 82.2°): a shorter, less bent arc whose end lies nearer the cameras fits
