@@ -204,6 +204,12 @@ struct BeyondRange {
     step_radii: f64,
 }
 
+/// The image's scale at a fitted end ([`Pipeline::end_scale`]).
+struct EndScale {
+    px_per_mm: f64,
+    width_px: f64,
+}
+
 /// A view's camera pose (camera from base) and its centre in the base frame,
 /// computed once per frame rather than at every cross-section.
 struct Eye {
@@ -360,6 +366,28 @@ impl Pipeline {
         })
     }
 
+    /// The scale of the image at the fitted end: px per mm along the arc, over the
+    /// radius on the side `towards` says (+1 past the end, −1 before it), and the
+    /// tube's width there; `None` where the end is seen too foreshortened (under
+    /// 0.2 px/mm) or narrow (2 px) to look along.
+    fn end_scale(
+        &self,
+        view: View,
+        eye: &Eye,
+        q: &Configuration,
+        towards: f64,
+    ) -> Option<EndScale> {
+        let r_mm = self.model.robot().outer_radius_mm;
+        let here = self.section(view, eye, q, q.length_mm)?;
+        let other = self.section(view, eye, q, q.length_mm + towards * r_mm)?;
+        let px_per_mm = (other.centre_px - here.centre_px).norm() / r_mm;
+        let width_px = (here.edges_px[0] - here.edges_px[1]).norm();
+        (px_per_mm >= 0.2 && width_px >= 2.0).then_some(EndScale {
+            px_per_mm,
+            width_px,
+        })
+    }
+
     /// How far before the fitted end (tube widths, along the axis) the nearest limb
     /// at its predicted place lies, looked for back from the end in steps of ≈ 2 px
     /// over a width: a true end's limbs reach it but for the blur, and a fit carried
@@ -375,14 +403,10 @@ impl Pipeline {
         eye: &Eye,
         q: &Configuration,
     ) -> Option<f64> {
-        let r_mm = self.model.robot().outer_radius_mm;
-        let here = self.section(view, eye, q, q.length_mm)?;
-        let back = self.section(view, eye, q, q.length_mm - r_mm)?;
-        let px_per_mm = (here.centre_px - back.centre_px).norm() / r_mm;
-        let w = (here.edges_px[0] - here.edges_px[1]).norm();
-        if px_per_mm < 0.2 || w < 2.0 {
-            return None;
-        }
+        let EndScale {
+            px_per_mm,
+            width_px: w,
+        } = self.end_scale(view, eye, q, -1.0)?;
         let step_mm = LIMB_STEP_PX / px_per_mm;
         let steps = (w / LIMB_STEP_PX).ceil() as usize;
         let tol = EDGE_TOL_PX.max(EDGE_TOL_WIDTHS * w);
@@ -424,15 +448,11 @@ impl Pipeline {
         q: &Configuration,
     ) -> Option<f64> {
         let g = self.tip_geometry(q, view, &eye.pose)?;
-        let r_mm = self.model.robot().outer_radius_mm;
         let far = g.centre_px + g.along * g.beyond_px;
-        let here = self.section(view, eye, q, q.length_mm)?;
-        let ahead = self.section(view, eye, q, q.length_mm + r_mm)?;
-        let px_per_mm = (ahead.centre_px - here.centre_px).norm() / r_mm;
-        let w = (here.edges_px[0] - here.edges_px[1]).norm();
-        if px_per_mm < 0.2 || w < 2.0 {
-            return None;
-        }
+        let EndScale {
+            px_per_mm,
+            width_px: w,
+        } = self.end_scale(view, eye, q, 1.0)?;
         let step_mm = LIMB_STEP_PX / px_per_mm;
         let reach_px = LIMB_REACH_WIDTHS * w;
         let (mut last, mut misses) = (f64::NEG_INFINITY, 0);
