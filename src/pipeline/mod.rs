@@ -247,15 +247,20 @@ impl Pipeline {
         mut kept: Option<&mut Vec<ViewMeasure>>,
         prior: Option<&Configuration>,
     ) -> Estimate {
-        let (e, short) = self.run_once(left, right, kept.as_deref_mut(), prior);
+        let first = self.run_once(left, right, kept.as_deref_mut(), prior);
+        let e = first.estimate;
         let q = match (e.theta_deg, e.phi_deg, e.length_mm) {
-            (Some(th), Some(ph), Some(l)) if short && prior.is_none() && e.status == Status::Ok => {
+            (Some(th), Some(ph), Some(l))
+                if first.trace_stopped_short && e.status == Status::Ok =>
+            {
                 Configuration::from_degrees(th, ph, l)
             }
             _ => return e,
         };
         let mut measures = Vec::new();
-        let (again, _) = self.run_once(left, right, Some(&mut measures), Some(&q));
+        let again = self
+            .run_once(left, right, Some(&mut measures), Some(&q))
+            .estimate;
         let better = again.status == Status::Ok
             && again.tip_seen == [true, true]
             && again.rms_px.zip(e.rms_px).is_some_and(|(a, b)| a < b);
@@ -269,17 +274,16 @@ impl Pipeline {
     }
 
     /// The stages in order; `kept` receives what an `ok` frame's final fit used.
-    /// Also whether a view's trace stopped short of the fitted end.
     fn run_once(
         &self,
         left: GreyImage,
         right: GreyImage,
         mut kept: Option<&mut Vec<ViewMeasure>>,
         prior: Option<&Configuration>,
-    ) -> (Estimate, bool) {
+    ) -> Pass {
         let t0 = Instant::now();
         if !self.sizes_match(&left, &right) {
-            return (Estimate::without_shape(Status::SizeMismatch), false);
+            return Pass::of(Estimate::without_shape(Status::SizeMismatch));
         }
         let views = [self.grey_view(left), self.grey_view(right)];
         let step_px = if prior.is_some() {
@@ -300,7 +304,9 @@ impl Pipeline {
                         e = again;
                     }
                 }
-                let short = e.status == Status::Ok && self.trace_stops_short(&t.lines, &e);
+                let trace_stopped_short = prior.is_none()
+                    && e.status == Status::Ok
+                    && self.trace_stops_short(&t.lines, &e);
                 e.base_offset_px = Some(t.base_offset_px);
                 let off = t
                     .base_offset_px
@@ -316,16 +322,17 @@ impl Pipeline {
                     },
                     _ => e,
                 };
-                (e, short)
+                Pass {
+                    estimate: e,
+                    trace_stopped_short,
+                }
             }
-            Err(TraceFailure::NoCatheter) => (
-                Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed()),
-                false,
-            ),
-            Err(TraceFailure::BaseNotInView) => (
-                Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed()),
-                false,
-            ),
+            Err(TraceFailure::NoCatheter) => {
+                Pass::of(Estimate::without_shape(Status::NoCatheter).with_total(t0.elapsed()))
+            }
+            Err(TraceFailure::BaseNotInView) => {
+                Pass::of(Estimate::without_shape(Status::BaseNotInView).with_total(t0.elapsed()))
+            }
         }
     }
 
@@ -779,6 +786,23 @@ impl Pipeline {
             }
         };
         Some([one(View::Left), one(View::Right)])
+    }
+}
+
+/// One pass of the stages over a frame: its estimate, and whether that frame,
+/// measured without a prior and `ok`, had a view's trace stop short of its fitted
+/// end ([`Pipeline::trace_stops_short`]).
+struct Pass {
+    estimate: Estimate,
+    trace_stopped_short: bool,
+}
+
+impl Pass {
+    fn of(estimate: Estimate) -> Self {
+        Pass {
+            estimate,
+            trace_stopped_short: false,
+        }
     }
 }
 
