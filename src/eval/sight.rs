@@ -5,6 +5,10 @@
 //! rigs a fifth of a pixel, so a millimetre of length error can be a tip read
 //! 0.1 px off in each view. Gross errors mostly along the line of sight call for a
 //! wider baseline or a closer rig; those across it for a better reading of the image.
+//! The frames are also split by where the true tip points, away from the left
+//! camera, across its line of sight or towards it: a bias of the end's reading that
+//! depends on which side of the end face a camera sees shows as a mean length error
+//! of one sign in one of them.
 
 use super::accuracy::{is_gross, Distribution, Measurement};
 use crate::model::{tip_pose, Configuration};
@@ -27,12 +31,64 @@ pub struct TipOffset {
     pub right_px_per_mm: f64,
 }
 
-/// One measured frame's [`TipOffset`], and whether it is a gross error (more than
-/// 1° or 1 mm off).
+/// A tip heads away from (or towards) the left camera where its tangent's cosine
+/// with the ray to it is above this (below its negative): within 37° of the ray.
+pub const HEADING_COS: f64 = 0.8;
+
+/// Where a true tip points as the left camera sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Heading {
+    Away,
+    Across,
+    Towards,
+}
+
+impl Heading {
+    pub const ALL: [Heading; 3] = [Heading::Away, Heading::Across, Heading::Towards];
+
+    /// The heading of a tip whose tangent has cosine `cos` with the left ray.
+    pub fn of_cos(cos: f64) -> Heading {
+        if cos > HEADING_COS {
+            Heading::Away
+        } else if cos < -HEADING_COS {
+            Heading::Towards
+        } else {
+            Heading::Across
+        }
+    }
+
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Heading::Away => "away",
+            Heading::Across => "across",
+            Heading::Towards => "towards",
+        }
+    }
+}
+
+/// One measured frame's [`TipOffset`], whether it is a gross error (more than 1° or
+/// 1 mm off), its signed length error (mm, fitted − true) and its true tip's
+/// [`Heading`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameSight {
     pub offset: TipOffset,
     pub gross: bool,
+    pub length_error_mm: f64,
+    pub heading: Heading,
+}
+
+/// The cosine between a tip's tangent and the left camera's ray to the tip: +1
+/// where it points straight away from the camera. `None` where the rig has no
+/// base pose.
+pub fn heading_cos(rig: &Rig, tip_mm: &Vector3<f64>, tangent: &Vector3<f64>) -> Option<f64> {
+    let left_centre = rig
+        .cam_from_base(View::Left)
+        .ok()?
+        .inverse()
+        .translation
+        .vector;
+    let ray = (tip_mm - left_centre).try_normalize(1e-9)?;
+    Some(tangent.try_normalize(1e-12)?.dot(&ray))
 }
 
 /// [`TipOffset`] of two tip positions in the base frame; `None` where the rig has
@@ -77,12 +133,15 @@ pub fn frame_sights(
             }
             let fitted =
                 Configuration::from_degrees(m.theta_deg?, m.phi_deg.unwrap_or(0.0), m.length_mm?);
+            let (tip_mm, tangent) = tip_pose(t);
             Some(FrameSight {
-                offset: tip_offset(rig, &tip_pose(t).0, &tip_pose(&fitted).0)?,
+                offset: tip_offset(rig, &tip_mm, &tip_pose(&fitted).0)?,
                 gross: is_gross(
                     (m.theta_deg? - t.theta_deg()).abs(),
                     (m.length_mm? - t.length_mm).abs(),
                 ),
+                length_error_mm: m.length_mm? - t.length_mm,
+                heading: Heading::of_cos(heading_cos(rig, &tip_mm, &tangent)?),
             })
         })
         .collect()
@@ -102,6 +161,19 @@ pub struct TipSight {
     /// The rig's depth resolution at the true tips: right-view px per mm along the
     /// left ray.
     pub right_px_per_mm: Distribution,
+    /// The frames by where their true tips point ([`Heading`]), away first.
+    pub by_heading: Vec<HeadingShare>,
+}
+
+/// The frames of one [`Heading`]: how many, how many are gross errors, and their
+/// mean signed length error (a bias, where it stands out from the others').
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HeadingShare {
+    pub heading: &'static str,
+    pub frames: usize,
+    pub gross: usize,
+    /// Mean of fitted − true length (mm); `None` without frames.
+    pub mean_length_error_mm: Option<f64>,
 }
 
 impl TipSight {
@@ -118,6 +190,24 @@ impl TipSight {
             self.right_px_per_mm.median,
             self.right_px_per_mm.p95,
             self.right_px_per_mm.max,
+        ) + &self.describe_headings()
+    }
+
+    /// The split by heading, as the end of [`Self::describe`]'s line.
+    fn describe_headings(&self) -> String {
+        let parts: Vec<String> = self
+            .by_heading
+            .iter()
+            .map(|h| {
+                let bias = h
+                    .mean_length_error_mm
+                    .map_or(String::new(), |e| format!(", Lc error mean {e:+.2} mm"));
+                format!("{} {} frames, {} gross{bias}", h.heading, h.frames, h.gross)
+            })
+            .collect();
+        format!(
+            "; tips heading (cos to the left ray beyond ±{HEADING_COS}): {}",
+            parts.join("; ")
         )
     }
 
@@ -136,6 +226,20 @@ impl TipSight {
                 .iter()
                 .filter(|s| s.gross && along_sight(&s.offset))
                 .count(),
+            by_heading: Heading::ALL
+                .iter()
+                .map(|h| {
+                    let of: Vec<&&FrameSight> = f.iter().filter(|s| s.heading == *h).collect();
+                    HeadingShare {
+                        heading: h.as_str(),
+                        frames: of.len(),
+                        gross: of.iter().filter(|s| s.gross).count(),
+                        mean_length_error_mm: (!of.is_empty()).then(|| {
+                            of.iter().map(|s| s.length_error_mm).sum::<f64>() / of.len() as f64
+                        }),
+                    }
+                })
+                .collect(),
         }
     }
 }
@@ -198,6 +302,8 @@ mod tests {
                     right_px_per_mm: 0.3,
                 },
                 gross,
+                length_error_mm: along_mm,
+                heading: Heading::Across,
             })
         };
         let t = TipSight::of(&[
@@ -209,5 +315,71 @@ mod tests {
         assert_eq!(t.frames, 3);
         assert_eq!(t.gross_along_sight, 1);
         assert!((t.along_sight_mm.max - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_tip_along_the_ray_heads_away_and_one_against_it_towards() {
+        let rig = parallel_rig();
+        let tip = Vector3::new(10.0, 5.0, 120.0);
+        let centre = rig
+            .cam_from_base(View::Left)
+            .unwrap()
+            .inverse()
+            .translation
+            .vector;
+        let ray = (tip - centre).normalize();
+        let side = ray.cross(&Vector3::z()).normalize();
+        let cos = |t: Vector3<f64>| heading_cos(&rig, &tip, &t).unwrap();
+        assert!((cos(ray * 2.0) - 1.0).abs() < 1e-12);
+        assert!((cos(-ray) + 1.0).abs() < 1e-12);
+        assert!(cos(side).abs() < 1e-12);
+        // 30° off the ray: cos 0.866 is away; 45°: 0.707 is across.
+        let turned = |deg: f64| {
+            let a = deg.to_radians();
+            ray * a.cos() + side * a.sin()
+        };
+        assert_eq!(Heading::of_cos(cos(turned(30.0))), Heading::Away);
+        assert_eq!(Heading::of_cos(cos(turned(45.0))), Heading::Across);
+        assert_eq!(Heading::of_cos(cos(turned(150.0))), Heading::Towards);
+    }
+
+    #[test]
+    fn frames_are_counted_by_heading_with_their_mean_length_error() {
+        let s = |heading: Heading, length_error_mm: f64| {
+            Some(FrameSight {
+                offset: TipOffset {
+                    along_mm: length_error_mm,
+                    across_mm: 0.1,
+                    right_px_per_mm: 0.3,
+                },
+                gross: length_error_mm.abs() > 1.0,
+                length_error_mm,
+                heading,
+            })
+        };
+        let t = TipSight::of(&[
+            s(Heading::Away, -1.5),
+            s(Heading::Away, -0.3),
+            s(Heading::Across, 0.2),
+            s(Heading::Across, -0.2),
+            s(Heading::Across, 0.3),
+            None,
+        ]);
+        let by: Vec<(&str, usize, usize)> = t
+            .by_heading
+            .iter()
+            .map(|h| (h.heading, h.frames, h.gross))
+            .collect();
+        assert_eq!(
+            by,
+            vec![("away", 2, 1), ("across", 3, 0), ("towards", 0, 0)]
+        );
+        let mean = |k: usize| t.by_heading[k].mean_length_error_mm;
+        assert!((mean(0).unwrap() + 0.9).abs() < 1e-12, "{:?}", mean(0));
+        assert!((mean(1).unwrap() - 0.1).abs() < 1e-12, "{:?}", mean(1));
+        assert_eq!(mean(2), None);
+        assert!(t
+            .describe(1)
+            .contains("away 2 frames, 1 gross, Lc error mean -0.90 mm"));
     }
 }

@@ -864,6 +864,10 @@ fn eval_measures_kept_looks_as_process_does() {
     assert_eq!(sight["frames"].as_u64().unwrap(), ok);
     let gross = look["true_base"]["accuracy"]["gross"].as_u64().unwrap();
     assert!(sight["gross_along_sight"].as_u64().unwrap() <= gross);
+    // Split by where the true tips point, the same frames and gross errors.
+    let by: Vec<&serde_json::Value> = sight["by_heading"].as_array().unwrap().iter().collect();
+    let total = |k: &str| by.iter().map(|h| h[k].as_u64().unwrap()).sum::<u64>();
+    assert_eq!((total("frames"), total("gross")), (ok, gross), "{sight}");
     let g = &look["look"]["rig"];
     let f_b_d2 = g["focal_px"].as_f64().unwrap() * g["baseline_mm"].as_f64().unwrap()
         / g["distance_mm"].as_f64().unwrap().powi(2);
