@@ -70,6 +70,7 @@ fn line(name: &str, b: &BaseResult, in_view: usize) -> String {
 /// Where the tips are off, along the line of sight (depth) or across it.
 fn sight_line(a: &Accuracy, s: &TipSight) {
     println!("  {}", s.describe(a.gross));
+    println!("  {}", s.describe_headings());
 }
 
 fn overall(name: &str, a: &Accuracy, measured: usize, in_view: usize) {

@@ -536,6 +536,7 @@ fn print_errors(
     let sight = TipSight::of(&frame_sights(pipe.rig(), truth, &measured));
     if sight.frames > 0 {
         println!("  {}", sight.describe(s.gross));
+        println!("  {}", sight.describe_headings());
     }
 }
 

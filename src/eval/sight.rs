@@ -190,11 +190,11 @@ impl TipSight {
             self.right_px_per_mm.median,
             self.right_px_per_mm.p95,
             self.right_px_per_mm.max,
-        ) + &self.describe_headings()
+        )
     }
 
-    /// The split by heading, as the end of [`Self::describe`]'s line.
-    fn describe_headings(&self) -> String {
+    /// A second line for a report: the frames by where their true tips point.
+    pub fn describe_headings(&self) -> String {
         let parts: Vec<String> = self
             .by_heading
             .iter()
@@ -206,7 +206,7 @@ impl TipSight {
             })
             .collect();
         format!(
-            "; tips heading (cos to the left ray beyond ±{HEADING_COS}): {}",
+            "tips heading away from the left camera, across its line of sight, towards it (cos to the ray beyond ±{HEADING_COS}): {}",
             parts.join("; ")
         )
     }
@@ -379,7 +379,7 @@ mod tests {
         assert!((mean(1).unwrap() - 0.1).abs() < 1e-12, "{:?}", mean(1));
         assert_eq!(mean(2), None);
         assert!(t
-            .describe(1)
+            .describe_headings()
             .contains("away 2 frames, 1 gross, Lc error mean -0.90 mm"));
     }
 }
