@@ -81,14 +81,19 @@ pub struct FrameSight {
 /// where it points straight away from the camera. `None` where the rig has no
 /// base pose.
 pub fn heading_cos(rig: &Rig, tip_mm: &Vector3<f64>, tangent: &Vector3<f64>) -> Option<f64> {
+    Some(tangent.try_normalize(1e-12)?.dot(&left_ray(rig, tip_mm)?))
+}
+
+/// The unit ray from the left camera's centre to `point_mm` (base frame); `None`
+/// where the rig has no base pose.
+fn left_ray(rig: &Rig, point_mm: &Vector3<f64>) -> Option<Vector3<f64>> {
     let left_centre = rig
         .cam_from_base(View::Left)
         .ok()?
         .inverse()
         .translation
         .vector;
-    let ray = (tip_mm - left_centre).try_normalize(1e-9)?;
-    Some(tangent.try_normalize(1e-12)?.dot(&ray))
+    (point_mm - left_centre).try_normalize(1e-9)
 }
 
 /// [`TipOffset`] of two tip positions in the base frame; `None` where the rig has
@@ -98,13 +103,7 @@ pub fn tip_offset(
     true_tip_mm: &Vector3<f64>,
     fitted_tip_mm: &Vector3<f64>,
 ) -> Option<TipOffset> {
-    let left_centre = rig
-        .cam_from_base(View::Left)
-        .ok()?
-        .inverse()
-        .translation
-        .vector;
-    let ray = (true_tip_mm - left_centre).try_normalize(1e-9)?;
+    let ray = left_ray(rig, true_tip_mm)?;
     let e = fitted_tip_mm - true_tip_mm;
     let along_mm = e.dot(&ray);
     let here = rig.project_base(View::Right, true_tip_mm)?;
@@ -258,10 +257,9 @@ mod tests {
         .build()
     }
 
-    #[test]
-    fn a_tip_moved_along_the_ray_is_off_along_the_line_of_sight_only() {
-        let rig = parallel_rig();
-        let tip = Vector3::new(10.0, 5.0, 120.0);
+    /// The left camera's unit ray to `tip`, computed from the camera's centre, and
+    /// a unit direction across it.
+    fn ray_and_side(rig: &Rig, tip: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
         let centre = rig
             .cam_from_base(View::Left)
             .unwrap()
@@ -269,7 +267,14 @@ mod tests {
             .translation
             .vector;
         let ray = (tip - centre).normalize();
-        let side = ray.cross(&Vector3::z()).normalize();
+        (ray, ray.cross(&Vector3::z()).normalize())
+    }
+
+    #[test]
+    fn a_tip_moved_along_the_ray_is_off_along_the_line_of_sight_only() {
+        let rig = parallel_rig();
+        let tip = Vector3::new(10.0, 5.0, 120.0);
+        let (ray, side) = ray_and_side(&rig, &tip);
         let o = tip_offset(&rig, &tip, &(tip + ray * 3.0 + side * 0.5)).unwrap();
         assert!((o.along_mm - 3.0).abs() < 1e-9, "{o:?}");
         assert!((o.across_mm - 0.5).abs() < 1e-9, "{o:?}");
@@ -321,14 +326,7 @@ mod tests {
     fn a_tip_along_the_ray_heads_away_and_one_against_it_towards() {
         let rig = parallel_rig();
         let tip = Vector3::new(10.0, 5.0, 120.0);
-        let centre = rig
-            .cam_from_base(View::Left)
-            .unwrap()
-            .inverse()
-            .translation
-            .vector;
-        let ray = (tip - centre).normalize();
-        let side = ray.cross(&Vector3::z()).normalize();
+        let (ray, side) = ray_and_side(&rig, &tip);
         let cos = |t: Vector3<f64>| heading_cos(&rig, &tip, &t).unwrap();
         assert!((cos(ray * 2.0) - 1.0).abs() < 1e-12);
         assert!((cos(-ray) + 1.0).abs() < 1e-12);
