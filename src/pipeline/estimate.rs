@@ -4,7 +4,7 @@
 use super::check::ImageCheck;
 use super::covariance::tension_sd_n;
 use super::refine::Refinement;
-use crate::model::{LoadModel, SlackRule};
+use crate::model::{Configuration, LoadModel, SlackRule};
 use nalgebra::Vector2;
 use serde::Serialize;
 use std::time::Duration;
@@ -155,6 +155,14 @@ pub(crate) struct StageMarks {
 }
 
 impl Estimate {
+    /// The fitted shape, where θ, ϕ and Lc are all reported.
+    pub fn configuration(&self) -> Option<Configuration> {
+        match (self.theta_deg, self.phi_deg, self.length_mm) {
+            (Some(th), Some(ph), Some(l)) => Some(Configuration::from_degrees(th, ph, l)),
+            _ => None,
+        }
+    }
+
     /// A frame without a shape: every number `None`, the reason in `status`.
     pub fn without_shape(status: Status) -> Self {
         Estimate {

@@ -249,13 +249,8 @@ impl Pipeline {
     ) -> Estimate {
         let first = self.run_once(left, right, kept.as_deref_mut(), prior);
         let e = first.estimate;
-        let q = match (e.theta_deg, e.phi_deg, e.length_mm) {
-            (Some(th), Some(ph), Some(l))
-                if first.trace_stopped_short && e.status == Status::Ok =>
-            {
-                Configuration::from_degrees(th, ph, l)
-            }
-            _ => return e,
+        let Some(q) = first.retrace_from.filter(|_| e.status == Status::Ok) else {
+            return e;
         };
         let mut measures = Vec::new();
         let again = self
@@ -304,9 +299,9 @@ impl Pipeline {
                         e = again;
                     }
                 }
-                let trace_stopped_short = prior.is_none()
-                    && e.status == Status::Ok
-                    && self.trace_stops_short(&t.lines, &e);
+                let retrace_from = e.configuration().filter(|q| {
+                    prior.is_none() && e.status == Status::Ok && self.trace_stops_short(&t.lines, q)
+                });
                 e.base_offset_px = Some(t.base_offset_px);
                 let off = t
                     .base_offset_px
@@ -324,7 +319,7 @@ impl Pipeline {
                 };
                 Pass {
                     estimate: e,
-                    trace_stopped_short,
+                    retrace_from,
                 }
             }
             Err(TraceFailure::NoCatheter) => {
@@ -340,14 +335,11 @@ impl Pipeline {
     /// fitted end (its centreline's last point from the end's projection): the
     /// stretch it missed (the tube crossing clutter of its own grey) has given the
     /// fit no edges, and a bend turned in depth can fit the rest.
-    fn trace_stops_short(&self, lines: &[Centreline], e: &Estimate) -> bool {
-        let (Some(th), Some(ph), Some(l), Some(poses)) =
-            (e.theta_deg, e.phi_deg, e.length_mm, self.poses())
-        else {
+    fn trace_stops_short(&self, lines: &[Centreline], q: &Configuration) -> bool {
+        let Some(poses) = self.poses() else {
             return false;
         };
-        let q = Configuration::from_degrees(th, ph, l);
-        let end = model_point(&q, q.length_mm);
+        let end = model_point(q, q.length_mm);
         View::BOTH.into_iter().any(|view| {
             let k = view.index();
             let Some(last) = lines[k].points.last() else {
@@ -789,19 +781,20 @@ impl Pipeline {
     }
 }
 
-/// One pass of the stages over a frame: its estimate, and whether that frame,
-/// measured without a prior and `ok`, had a view's trace stop short of its fitted
-/// end ([`Pipeline::trace_stops_short`]).
+/// One pass of the stages over a frame: its estimate, and the frame's fitted
+/// shape where, measured without a prior and `ok`, a view's trace stopped short of
+/// its fitted end ([`Pipeline::trace_stops_short`]): the shape to measure it again
+/// from.
 struct Pass {
     estimate: Estimate,
-    trace_stopped_short: bool,
+    retrace_from: Option<Configuration>,
 }
 
 impl Pass {
     fn of(estimate: Estimate) -> Self {
         Pass {
             estimate,
-            trace_stopped_short: false,
+            retrace_from: None,
         }
     }
 }
