@@ -830,6 +830,31 @@ fn a_catheter_seen_by_its_colour() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--colour wants R,G,B"));
 }
 
+/// `eval --seed 5 --json` of `looks` × `frames`, its recordings kept in `keep`, with
+/// `extra` flags: the JSON it prints.
+fn eval_kept(
+    keep: &std::path::Path,
+    looks: usize,
+    frames: usize,
+    extra: &[&str],
+) -> serde_json::Value {
+    let o = bin()
+        .args([
+            "eval",
+            "--looks",
+            &looks.to_string(),
+            "--frames",
+            &frames.to_string(),
+        ])
+        .args(["--seed", "5", "--json", "--keep"])
+        .arg(keep)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
 /// `eval` renders its looks, registers and measures them: its true-base figures are
 /// those `process` gives on the recording it keeps (an independent path through the
 /// CLI), its counts add up, and the registered base lies near the renderer's.
@@ -837,15 +862,7 @@ fn a_catheter_seen_by_its_colour() {
 fn eval_measures_kept_looks_as_process_does() {
     let tmp = crate::scratch();
     let keep = tmp.path().join("eval");
-    let o = bin()
-        .args([
-            "eval", "--looks", "1", "--frames", "8", "--seed", "5", "--json", "--keep",
-        ])
-        .arg(&keep)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = eval_kept(&keep, 1, 8, &[]);
     let look = &r["looks"][0];
     let in_view = look["in_view"].as_u64().unwrap();
     let measured = look["true_base"]["measured_in_view"].as_u64().unwrap();
@@ -913,17 +930,7 @@ fn eval_only_look_is_that_look_of_the_whole_run_and_its_registration_runs_again(
     let tmp = crate::scratch();
     let run = |name: &str, extra: &[&str]| {
         let keep = tmp.path().join(name);
-        let o = bin()
-            .args([
-                "eval", "--looks", "2", "--frames", "4", "--seed", "5", "--json",
-            ])
-            .args(extra)
-            .arg("--keep")
-            .arg(&keep)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let r = eval_kept(&keep, 2, 4, extra);
         (keep, r)
     };
     let (all_dir, all) = run("all", &[]);
@@ -996,16 +1003,7 @@ fn eval_with_flat_shading_keeps_its_looks_and_drops_the_light() {
     let tmp = crate::scratch();
     let run = |name: &str, extra: &[&str]| {
         let keep = tmp.path().join(name);
-        let o = bin()
-            .args([
-                "eval", "--looks", "1", "--frames", "2", "--seed", "5", "--json", "--keep",
-            ])
-            .arg(&keep)
-            .args(extra)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let r = eval_kept(&keep, 1, 2, extra);
         (r["looks"][0]["look"].clone(), keep)
     };
     let (lit, lit_dir) = run("lit", &[]);
