@@ -437,6 +437,19 @@ impl Pipeline {
         })
     }
 
+    /// Both views' limbs stop short of the fitted end by more than
+    /// [`LIMBS_SHORT_WIDTHS`]: the fit runs on past the tube in both images.
+    pub(super) fn limbs_stop_short(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
+        let Some(eyes) = self.eyes() else {
+            return false;
+        };
+        View::BOTH.into_iter().all(|view| {
+            let k = view.index();
+            self.limbs_short_of_end(&views[k], view, &eyes[k], q)
+                .is_some_and(|w| w > LIMBS_SHORT_WIDTHS)
+        })
+    }
+
     /// How far past the fitted far rim (tube widths, along the axis) the arc
     /// continued past the end has a limb at its predicted place, station after
     /// station ≈ 2 px apart (one station without either limb allowed in the run).

@@ -87,10 +87,13 @@ impl TipReading {
     }
 }
 
-/// How a look at the ends ranks: no tube past its end first, then more tips, then
-/// the smaller variance of the length.
+/// How a look at the ends ranks: no tube past its end first, then no end past the
+/// tube, then more tips, then the smaller variance of the length.
 struct LookRank {
     tube_beyond: bool,
+    /// Both views' limbs stop short of the look's end: an end face read by its near
+    /// rim where the images show its far rim carries the fit past the tube.
+    stops_short: bool,
     tips: usize,
     length_var: f64,
 }
@@ -99,6 +102,7 @@ impl LookRank {
     fn cmp(&self, other: &LookRank) -> std::cmp::Ordering {
         self.tube_beyond
             .cmp(&other.tube_beyond)
+            .then(self.stops_short.cmp(&other.stops_short))
             .then(other.tips.cmp(&self.tips))
             .then(self.length_var.total_cmp(&other.length_var))
     }
@@ -150,7 +154,9 @@ impl Pipeline {
         // views' ends if there is one (two rays fix the tip; a one-view fit through a
         // wrong end can still report a small variance), then the best-determined —
         // but first a look whose end the images do not show the tube going on past
-        // (a shaded stretch before the end can read as the end in both views).
+        // (a shaded stretch before the end can read as the end in both views), nor
+        // stopping short of (the looks can alternate between two readings of an end
+        // face whose rims its shape does not tell apart).
         if looks.len() > 1 {
             let ranks: Vec<LookRank> = looks
                 .iter()
@@ -159,6 +165,9 @@ impl Pipeline {
                         self.tube_beyond_end(views, &x.configuration)
                             || self.limbs_run_on(views, &x.configuration)
                     }),
+                    stops_short: r
+                        .as_ref()
+                        .is_some_and(|x| self.limbs_stop_short(views, &x.configuration)),
                     tips: m.iter().filter(|v| v.tip.is_some()).count(),
                     length_var: r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]),
                 })

@@ -2113,6 +2113,54 @@ fn a_bar_across_one_views_end_does_not_carry_the_length_past_the_other_views() {
     assert_measured_within_gross(rig, robot, &frames);
 }
 
+/// A face seen from its front at a slant, under light grazing from 156° at 15°
+/// (drawn by `eval --seed 10089`, look 13, now tuning data: plain ground, contrast
+/// 0.52, noise 3.5): each view reads the end both as a far rim and as a near rim,
+/// 2.3 mm apart, and the looks at the ends alternated between the two. The look
+/// kept read the near rims, 3.0 mm long at an Lc SD of 0.71 mm (frame 35) and 5.2
+/// mm at 4.0 (frame 67), though both views' limbs stop a fifth of a width short of
+/// its end. A look whose end overshoots the limbs in both views now ranks after one
+/// that does not. Each frame within 1° and 1 mm.
+#[test]
+fn looks_alternating_between_an_end_faces_rims_keep_the_one_the_limbs_reach() {
+    use tendonscope::model::{Configuration, Robot};
+    use tendonscope::twin::{Appearance, Background, RigSpec};
+    let robot = Robot::paper(4);
+    let look = Appearance {
+        seed: 15152481628770003374,
+        light_azimuth_deg: 156.089846189069,
+        light_elevation_deg: 15.173879341324742,
+        brightness: 0.9199846757608178,
+        contrast: 0.5182118796270493,
+        noise_sigma: 3.5090191553396455,
+        blur_sigma_px: 0.9309440670172464,
+        background: Background::Plain,
+        ..Appearance::default()
+    };
+    let rig = RigSpec {
+        focal_px: 734.0848362558137,
+        baseline_mm: 64.8191605343047,
+        distance_mm: 459.2355332173914,
+        view_azimuth_deg: 19.09054412353923,
+        ..RigSpec::default()
+    }
+    .build();
+    let shapes = [
+        (
+            35,
+            Configuration::from_degrees(20.760934, 309.532747, 157.715402),
+        ),
+        (
+            67,
+            Configuration::from_degrees(57.521764, 243.287442, 154.533947),
+        ),
+    ];
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
+    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
+}
+
 /// The sweep 16: light from 128° at 42°, whose specular rim hugs one limb
 /// and pulls that side of the outline ≈ 0.3 px out in one view and 0.17 px in the
 /// other (the edges' misfit at the true shape); 40 frames of it, JPEG 90 as in the
