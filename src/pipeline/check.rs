@@ -427,26 +427,30 @@ impl Pipeline {
     /// Whether both views show the limbs running on past the end of `q`
     /// ([`LIMBS_RUN_ON_WIDTHS`]): more tube there, whatever its middle shows.
     pub(super) fn limbs_run_on(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
-        let Some(eyes) = self.eyes() else {
-            return false;
-        };
-        View::BOTH.into_iter().all(|view| {
-            let k = view.index();
-            self.limbs_past_end(&views[k], view, &eyes[k], q)
-                .is_some_and(|w| w > LIMBS_RUN_ON_WIDTHS)
-        })
+        self.in_both_views_over(views, q, LIMBS_RUN_ON_WIDTHS, Self::limbs_past_end)
     }
 
     /// Both views' limbs stop short of the fitted end by more than
     /// [`LIMBS_SHORT_WIDTHS`]: the fit runs on past the tube in both images.
     pub(super) fn limbs_stop_short(&self, views: &[GreyView; 2], q: &Configuration) -> bool {
+        self.in_both_views_over(views, q, LIMBS_SHORT_WIDTHS, Self::limbs_short_of_end)
+    }
+
+    /// Whether `widths_at` (tube widths, read in one view at the end of `q`) is over
+    /// `tol_widths` in both views.
+    fn in_both_views_over(
+        &self,
+        views: &[GreyView; 2],
+        q: &Configuration,
+        tol_widths: f64,
+        widths_at: impl Fn(&Self, &GreyView, View, &Eye, &Configuration) -> Option<f64>,
+    ) -> bool {
         let Some(eyes) = self.eyes() else {
             return false;
         };
         View::BOTH.into_iter().all(|view| {
             let k = view.index();
-            self.limbs_short_of_end(&views[k], view, &eyes[k], q)
-                .is_some_and(|w| w > LIMBS_SHORT_WIDTHS)
+            widths_at(self, &views[k], view, &eyes[k], q).is_some_and(|w| w > tol_widths)
         })
     }
 
