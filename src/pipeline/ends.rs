@@ -91,8 +91,10 @@ impl TipReading {
 /// tube, then more tips, then the smaller variance of the length.
 struct LookRank {
     tube_beyond: bool,
-    /// Both views' limbs stop short of the look's end: an end face read by its near
-    /// rim where the images show its far rim carries the fit past the tube.
+    /// Both views' limbs stop short of the end of a look that took both views' ends:
+    /// an end face read by its near rim where the images show its far rim carries
+    /// the fit past the tube. A view without an end of its own is no witness (the
+    /// tube may fade before its end there, which is why it found none).
     stops_short: bool,
     tips: usize,
     length_var: f64,
@@ -165,9 +167,9 @@ impl Pipeline {
                         self.tube_beyond_end(views, &x.configuration)
                             || self.limbs_run_on(views, &x.configuration)
                     }),
-                    stops_short: r
-                        .as_ref()
-                        .is_some_and(|x| self.limbs_stop_short(views, &x.configuration)),
+                    stops_short: m.iter().all(|v| v.tip.is_some())
+                        && r.as_ref()
+                            .is_some_and(|x| self.limbs_stop_short(views, &x.configuration)),
                     tips: m.iter().filter(|v| v.tip.is_some()).count(),
                     length_var: r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]),
                 })
