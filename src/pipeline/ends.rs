@@ -162,16 +162,18 @@ impl Pipeline {
         if looks.len() > 1 {
             let ranks: Vec<LookRank> = looks
                 .iter()
-                .map(|(r, m, _)| LookRank {
-                    tube_beyond: r.as_ref().is_some_and(|x| {
-                        self.tube_beyond_end(views, &x.configuration)
-                            || self.limbs_run_on(views, &x.configuration)
-                    }),
-                    stops_short: m.iter().all(|v| v.tip.is_some())
-                        && r.as_ref()
-                            .is_some_and(|x| self.limbs_stop_short(views, &x.configuration)),
-                    tips: m.iter().filter(|v| v.tip.is_some()).count(),
-                    length_var: r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]),
+                .map(|(r, m, _)| {
+                    let q = r.as_ref().map(|x| &x.configuration);
+                    let tips = m.iter().filter(|v| v.tip.is_some()).count();
+                    LookRank {
+                        tube_beyond: q.is_some_and(|q| {
+                            self.tube_beyond_end(views, q) || self.limbs_run_on(views, q)
+                        }),
+                        stops_short: tips == m.len()
+                            && q.is_some_and(|q| self.limbs_stop_short(views, q)),
+                        tips,
+                        length_var: r.as_ref().map_or(f64::MAX, |x| x.scatter[(2, 2)]),
+                    }
                 })
                 .collect();
             if let Some((_, best)) = ranks.iter().zip(looks).min_by(|(a, _), (b, _)| a.cmp(b)) {
