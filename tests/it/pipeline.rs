@@ -1395,6 +1395,21 @@ fn the_colour_twin_with_a_red_cap_is_measured_by_its_colour() {
     assert_eq!(e.gross_covered, e.gross, "a gross error outside 3 SD");
 }
 
+/// `shapes` (frame index, shape) rendered with `look` through `rig` in a scratch
+/// folder, each frame's noise following its index as in the eval's recordings, and
+/// measured as [`assert_measured_within_gross`] does.
+fn assert_rendered_within_gross(
+    rig: tendonscope::vision::Rig,
+    robot: tendonscope::model::Robot,
+    look: &tendonscope::twin::Appearance,
+    shapes: &[(usize, tendonscope::model::Configuration)],
+) {
+    let scratch = crate::scratch();
+    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, look, shapes);
+    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
+    assert_measured_within_gross(rig, robot, &frames);
+}
+
 /// Each of `frames` measured `ok` through `rig`, within 1 mm and 1° (gross) of its
 /// shape.
 fn assert_measured_within_gross(
@@ -1921,10 +1936,7 @@ fn ends_reached_by_one_limb_in_both_views_are_measured() {
             Configuration::from_degrees(20.282498, 37.938033, 158.443438),
         ),
     ];
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
-    assert_measured_within_gross(rig, robot, &frames);
+    assert_rendered_within_gross(rig, robot, &look, &shapes);
 }
 
 /// A tube whose far limb is as dim as its background at the mount (drawn by `eval
@@ -1970,10 +1982,7 @@ fn a_tube_dim_on_one_limb_at_the_base_is_traced_from_the_base() {
             Configuration::from_degrees(10.245007, 326.437615, 158.586997),
         ),
     ];
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
-    assert_measured_within_gross(rig, robot, &frames);
+    assert_rendered_within_gross(rig, robot, &look, &shapes);
 }
 
 /// Eval seed 601, look 4 (cluttered, contrast 0.50, light from 320°/16°): in the
@@ -2022,10 +2031,7 @@ fn an_end_cut_short_by_clutter_in_one_view_leaves_the_other_to_decide() {
             Configuration::from_degrees(61.658936, 125.413668, 154.263510),
         ),
     ];
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
-    assert_measured_within_gross(rig, robot, &frames);
+    assert_rendered_within_gross(rig, robot, &look, &shapes);
 }
 
 /// The light sweep 13 (seed 13, light from 329° at 41°), frames 66–67: in
@@ -2075,10 +2081,7 @@ fn clutter_continuing_the_tube_in_one_view_does_not_carry_the_end_on() {
             ..Appearance::default()
         };
         let rig = RigSpec::default().build();
-        let scratch = crate::scratch();
-        let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-        let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
-        assert_measured_within_gross(rig, robot.clone(), &frames);
+        assert_rendered_within_gross(rig, robot.clone(), &look, &shapes);
     }
 }
 
@@ -2107,10 +2110,7 @@ fn a_bar_across_one_views_end_does_not_carry_the_length_past_the_other_views() {
         length_mm: robot.length_mm,
     };
     let shapes = [(0, rest), (1, rest), (2, rest)];
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
-    assert_measured_within_gross(rig, robot, &frames);
+    assert_rendered_within_gross(rig, robot, &look, &shapes);
 }
 
 /// A face seen from its front at a slant, under light grazing from 156° at 15°
@@ -2155,10 +2155,7 @@ fn looks_alternating_between_an_end_faces_rims_keep_the_one_the_limbs_reach() {
             Configuration::from_degrees(57.521764, 243.287442, 154.533947),
         ),
     ];
-    let scratch = crate::scratch();
-    let pairs = crate::render_at_frames(scratch.path(), &rig, &robot, &look, &shapes);
-    let frames: Vec<_> = shapes.iter().map(|(i, q)| (&pairs[*i], *q)).collect();
-    assert_measured_within_gross(rig, robot, &frames);
+    assert_rendered_within_gross(rig, robot, &look, &shapes);
 }
 
 /// The sweep 16: light from 128° at 42°, whose specular rim hugs one limb
